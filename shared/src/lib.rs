@@ -1,0 +1,8 @@
+//! What both soundtap processes speak.
+//!
+//! - [`config`]: the one `Settings` tree (TOML, validated once), with the `default` and `paper` presets.
+//! - [`msg`]: the `#[repr(C)]` payloads that cross iceoryx2 (transitions, weights header, heartbeat) and the
+//!   service names with their QoS.
+
+pub mod config;
+pub mod msg;

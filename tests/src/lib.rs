@@ -1,0 +1,6 @@
+//! Helpers for soundtap's whole-system tests: unique service prefixes, built binaries, temp dirs.
+
+/// A service prefix no other test process uses: `test-<pid>-<name>`.
+pub fn unique_prefix(name: &str) -> String {
+    format!("test-{}-{name}", std::process::id())
+}
