@@ -3,6 +3,9 @@
 //! - [`config`]: the one `Settings` tree (TOML, validated once), with the `default` and `paper` presets.
 //! - [`msg`]: the `#[repr(C)]` payloads that cross iceoryx2 (transitions, weights header, heartbeat) and the
 //!   service names with their QoS.
+//! - [`reward`]: the paper's reward, eq. 1-5, as pure functions (`RewardFunction`), in soundtap's and the
+//!   paper code's reading.
 
 pub mod config;
 pub mod msg;
+pub mod reward;

@@ -1,16 +1,66 @@
 //! The settings tree shared by the controller and the learner.
 //!
-//! One [`Settings`] value is read from TOML (unknown keys rejected), then validated once by
-//! [`Settings::validate`]; every error names the key, the bad value and the allowed range.
+//! One [`Settings`] value is read from TOML, then validated once by [`Settings::validate`]; every
+//! error names the key, the bad value and the allowed range.
+//!
+//! - [`Settings`]: the whole tree, with the presets [`Settings::default`] and [`Settings::paper`]
+//!   (also written out, with a comment per key, in `shared/config/{default,paper}.toml`).
+//! - [`ControlSettings`] (`[control]`): loop rate, episode length, audio rate, joint limits, reset,
+//!   watchdog, [`ActionMode`].
+//! - [`ObservationSettings`] (`[observation]`): [`ObservationMode`] and the reference lookahead.
+//! - [`RewardSettings`] (`[reward]`): [`RewardMode`], the weights and scales of eq. 1-5.
+//! - [`IpcSettings`] (`[ipc]`): service prefix, transitions buffer, heartbeat.
+//! - [`ConfigError`] and [`check_range`], the one range check every section uses.
+//!
+//! # Files
+//! Every struct rejects unknown keys (`deny_unknown_fields`), at the top level and in every
+//! section, and every value must have the key's type. A section or key left out takes its value
+//! from [`Settings::default`], so a user file may hold only the keys it changes. To start from the
+//! paper instead, copy `paper.toml` and edit it.
 
+mod control;
+mod ipc;
+mod observation;
+mod reward;
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
+
+pub use control::{
+    ActionMode, ControlSettings, HAND_API_WATCHDOG_MS, SAFE_ANGLE_MAX_RAD, SAFE_ANGLE_MIN_RAD,
+    SAFE_VELOCITY_LIMIT_RAD_S,
+};
+pub use ipc::IpcSettings;
+pub use observation::{LOOKAHEAD_STEPS_MAX, ObservationMode, ObservationSettings};
+pub use reward::{PAPER_HIT_THRESHOLD_DBFS, RewardMode, RewardSettings};
 
 /// An invalid or unreadable settings file.
 #[derive(Debug, Error, PartialEq)]
 pub enum ConfigError {
+    /// The settings file could not be read.
+    #[error("cannot read settings file `{path}`: {reason}")]
+    Read {
+        /// The file as given.
+        path: String,
+        /// What the operating system said.
+        reason: String,
+    },
+    /// A settings file did not parse or validate; `error` says why.
+    #[error("settings file `{path}`: {error}")]
+    InFile {
+        /// The file as given.
+        path: String,
+        /// The parse or validation error.
+        error: Box<ConfigError>,
+    },
     /// The TOML text did not parse or did not match the settings tree (unknown key, wrong type).
     #[error("settings do not parse: {0}")]
     Parse(String),
+    /// The settings could not be written as TOML.
+    #[error("settings do not serialise: {0}")]
+    Serialize(String),
     /// A value lies outside its allowed range.
     #[error("`{key}` = {value} is out of range: allowed {allowed}")]
     OutOfRange {
@@ -21,6 +71,19 @@ pub enum ConfigError {
         /// The allowed range or set, in words.
         allowed: String,
     },
+    /// A value that is not a number breaks its rule (e.g. a malformed service prefix).
+    #[error("`{key}` = {value:?} is invalid: expected {expected}")]
+    Invalid {
+        /// Dotted path of the key.
+        key: String,
+        /// The value that was given.
+        value: String,
+        /// What the key accepts, in words.
+        expected: String,
+    },
+    /// Values that are each in range contradict each other; the text names the keys and values.
+    #[error("settings are inconsistent: {0}")]
+    Inconsistent(String),
 }
 
 /// Checks that `value` lies in the closed range `[min, max]`, naming `key` in the error.
@@ -40,9 +103,86 @@ where
     }
 }
 
+/// Everything both processes are configured with, one section per concern.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Settings {
+    /// `[control]`: the control loop, the episode, joint limits, reset and watchdog.
+    pub control: ControlSettings,
+    /// `[observation]`: what the policy sees.
+    pub observation: ObservationSettings,
+    /// `[reward]`: eq. 1-5 and how they are read.
+    pub reward: RewardSettings,
+    /// `[ipc]`: the iceoryx2 transport between the two processes.
+    pub ipc: IpcSettings,
+}
+
+impl Settings {
+    /// The paper's setup as its text and its public code fix it: 50 Hz, 1 s episodes, 44.1 kHz,
+    /// the Table I joint and velocity limits, the paper's 6-number observation and the paper
+    /// code's reward (weights 1/100/100/100).
+    pub fn paper() -> Self {
+        Self {
+            // The control defaults already are the paper's values.
+            control: ControlSettings::default(),
+            observation: ObservationSettings::paper(),
+            reward: RewardSettings::paper(),
+            ipc: IpcSettings::default(),
+        }
+    }
+
+    /// Parses TOML text and validates it. Missing keys take [`Settings::default`]'s values.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let settings: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        settings.validate()?;
+        Ok(settings)
+    }
+
+    /// Reads, parses and validates a settings file; every error names the file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+            path: shown.clone(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml_str(&text).map_err(|error| ConfigError::InFile {
+            path: shown,
+            error: Box::new(error),
+        })
+    }
+
+    /// The settings as TOML, every key written out (what a run directory stores).
+    pub fn to_toml_string(&self) -> Result<String, ConfigError> {
+        toml::to_string(self).map_err(|e| ConfigError::Serialize(e.to_string()))
+    }
+
+    /// Checks every numeric field against its range and the rules that tie fields together.
+    /// Returns the first violation found; never panics.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.control.validate()?;
+        self.observation.validate()?;
+        self.reward.validate()?;
+        self.ipc.validate()?;
+        self.ipc.validate_against(&self.control)
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use proptest::prelude::*;
+
     use super::*;
+
+    const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
+    const PAPER_TOML: &str = include_str!("../../config/paper.toml");
+
+    fn parse_error(text: &str) -> String {
+        match Settings::from_toml_str(text) {
+            Err(ConfigError::Parse(message)) => message,
+            other => panic!("expected a parse error, got {other:?}"),
+        }
+    }
 
     #[test]
     fn check_range_names_key_value_and_range() {
@@ -56,5 +196,297 @@ mod tests {
     #[test]
     fn check_range_rejects_nan() {
         assert!(check_range("x", f64::NAN, 0.0, 1.0).is_err());
+    }
+
+    #[test]
+    fn default_toml_file_parses_to_exactly_the_default_settings() {
+        let sut = Settings::from_toml_str(DEFAULT_TOML).unwrap();
+        assert_eq!(sut, Settings::default());
+    }
+
+    #[test]
+    fn paper_toml_file_parses_to_exactly_the_paper_settings() {
+        let sut = Settings::from_toml_str(PAPER_TOML).unwrap();
+        assert_eq!(sut, Settings::paper());
+    }
+
+    #[test]
+    fn both_presets_validate() {
+        assert_eq!(Settings::default().validate(), Ok(()));
+        assert_eq!(Settings::paper().validate(), Ok(()));
+    }
+
+    #[test]
+    fn preset_files_write_out_every_key() {
+        // A key missing from a preset file falls back to the default and can still compare
+        // equal, so the key sets are compared as well.
+        fn keys(text: &str) -> Vec<String> {
+            let table: toml::Table = toml::from_str(text).unwrap();
+            let mut keys: Vec<String> = table
+                .iter()
+                .flat_map(|(section, value)| {
+                    value
+                        .as_table()
+                        .unwrap()
+                        .keys()
+                        .map(move |key| format!("{section}.{key}"))
+                })
+                .collect();
+            keys.sort();
+            keys
+        }
+        let full = keys(&Settings::default().to_toml_string().unwrap());
+        assert_eq!(keys(DEFAULT_TOML), full);
+        assert_eq!(keys(PAPER_TOML), full);
+    }
+
+    #[test]
+    fn presets_differ_where_the_paper_differs() {
+        let sut = Settings::paper();
+        assert_ne!(sut, Settings::default());
+        assert_eq!(sut.observation.mode, ObservationMode::Paper);
+        assert_eq!(sut.reward.mode, RewardMode::Paper);
+    }
+
+    #[test]
+    fn empty_text_gives_the_default_settings() {
+        assert_eq!(Settings::from_toml_str("").unwrap(), Settings::default());
+    }
+
+    #[test]
+    fn partial_file_overrides_only_its_keys() {
+        let sut = Settings::from_toml_str("[control]\ncontrol_hz = 100\n").unwrap();
+        let mut expected = Settings::default();
+        expected.control.control_hz = 100;
+        assert_eq!(sut, expected);
+    }
+
+    #[test]
+    fn settings_survive_a_round_trip_through_toml() {
+        for sut in [Settings::default(), Settings::paper()] {
+            let text = sut.to_toml_string().unwrap();
+            assert_eq!(Settings::from_toml_str(&text).unwrap(), sut);
+        }
+    }
+
+    #[test]
+    fn unknown_top_level_key_is_rejected() {
+        let message = parse_error("learning_rate = 0.1\n");
+        assert!(message.contains("learning_rate"), "{message}");
+    }
+
+    #[test]
+    fn unknown_top_level_section_is_rejected() {
+        let message = parse_error("[controll]\ncontrol_hz = 50\n");
+        assert!(message.contains("controll"), "{message}");
+    }
+
+    #[test]
+    fn unknown_nested_key_is_rejected_in_every_section() {
+        for section in ["control", "observation", "reward", "ipc"] {
+            let message = parse_error(&format!("[{section}]\nbogus_key = 1\n"));
+            assert!(message.contains("bogus_key"), "{section}: {message}");
+        }
+    }
+
+    #[test]
+    fn wrong_type_is_rejected_naming_the_key() {
+        let message = parse_error("[control]\ncontrol_hz = \"fifty\"\n");
+        assert!(message.contains("control_hz"), "{message}");
+    }
+
+    #[test]
+    fn float_where_an_integer_is_expected_is_rejected() {
+        let message = parse_error("[control]\nsample_rate_hz = 44100.5\n");
+        assert!(message.contains("sample_rate_hz"), "{message}");
+    }
+
+    #[test]
+    fn unknown_enum_value_is_rejected() {
+        let message = parse_error("[observation]\nmode = \"full\"\n");
+        assert!(message.contains("full"), "{message}");
+    }
+
+    #[test]
+    fn out_of_range_value_names_key_value_and_range() {
+        let err = Settings::from_toml_str("[control]\nvelocity_limit_rad_s = 9.5\n").unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "`control.velocity_limit_rad_s` = 9.5 is out of range: allowed [0.01, 8]"
+        );
+    }
+
+    #[test]
+    fn out_of_range_value_in_each_section_names_its_dotted_key() {
+        let cases = [
+            ("[control]\ncontrol_hz = 0\n", "control.control_hz"),
+            (
+                "[observation]\nlookahead_steps = 99\n",
+                "observation.lookahead_steps",
+            ),
+            ("[reward]\nw_hit = -1.0\n", "reward.w_hit"),
+            (
+                "[ipc]\ntransitions_buffer_len = 0\n",
+                "ipc.transitions_buffer_len",
+            ),
+        ];
+        for (text, key) in cases {
+            match Settings::from_toml_str(text) {
+                Err(ConfigError::OutOfRange { key: got, .. }) => assert_eq!(got, key),
+                other => panic!("{key}: expected OutOfRange, got {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn non_finite_values_are_rejected() {
+        for text in [
+            "[control]\nepisode_duration_s = nan\n",
+            "[reward]\nw_amp = inf\n",
+            "[reward]\ntiming_scale_s = -inf\n",
+        ] {
+            assert!(
+                matches!(
+                    Settings::from_toml_str(text),
+                    Err(ConfigError::OutOfRange { .. })
+                ),
+                "{text}"
+            );
+        }
+    }
+
+    #[test]
+    fn cross_field_violation_is_rejected_naming_both_keys() {
+        let err = Settings::from_toml_str("[control]\nangle_min_rad = 0.5\nangle_max_rad = 0.4\n")
+            .unwrap_err();
+        let message = err.to_string();
+        assert!(matches!(err, ConfigError::Inconsistent(_)), "{message}");
+        assert!(message.contains("control.angle_min_rad"), "{message}");
+        assert!(message.contains("control.angle_max_rad"), "{message}");
+    }
+
+    #[test]
+    fn transitions_buffer_smaller_than_an_episode_is_rejected() {
+        let err = Settings::from_toml_str("[ipc]\ntransitions_buffer_len = 10\n").unwrap_err();
+        assert!(matches!(err, ConfigError::Inconsistent(_)), "{err}");
+        assert!(
+            err.to_string().contains("ipc.transitions_buffer_len"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn unreadable_file_error_names_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("missing.toml");
+        let err = Settings::load(&path).unwrap_err();
+        assert!(matches!(err, ConfigError::Read { .. }), "{err}");
+        assert!(err.to_string().contains("missing.toml"), "{err}");
+    }
+
+    #[test]
+    fn invalid_file_error_names_the_file_and_the_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.toml");
+        std::fs::write(&path, "[control]\ncontrol_hz = 0\n").unwrap();
+        let message = Settings::load(&path).unwrap_err().to_string();
+        assert!(message.contains("bad.toml"), "{message}");
+        assert!(message.contains("control.control_hz"), "{message}");
+    }
+
+    /// A value for one field: usually kept (None), else NaN, anything, or a plausible number.
+    fn maybe_float() -> impl Strategy<Value = Option<f64>> {
+        prop::option::weighted(
+            0.08,
+            prop_oneof![Just(f64::NAN), any::<f64>(), -60.0f64..2.0, 0.0f64..4.0],
+        )
+    }
+
+    fn maybe_count() -> impl Strategy<Value = Option<u32>> {
+        prop::option::weighted(
+            0.08,
+            prop_oneof![Just(0u32), any::<u32>(), 0u32..100, 0u32..100_000],
+        )
+    }
+
+    /// The default settings with a few fields replaced, so that some stay valid.
+    fn perturbed_settings() -> impl Strategy<Value = Settings> {
+        (
+            prop::array::uniform9(maybe_float()),
+            prop::array::uniform8(maybe_float()),
+            prop::array::uniform7(maybe_count()),
+        )
+            .prop_map(|(control_f, reward_f, counts)| {
+                let mut s = Settings::default();
+                let c = &mut s.control;
+                let r = &mut s.reward;
+                let floats = [
+                    &mut c.episode_duration_s,
+                    &mut c.angle_min_rad,
+                    &mut c.angle_max_rad,
+                    &mut c.velocity_limit_rad_s,
+                    &mut c.rest_angle_rad,
+                    &mut c.settle_time_s,
+                    &mut c.settle_quiet_dbfs,
+                    &mut c.settle_still_rad_s,
+                    &mut c.reset_timeout_s,
+                    &mut r.w_amp,
+                    &mut r.w_onset,
+                    &mut r.w_timing,
+                    &mut r.w_hit,
+                    &mut r.amp_scale_db,
+                    &mut r.timing_scale_s,
+                    &mut r.onset_miss_penalty_s,
+                    &mut r.hit_threshold_dbfs,
+                ];
+                for (field, value) in floats
+                    .into_iter()
+                    .zip(control_f.into_iter().chain(reward_f))
+                {
+                    if let Some(value) = value {
+                        *field = value;
+                    }
+                }
+                let integers = [
+                    &mut c.control_hz,
+                    &mut c.sample_rate_hz,
+                    &mut c.hand_link_timeout_ms,
+                    &mut s.observation.lookahead_steps,
+                    &mut s.ipc.transitions_buffer_len,
+                    &mut s.ipc.heartbeat_period_ms,
+                    &mut s.ipc.peer_timeout_ms,
+                ];
+                for (field, value) in integers.into_iter().zip(counts) {
+                    if let Some(value) = value {
+                        *field = value;
+                    }
+                }
+                s
+            })
+    }
+
+    proptest! {
+        #[test]
+        fn validation_never_panics_and_accepted_settings_keep_their_invariants(
+            sut in perturbed_settings()
+        ) {
+            if sut.validate().is_ok() {
+                let c = &sut.control;
+                prop_assert!(c.steps_per_episode() >= 1);
+                prop_assert_eq!(c.samples_per_step() * c.control_hz, c.sample_rate_hz);
+                prop_assert!(c.angle_min_rad <= c.rest_angle_rad);
+                prop_assert!(c.rest_angle_rad <= c.angle_max_rad);
+                prop_assert!(c.max_step_change_rad() > 0.0);
+                prop_assert!(sut.ipc.transitions_buffer_len >= c.steps_per_episode());
+            }
+        }
+    }
+
+    #[test]
+    fn valid_file_loads() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("paper.toml");
+        std::fs::write(&path, PAPER_TOML).unwrap();
+        assert_eq!(Settings::load(&path).unwrap(), Settings::paper());
     }
 }
