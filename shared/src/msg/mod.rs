@@ -8,8 +8,10 @@
 //! - [`EpisodeSummary`]: the scored episode, published after its transitions.
 //! - [`WeightsHeader`]: the user header of a weights message whose payload is an `[f32]` slice.
 //! - [`Heartbeat`]: each process's liveness and counters.
+//! - [`services`]: the service names under a prefix, and the one place their QoS is set.
 
 mod episode;
+pub mod services;
 mod status;
 mod transition;
 mod weights;

@@ -1,0 +1,449 @@
+//! [`PolicyFile`]: the deployable policy on disk, and [`PolicyFileError`].
+//!
+//! # Format (version 1)
+//! | offset | bytes | field |
+//! |---|---|---|
+//! | 0 | 8 | magic [`POLICY_FILE_MAGIC`] = `STAPPOL\0` |
+//! | 8 | 2 | format version, u16 little-endian ([`POLICY_FILE_VERSION`]) |
+//! | 10 | 8 | body length `n`, u64 little-endian |
+//! | 18 | n | body, postcard: the [`PolicyLayout`], the weights version (u64), the params (`[f32]`) |
+//! | 18 + n | 4 | CRC-32 (`crc32fast`) of bytes `[0, 18 + n)`, u32 little-endian |
+//!
+//! Reading checks, in order: magic, version, length, checksum, then the decoded layout and
+//! values, so a damaged file is always reported as damaged and never half-loaded.
+
+use std::io;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::{PolicyError, PolicyLayout, PolicyWeights};
+
+/// First bytes of every policy file.
+pub const POLICY_FILE_MAGIC: [u8; 8] = *b"STAPPOL\0";
+/// The format version this build writes and reads.
+pub const POLICY_FILE_VERSION: u16 = 1;
+
+/// Magic, version and body length.
+const HEADER_LEN: usize = 8 + 2 + 8;
+/// The CRC-32 after the body.
+const TRAILER_LEN: usize = 4;
+
+/// A policy file that could not be read or written.
+#[derive(Debug, Error)]
+pub enum PolicyFileError {
+    /// The file system refused.
+    #[error("cannot {action} policy file {}: {source}", path.display())]
+    Io {
+        /// What was being done (`read`, `write`, `rename`).
+        action: &'static str,
+        /// The file concerned.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: io::Error,
+    },
+    /// The bytes do not start with [`POLICY_FILE_MAGIC`].
+    #[error("not a soundtap policy file (bad magic bytes)")]
+    NotAPolicyFile,
+    /// The file was written in a format this build does not read.
+    #[error("unsupported policy file version {found} (this build reads version {supported})")]
+    UnsupportedVersion {
+        /// Version in the file.
+        found: u16,
+        /// Version this build reads.
+        supported: u16,
+    },
+    /// The file ends before its declared length.
+    #[error("policy file is truncated: {found} bytes, expected {expected}")]
+    Truncated {
+        /// Bytes the header announces (or the smallest possible file).
+        expected: usize,
+        /// Bytes present.
+        found: usize,
+    },
+    /// The file goes on past its declared length.
+    #[error("policy file is corrupt: {extra} unexpected bytes after the end")]
+    TrailingBytes {
+        /// Bytes past the end.
+        extra: usize,
+    },
+    /// The stored CRC-32 does not match the contents.
+    #[error(
+        "policy file is corrupt: checksum mismatch (stored {stored:#010x}, computed {computed:#010x})"
+    )]
+    ChecksumMismatch {
+        /// CRC-32 in the file.
+        stored: u32,
+        /// CRC-32 of the contents.
+        computed: u32,
+    },
+    /// The body passed the checksum but does not decode (written by a faulty writer).
+    #[error("policy file body does not decode: {0}")]
+    Malformed(#[source] postcard::Error),
+    /// The body could not be encoded.
+    #[error("cannot encode policy file body: {0}")]
+    Encode(#[source] postcard::Error),
+    /// The layout or the values are unusable (non-finite values, wrong count, bad layout).
+    #[error("policy file holds unusable weights: {0}")]
+    InvalidWeights(#[source] PolicyError),
+    /// The file's layout is not the one the caller runs.
+    #[error("policy file layout is {found}, expected {expected}")]
+    LayoutMismatch {
+        /// The layout the caller runs.
+        expected: PolicyLayout,
+        /// The layout in the file.
+        found: PolicyLayout,
+    },
+}
+
+/// A policy as deployed: its weights and the version they carry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyFile {
+    /// Version of the weights (0 = an initial policy; the learner's updates count from 1).
+    pub weights_version: u64,
+    /// The actor's layout and parameters.
+    pub weights: PolicyWeights,
+}
+
+/// The body as written (borrowing).
+#[derive(Serialize)]
+struct BodyRef<'a> {
+    layout: &'a PolicyLayout,
+    weights_version: u64,
+    params: &'a [f32],
+}
+
+/// The body as read.
+#[derive(Deserialize)]
+struct Body {
+    layout: PolicyLayout,
+    weights_version: u64,
+    params: Vec<f32>,
+}
+
+impl PolicyFile {
+    /// The file's bytes.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, PolicyFileError> {
+        encode(
+            self.weights.layout(),
+            self.weights_version,
+            self.weights.params(),
+        )
+    }
+
+    /// Reads a policy from the bytes of a file; every check of the format comes first.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, PolicyFileError> {
+        let body = checked_body(bytes)?;
+        let (decoded, rest) =
+            postcard::take_from_bytes::<Body>(body).map_err(PolicyFileError::Malformed)?;
+        if !rest.is_empty() {
+            return Err(PolicyFileError::TrailingBytes { extra: rest.len() });
+        }
+        let weights = PolicyWeights::new(decoded.layout, decoded.params)
+            .map_err(PolicyFileError::InvalidWeights)?;
+        Ok(Self {
+            weights_version: decoded.weights_version,
+            weights,
+        })
+    }
+
+    /// Writes the file atomically: to a sibling `<name>.tmp`, then renamed over `path`.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), PolicyFileError> {
+        let path = path.as_ref();
+        let bytes = self.to_bytes()?;
+        let mut tmp_name = path.file_name().unwrap_or_default().to_os_string();
+        tmp_name.push(".tmp");
+        let tmp = path.with_file_name(tmp_name);
+        std::fs::write(&tmp, bytes).map_err(|source| PolicyFileError::Io {
+            action: "write",
+            path: tmp.clone(),
+            source,
+        })?;
+        std::fs::rename(&tmp, path).map_err(|source| PolicyFileError::Io {
+            action: "rename",
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+
+    /// Reads a policy file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, PolicyFileError> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|source| PolicyFileError::Io {
+            action: "read",
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_bytes(&bytes)
+    }
+
+    /// Reads a policy file and checks that it follows `expected`.
+    pub fn load_expecting(
+        path: impl AsRef<Path>,
+        expected: &PolicyLayout,
+    ) -> Result<Self, PolicyFileError> {
+        let file = Self::load(path)?;
+        let found = *file.weights.layout();
+        if found != *expected {
+            return Err(PolicyFileError::LayoutMismatch {
+                expected: *expected,
+                found,
+            });
+        }
+        Ok(file)
+    }
+}
+
+/// The bytes of a file holding these parts (not checked: the reader checks).
+fn encode(
+    layout: &PolicyLayout,
+    weights_version: u64,
+    params: &[f32],
+) -> Result<Vec<u8>, PolicyFileError> {
+    let body = postcard::to_allocvec(&BodyRef {
+        layout,
+        weights_version,
+        params,
+    })
+    .map_err(PolicyFileError::Encode)?;
+    let mut bytes = Vec::with_capacity(HEADER_LEN + body.len() + TRAILER_LEN);
+    bytes.extend_from_slice(&POLICY_FILE_MAGIC);
+    bytes.extend_from_slice(&POLICY_FILE_VERSION.to_le_bytes());
+    bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(&body);
+    let crc = crc32fast::hash(&bytes);
+    bytes.extend_from_slice(&crc.to_le_bytes());
+    Ok(bytes)
+}
+
+/// Checks magic, version, length and checksum; returns the body.
+fn checked_body(bytes: &[u8]) -> Result<&[u8], PolicyFileError> {
+    let magic_len = bytes.len().min(POLICY_FILE_MAGIC.len());
+    if bytes.get(..magic_len) != POLICY_FILE_MAGIC.get(..magic_len) {
+        return Err(PolicyFileError::NotAPolicyFile);
+    }
+    let (Some(version), Some(body_len)) = (bytes.get(8..10), bytes.get(10..HEADER_LEN)) else {
+        return Err(PolicyFileError::Truncated {
+            expected: HEADER_LEN + TRAILER_LEN,
+            found: bytes.len(),
+        });
+    };
+    let version = u16::from_le_bytes(version.try_into().unwrap_or_default());
+    if version != POLICY_FILE_VERSION {
+        return Err(PolicyFileError::UnsupportedVersion {
+            found: version,
+            supported: POLICY_FILE_VERSION,
+        });
+    }
+    let body_len = u64::from_le_bytes(body_len.try_into().unwrap_or_default());
+    let body_end = usize::try_from(body_len)
+        .ok()
+        .and_then(|n| n.checked_add(HEADER_LEN))
+        .unwrap_or(usize::MAX);
+    let total = body_end.saturating_add(TRAILER_LEN);
+    if bytes.len() < total {
+        return Err(PolicyFileError::Truncated {
+            expected: total,
+            found: bytes.len(),
+        });
+    }
+    if bytes.len() > total {
+        return Err(PolicyFileError::TrailingBytes {
+            extra: bytes.len() - total,
+        });
+    }
+    let (Some(covered), Some(stored)) = (bytes.get(..body_end), bytes.get(body_end..total)) else {
+        return Err(PolicyFileError::Truncated {
+            expected: total,
+            found: bytes.len(),
+        });
+    };
+    let stored = u32::from_le_bytes(stored.try_into().unwrap_or_default());
+    let computed = crc32fast::hash(covered);
+    if stored != computed {
+        return Err(PolicyFileError::ChecksumMismatch { stored, computed });
+    }
+    Ok(covered.get(HEADER_LEN..).unwrap_or_default())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::Activation;
+
+    /// A small layout, so that tests can damage every byte.
+    const SMALL: PolicyLayout = PolicyLayout {
+        obs_dim: 6,
+        hidden: [2, 2],
+        activation: Activation::Tanh,
+    };
+
+    fn sut() -> PolicyFile {
+        PolicyFile {
+            weights_version: 42,
+            weights: PolicyWeights::initial(SMALL, 7).unwrap(),
+        }
+    }
+
+    #[test]
+    fn bytes_round_trip() {
+        let file = sut();
+        let bytes = file.to_bytes().unwrap();
+        assert_eq!(PolicyFile::from_bytes(&bytes).unwrap(), file);
+    }
+
+    #[test]
+    fn file_starts_with_magic_and_version() {
+        let bytes = sut().to_bytes().unwrap();
+        assert_eq!(&bytes[..8], b"STAPPOL\0");
+        assert_eq!(&bytes[8..10], &[1, 0]);
+    }
+
+    #[test]
+    fn save_then_load_round_trips_the_paper_actor() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("policy.stp");
+        let file = PolicyFile {
+            weights_version: 3,
+            weights: PolicyWeights::initial(PolicyLayout::new(6, Activation::Relu), 1).unwrap(),
+        };
+        file.save(&path).unwrap();
+        assert_eq!(PolicyFile::load(&path).unwrap(), file);
+        assert!(!dir.path().join("policy.stp.tmp").exists());
+    }
+
+    #[test]
+    fn load_expecting_accepts_the_same_layout() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p");
+        sut().save(&path).unwrap();
+        assert_eq!(PolicyFile::load_expecting(&path, &SMALL).unwrap(), sut());
+    }
+
+    #[test]
+    fn load_expecting_rejects_another_layout() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p");
+        sut().save(&path).unwrap();
+        let expected = PolicyLayout::new(6, Activation::Tanh);
+        let err = PolicyFile::load_expecting(&path, &expected).unwrap_err();
+        assert!(matches!(
+            err,
+            PolicyFileError::LayoutMismatch { found: SMALL, .. }
+        ));
+        assert_eq!(
+            err.to_string(),
+            "policy file layout is obs 6 -> 2 -> 2 -> 1 (tanh), expected obs 6 -> 128 -> 128 -> 1 (tanh)"
+        );
+    }
+
+    #[test]
+    fn a_missing_file_is_an_io_error_naming_the_path() {
+        let err = PolicyFile::load("/nonexistent/dir/policy.stp").unwrap_err();
+        assert!(matches!(err, PolicyFileError::Io { action: "read", .. }));
+        assert!(
+            err.to_string().contains("/nonexistent/dir/policy.stp"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn wrong_magic_is_not_a_policy_file() {
+        let mut bytes = sut().to_bytes().unwrap();
+        bytes[0] = b'X';
+        assert!(matches!(
+            PolicyFile::from_bytes(&bytes),
+            Err(PolicyFileError::NotAPolicyFile)
+        ));
+        assert!(matches!(
+            PolicyFile::from_bytes(b"hello"),
+            Err(PolicyFileError::NotAPolicyFile)
+        ));
+    }
+
+    #[test]
+    fn another_version_is_unsupported() {
+        let mut bytes = sut().to_bytes().unwrap();
+        bytes[8] = 2;
+        let err = PolicyFile::from_bytes(&bytes).unwrap_err();
+        assert!(matches!(
+            err,
+            PolicyFileError::UnsupportedVersion {
+                found: 2,
+                supported: 1
+            }
+        ));
+    }
+
+    #[test]
+    fn every_truncation_is_reported_as_truncated() {
+        let bytes = sut().to_bytes().unwrap();
+        for len in 0..bytes.len() {
+            let err = PolicyFile::from_bytes(&bytes[..len]).unwrap_err();
+            assert!(
+                matches!(err, PolicyFileError::Truncated { found, .. } if found == len),
+                "length {len}: {err}"
+            );
+        }
+    }
+
+    #[test]
+    fn extra_bytes_after_the_end_are_reported() {
+        let mut bytes = sut().to_bytes().unwrap();
+        bytes.extend_from_slice(&[0, 0, 0]);
+        assert!(matches!(
+            PolicyFile::from_bytes(&bytes),
+            Err(PolicyFileError::TrailingBytes { extra: 3 })
+        ));
+    }
+
+    #[test]
+    fn a_corrupted_body_byte_fails_the_checksum() {
+        let mut bytes = sut().to_bytes().unwrap();
+        let mid = bytes.len() / 2;
+        bytes[mid] ^= 0x10;
+        let err = PolicyFile::from_bytes(&bytes).unwrap_err();
+        assert!(
+            matches!(err, PolicyFileError::ChecksumMismatch { .. }),
+            "{err}"
+        );
+        assert!(err.to_string().contains("corrupt"));
+    }
+
+    #[test]
+    fn corrupting_any_single_byte_is_detected() {
+        let bytes = sut().to_bytes().unwrap();
+        for i in 0..bytes.len() {
+            let mut damaged = bytes.clone();
+            damaged[i] ^= 0x01;
+            assert!(PolicyFile::from_bytes(&damaged).is_err(), "byte {i}");
+        }
+    }
+
+    #[test]
+    fn non_finite_values_with_a_valid_checksum_are_rejected() {
+        let mut params = sut().weights.into_params();
+        params[20] = f32::INFINITY;
+        let bytes = encode(&SMALL, 1, &params).unwrap();
+        let err = PolicyFile::from_bytes(&bytes).unwrap_err();
+        assert!(matches!(
+            err,
+            PolicyFileError::InvalidWeights(PolicyError::NonFinite { index: 20, .. })
+        ));
+        assert!(err.to_string().contains("non-finite"), "{err}");
+    }
+
+    #[test]
+    fn a_parameter_count_that_does_not_fit_the_layout_is_rejected() {
+        let params = sut().weights.into_params();
+        let bytes = encode(&SMALL, 1, &params[..params.len() - 1]).unwrap();
+        assert!(matches!(
+            PolicyFile::from_bytes(&bytes),
+            Err(PolicyFileError::InvalidWeights(
+                PolicyError::ParamCount { .. }
+            ))
+        ));
+    }
+}
