@@ -113,13 +113,26 @@ impl PolicyWeights {
 
 /// `y = act(x·W + b)` with `W` row-major `[x.len()][y.len()]` (burn's `Linear` layout).
 ///
-/// Accumulates row by row (`y += x[i] · W[i]`), so the inner loop runs over contiguous memory.
+/// Accumulates rows into `y` (`y += x[i] · W[i]`), four rows per pass, so the inner loop runs
+/// over contiguous memory, vectorises, and reads and writes `y` a quarter as often.
 fn dense(x: &[f32], weight: &[f32], bias: &[f32], y: &mut [f32], activation: Activation) {
     if y.is_empty() {
         return;
     }
     y.iter_mut().zip(bias).for_each(|(yj, bj)| *yj = *bj);
-    for (xi, row) in x.iter().zip(weight.chunks_exact(y.len())) {
+    let mut rows = weight.chunks_exact(y.len());
+    let mut inputs = x.chunks_exact(4);
+    for quad in inputs.by_ref() {
+        let (&[x0, x1, x2, x3], Some(r0), Some(r1), Some(r2), Some(r3)) =
+            (quad, rows.next(), rows.next(), rows.next(), rows.next())
+        else {
+            break;
+        };
+        for ((((yj, w0), w1), w2), w3) in y.iter_mut().zip(r0).zip(r1).zip(r2).zip(r3) {
+            *yj += x0 * w0 + x1 * w1 + x2 * w2 + x3 * w3;
+        }
+    }
+    for (xi, row) in inputs.remainder().iter().zip(rows) {
         y.iter_mut().zip(row).for_each(|(yj, wij)| *yj += xi * wij);
     }
     y.iter_mut().for_each(|yj| *yj = activation.apply(*yj));
@@ -193,39 +206,89 @@ mod tests {
         assert!((mean - 0.25).abs() < 1e-6, "{mean}");
     }
 
-    #[test]
-    fn mean_action_equals_a_naive_matrix_product_on_the_full_layout() {
-        let layout = PolicyLayout::new(9, Activation::Tanh);
-        let sut = PolicyWeights::initial(layout, 5).unwrap();
-        let mut scratch = PolicyScratch::new(&layout);
-        let obs: Vec<f32> = (0..9).map(|i| i as f32 * 0.3 - 1.0).collect();
-        let p = sut.params();
-        let w = |b: ParamBlock, i: usize| f64::from(p[layout.range(b).start + i]);
-        let h1: Vec<f64> = (0..128)
-            .map(|j| {
-                let s: f64 = (0..9)
-                    .map(|i| f64::from(obs[i]) * w(ParamBlock::L1Weight, i * 128 + j))
-                    .sum();
-                (s + w(ParamBlock::L1Bias, j)).tanh()
+    /// Weights with every block filled from a fixed pseudo-random sequence (variances in
+    /// [0.5, 1.5]), so that normaliser, layers and activation all matter.
+    fn scrambled(layout: PolicyLayout) -> PolicyWeights {
+        let var = layout.range(ParamBlock::ObsVar);
+        let params = (0..layout.n_params())
+            .map(|i| {
+                let u = ((i as u64 * 2_654_435_761) % 1000) as f32 / 1000.0;
+                if var.contains(&i) {
+                    0.5 + u
+                } else {
+                    2.0 * u - 1.0
+                }
             })
             .collect();
-        let h2: Vec<f64> = (0..128)
-            .map(|j| {
-                let s: f64 = (0..128)
-                    .map(|i| h1[i] * w(ParamBlock::L2Weight, i * 128 + j))
-                    .sum();
-                (s + w(ParamBlock::L2Bias, j)).tanh()
+        PolicyWeights::new(layout, params).unwrap()
+    }
+
+    /// The forward pass written out index by index, in f64.
+    fn naive_mean_action(sut: &PolicyWeights, obs: &[f32]) -> f64 {
+        let layout = *sut.layout();
+        let [h0, h1] = layout.hidden;
+        let w = |b: ParamBlock, i: usize| f64::from(sut.params()[layout.range(b).start + i]);
+        let act = |v: f64| match layout.activation {
+            Activation::Tanh => v.tanh(),
+            Activation::Relu => v.max(0.0),
+        };
+        let x: Vec<f64> = (0..layout.obs_dim)
+            .map(|i| {
+                let z = (f64::from(obs[i]) - w(ParamBlock::ObsMean, i))
+                    / (w(ParamBlock::ObsVar, i) + 1e-8).sqrt();
+                z.clamp(-10.0, 10.0)
             })
             .collect();
-        let expected: f64 = (0..128)
-            .map(|i| h2[i] * w(ParamBlock::L3Weight, i))
+        let layer = |input: &[f64], weight, bias, n_out: usize| -> Vec<f64> {
+            (0..n_out)
+                .map(|j| {
+                    let s: f64 = (0..input.len())
+                        .map(|i| input[i] * w(weight, i * n_out + j))
+                        .sum();
+                    act(s + w(bias, j))
+                })
+                .collect()
+        };
+        let y1 = layer(&x, ParamBlock::L1Weight, ParamBlock::L1Bias, h0);
+        let y2 = layer(&y1, ParamBlock::L2Weight, ParamBlock::L2Bias, h1);
+        (0..h1)
+            .map(|i| y2[i] * w(ParamBlock::L3Weight, i))
             .sum::<f64>()
-            + w(ParamBlock::L3Bias, 0);
-        let mean = sut.mean_action(&obs, &mut scratch).unwrap();
-        assert!(
-            (f64::from(mean) - expected).abs() < 1e-6,
-            "{mean} vs {expected}"
-        );
+            + w(ParamBlock::L3Bias, 0)
+    }
+
+    fn assert_matches_naive(layout: PolicyLayout) {
+        let sut = scrambled(layout);
+        let mut scratch = PolicyScratch::new(&layout);
+        for k in 0..20 {
+            let obs: Vec<f32> = (0..layout.obs_dim)
+                .map(|i| ((k * 5 + i * 3) % 13) as f32 * 0.4 - 2.5)
+                .collect();
+            let expected = naive_mean_action(&sut, &obs);
+            let mean = f64::from(sut.mean_action(&obs, &mut scratch).unwrap());
+            let tolerance = 1e-5 * expected.abs().max(1.0);
+            assert!(
+                (mean - expected).abs() < tolerance,
+                "{layout}: {mean} vs {expected}"
+            );
+        }
+    }
+
+    #[test]
+    fn mean_action_equals_a_naive_forward_pass_on_the_full_layouts() {
+        assert_matches_naive(PolicyLayout::new(9, Activation::Tanh));
+        assert_matches_naive(PolicyLayout::new(6, Activation::Relu));
+    }
+
+    #[test]
+    fn mean_action_equals_a_naive_forward_pass_on_widths_not_a_multiple_of_four() {
+        for activation in [Activation::Relu, Activation::Tanh] {
+            assert_matches_naive(PolicyLayout {
+                obs_dim: 7,
+                hidden: [5, 3],
+                activation,
+            });
+        }
     }
 
     #[test]
