@@ -312,6 +312,8 @@ fn pub_sub_error(
 
 #[cfg(test)]
 mod tests {
+    use iceoryx2::port::update_connections::UpdateConnections;
+
     use super::*;
     use crate::policy::{Activation, PolicyLayout, PolicyWeights, validate_weights};
 
@@ -451,7 +453,6 @@ mod tests {
                 .unwrap();
         }
         let subscriber = service.subscriber_builder().create().unwrap();
-        use iceoryx2::port::update_connections::UpdateConnections;
         publisher.update_connections().unwrap();
         let got = subscriber.receive().unwrap().expect("the history sample");
         assert_eq!(got.user_header().version, 2);
