@@ -1,28 +1,17 @@
 //! The `[observation]` section: what the policy sees.
 //!
 //! - [`ObservationSettings`]: the section.
-//! - [`ObservationMode`]: the paper's 6 numbers or soundtap's extended observation.
+//! - [`ObservationMode`] (defined in `shared::obs`): the paper's 6 numbers or soundtap's extended observation.
 
 use serde::{Deserialize, Serialize};
 
 use super::{ConfigError, check_range};
+pub use crate::obs::ObservationMode;
+use crate::obs::ObservationLayout;
 
-/// Most reference steps the extended observation may look ahead. Paper part (6) + episode phase
-/// (1) + two numbers per lookahead step (24) = 31, within `msg::OBS_MAX` (32).
-pub const LOOKAHEAD_STEPS_MAX: u32 = 12;
-
-/// Which observation the policy gets (layouts in `shared::obs`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ObservationMode {
-    /// The paper's 6 numbers: `q_{t-1}, q_t, qdot_{t-1}, qdot_t, qddot_t` from the measured joint
-    /// state, and the generated sound's level over the last step.
-    Paper,
-    /// The paper's 6 numbers, the episode phase, and the reference's per-step amplitude and
-    /// onset envelope for the next `lookahead_steps` steps. The default.
-    #[default]
-    Extended,
-}
+/// Most reference steps the extended observation may look ahead: paper part (6) + episode phase
+/// (1) + two numbers per lookahead step must fit in `msg::OBS_MAX`.
+pub const LOOKAHEAD_STEPS_MAX: u32 = crate::obs::LOOKAHEAD_MAX as u32;
 
 /// `[observation]`: the observation mode and the extended mode's lookahead.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -49,6 +38,14 @@ impl ObservationSettings {
         Self {
             mode: ObservationMode::Paper,
             ..Self::default()
+        }
+    }
+
+    /// The observation layout these settings describe.
+    pub fn layout(&self) -> ObservationLayout {
+        ObservationLayout {
+            mode: self.mode,
+            lookahead_steps: self.lookahead_steps as usize,
         }
     }
 
@@ -81,7 +78,11 @@ mod tests {
 
     #[test]
     fn largest_lookahead_fits_the_transition_observation() {
-        let used = 6 + 1 + 2 * LOOKAHEAD_STEPS_MAX as usize;
-        assert!(used <= crate::msg::OBS_MAX);
+        let sut = ObservationSettings {
+            lookahead_steps: LOOKAHEAD_STEPS_MAX,
+            ..ObservationSettings::default()
+        };
+        assert!(sut.layout().validate().is_ok());
+        assert!(sut.layout().dim() <= crate::msg::OBS_MAX);
     }
 }
