@@ -6,6 +6,11 @@
 
 use thiserror::Error;
 
+#[cfg(any(test, feature = "conformance"))]
+pub mod conformance;
+pub mod protocol;
+pub mod serial;
+
 /// Status bits reported with a finger state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct HandStatus(pub u8);
