@@ -648,7 +648,10 @@ mod tests {
         assert_eq!(body.len(), REPLY_V3_LEN);
         let sut = ReplyV3::decode(&body).unwrap();
         assert_eq!(sut.header, 0x12);
-        assert_eq!(sut.positions_counts, [10215, 12130, 13013, 12705, 11148, -9038]);
+        assert_eq!(
+            sut.positions_counts,
+            [10215, 12130, 13013, 12705, 11148, -9038]
+        );
         assert_eq!(sut.currents_counts[0], 17);
         assert_eq!(sut.currents_counts[5], -5);
         assert_eq!(
