@@ -14,5 +14,6 @@
 )]
 
 pub mod audio;
+pub mod cli;
 pub mod clock;
 pub mod hand;

@@ -1,6 +1,9 @@
 //! `rt-controller`: the command line of soundtap's real-time process.
 
+use std::process::ExitCode;
+
 use clap::{Parser, Subcommand};
+use rt_controller::cli;
 
 /// soundtap's real-time controller: trains and plays a prosthetic finger's tap against a reference sound.
 #[derive(Debug, Parser)]
@@ -11,9 +14,26 @@ struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
-enum Command {}
+enum Command {
+    /// List audio inputs (rates, channels) and serial ports (USB ids).
+    Devices(cli::devices::DevicesArgs),
+    /// Record a reference tap from the microphone into a WAV file.
+    Record(cli::record::RecordArgs),
+}
 
-fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
-    match cli.command {}
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Devices(args) => cli::devices::run(&args, &mut std::io::stdout().lock()),
+        Command::Record(args) => cli::record::run(&args).map(|_| ()),
+    }
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -1,5 +1,10 @@
 //! soundtap's whole-system tests, compiled into one binary.
 
+mod cpal_capture;
+mod hand_conformance;
+mod hand_faults;
+mod no_alloc;
+
 #[test]
 fn unique_prefixes_differ_by_name() {
     assert_ne!(

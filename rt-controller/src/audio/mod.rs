@@ -5,6 +5,9 @@
 
 use thiserror::Error;
 
+pub mod cpal_source;
+pub mod ring;
+
 /// A run of consecutive samples and the controller-clock capture time of the first one.
 #[derive(Debug, Clone, Copy)]
 pub struct TimedBlock<'a> {

@@ -75,7 +75,7 @@ pub const COUNTS_PER_DEGREE: f64 = 32767.0 / 150.0;
 pub const COUNTS_PER_RAD: f64 = COUNTS_PER_DEGREE * 180.0 / std::f64::consts::PI;
 /// Current counts per ampere (the wrappers' hard-coded constant; the ICD says it depends on the
 /// hardware revision).
-pub const CURRENT_COUNTS_PER_AMP: f32 = 620.606_08;
+pub const CURRENT_COUNTS_PER_AMP: f32 = 620.606_1;
 /// Rotor-velocity counts per index-joint rad/s by the ICD: rotor rad/s × 4, gear ratio 649.
 ///
 /// UNCONFIRMED: the current PSYONIC wrappers compute `counts × (3000/32767) / 4` deg/s instead

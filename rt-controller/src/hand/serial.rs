@@ -781,7 +781,8 @@ mod tests {
 
     #[test]
     fn settings_with_a_bad_field_are_rejected_naming_the_field() {
-        let cases: Vec<(&str, Box<dyn Fn(&mut SerialHandSettings)>)> = vec![
+        type Breaker = Box<dyn Fn(&mut SerialHandSettings)>;
+        let cases: Vec<(&str, Breaker)> = vec![
             ("port_path", Box::new(|s| s.port_path.clear())),
             ("baud", Box::new(|s| s.baud = 0)),
             ("address", Box::new(|s| s.address = 0)),

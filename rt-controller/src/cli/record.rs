@@ -1,0 +1,516 @@
+//! `rt-controller record`: a reference tap from the microphone. [`RecordArgs`] are the options,
+//! [`run`] records and writes the WAV, [`RecordSummary`] is what it reports.
+//!
+//! # What happens
+//!
+//! 1. The input opens at 44.1 kHz (see [`crate::audio::cpal_source`]) and starts at once, so
+//!    the countdown already shows the room's level.
+//! 2. After `--countdown-s`, the command listens for `--listen-s` (by default the clip length
+//!    plus 2 s with `--trim tap`, the clip length with `--trim start`), with a live peak meter and a
+//!    clipping warning on stderr.
+//! 3. The clip of `--duration-s` is cut out:
+//!    - `--trim tap` (default): it starts `--pre-roll-s` (0.25 s, like the human references whose
+//!      first onset lies at 0.255 s) before the tap's onset. The onset is the first sample
+//!      reaching a tenth (-20 dB) of the loudest sample; a clip that would run past the end is
+//!      moved earlier.
+//!    - `--trim start`: the first `--duration-s` after the countdown.
+//! 4. The clip is written as 16-bit 44.1 kHz mono WAV, and the peak level, length and any
+//!    clipped samples or lost audio are printed.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail, ensure};
+
+use crate::audio::AudioSource;
+use crate::audio::cpal_source::{CpalMicrophone, CpalSettings, SAMPLE_RATE_HZ};
+use crate::clock::{Clock, MonotonicClock};
+
+/// Where the saved clip starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Trim {
+    /// `--pre-roll-s` before the tap's onset.
+    Tap,
+    /// Right after the countdown.
+    Start,
+}
+
+/// Options of `record`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RecordArgs {
+    /// Output WAV file (16-bit, 44.1 kHz, mono).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Input device: a substring of its name or id (see `devices`); the default input if absent.
+    #[arg(long)]
+    pub device: Option<String>,
+    /// Length of the saved clip (s).
+    #[arg(long, default_value_t = 1.0)]
+    pub duration_s: f64,
+    /// Countdown before listening starts (s).
+    #[arg(long, default_value_t = 3.0)]
+    pub countdown_s: f64,
+    /// How long to listen after the countdown (s) [default: duration + 2 with `--trim tap`,
+    /// duration with `--trim start`].
+    #[arg(long)]
+    pub listen_s: Option<f64>,
+    /// Where the clip starts.
+    #[arg(long, value_enum, default_value_t = Trim::Tap)]
+    pub trim: Trim,
+    /// With `--trim tap`: audio kept before the onset (s).
+    #[arg(long, default_value_t = 0.25)]
+    pub pre_roll_s: f64,
+}
+
+/// What was recorded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordSummary {
+    /// The WAV written.
+    pub out: PathBuf,
+    /// The input used.
+    pub device: String,
+    /// Clip length (s).
+    pub length_s: f64,
+    /// Peak level of the clip (dBFS; -inf for silence).
+    pub peak_dbfs: f32,
+    /// Samples in the clip at or above full scale.
+    pub clipped_samples: usize,
+    /// Onset of the tap inside the clip (s), with `--trim tap`.
+    pub onset_s: Option<f64>,
+    /// Audio blocks lost while listening (the recording has gaps if this is not 0).
+    pub lost_blocks: u64,
+}
+
+/// A sample at or above this magnitude counts as clipped.
+pub const CLIP_LEVEL: f32 = 0.999;
+/// A peak below this suggests nothing was heard (dBFS).
+const QUIET_PEAK_DBFS: f32 = -40.0;
+/// The onset is the first sample reaching this fraction of the peak (-20 dB).
+const ONSET_FRACTION: f32 = 0.1;
+/// Meter refresh and drain period (ns).
+const TICK_NS: u64 = 50_000_000;
+/// Listening gives up when no audio arrives for this long (ns).
+const SILENT_INPUT_NS: u64 = 3_000_000_000;
+/// Width of the level meter (characters), spanning -60..0 dBFS.
+const METER_WIDTH: usize = 30;
+
+/// Peak level of `samples` (dBFS); -inf when all are zero or there are none.
+pub fn peak_dbfs(samples: &[f32]) -> f32 {
+    let peak = samples.iter().fold(0f32, |m, s| m.max(s.abs()));
+    20.0 * peak.log10()
+}
+
+/// Index of the first sample reaching [`ONSET_FRACTION`] of the peak, if any sound at all.
+pub fn find_onset(samples: &[f32]) -> Option<usize> {
+    let peak = samples.iter().fold(0f32, |m, s| m.max(s.abs()));
+    if peak <= 0.0 {
+        return None;
+    }
+    samples
+        .iter()
+        .position(|s| s.abs() >= ONSET_FRACTION * peak)
+}
+
+/// The clip `[start, start + clip_len)` to keep from `samples`, and the onset within it.
+pub fn select_clip(
+    samples: &[f32],
+    trim: Trim,
+    clip_len: usize,
+    pre_roll_len: usize,
+) -> anyhow::Result<(usize, Option<usize>)> {
+    ensure!(
+        samples.len() >= clip_len,
+        "only {} samples were captured, the clip needs {clip_len}",
+        samples.len()
+    );
+    match trim {
+        Trim::Start => Ok((0, None)),
+        Trim::Tap => {
+            let Some(onset) = find_onset(samples) else {
+                bail!("the recording is silent: no tap to trim around");
+            };
+            let start = onset
+                .saturating_sub(pre_roll_len)
+                .min(samples.len() - clip_len);
+            Ok((start, Some(onset - start)))
+        }
+    }
+}
+
+/// Float samples to 16-bit with rounding and saturation; the exact inverse of the `x / 32768`
+/// scaling of 16-bit input, so a 16-bit microphone's samples are written unchanged.
+pub fn to_i16(sample: f32) -> i16 {
+    (sample * 32768.0).round().clamp(-32768.0, 32767.0) as i16
+}
+
+/// A one-line level meter: a bar over -60..0 dBFS, the level, and `CLIP` when clipped.
+pub fn meter_line(level_dbfs: f32, clipped: bool) -> String {
+    let fraction = ((level_dbfs + 60.0) / 60.0).clamp(0.0, 1.0);
+    let filled = (fraction * METER_WIDTH as f32).round() as usize;
+    let bar: String = (0..METER_WIDTH)
+        .map(|i| if i < filled { '#' } else { '.' })
+        .collect();
+    let level = if level_dbfs.is_finite() {
+        format!("{level_dbfs:6.1} dBFS")
+    } else {
+        "  -inf dBFS".to_owned()
+    };
+    format!("[{bar}] {level}{}", if clipped { "  CLIP" } else { "" })
+}
+
+fn seconds_to_samples(seconds: f64) -> usize {
+    (seconds * f64::from(SAMPLE_RATE_HZ)).round() as usize
+}
+
+fn seconds_to_ns(seconds: f64) -> u64 {
+    (seconds * 1e9).round() as u64
+}
+
+impl RecordArgs {
+    /// The listening time after defaults (s).
+    pub fn listen_s(&self) -> f64 {
+        self.listen_s.unwrap_or(match self.trim {
+            Trim::Tap => self.duration_s + 2.0,
+            Trim::Start => self.duration_s,
+        })
+    }
+
+    /// Checks the options against each other.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let in_range = |v: f64, lo: f64, hi: f64| v.is_finite() && v >= lo && v <= hi;
+        ensure!(
+            in_range(self.duration_s, 0.01, 60.0),
+            "--duration-s must lie in [0.01, 60], got {}",
+            self.duration_s
+        );
+        ensure!(
+            in_range(self.countdown_s, 0.0, 60.0),
+            "--countdown-s must lie in [0, 60], got {}",
+            self.countdown_s
+        );
+        let listen_s = self.listen_s();
+        ensure!(
+            in_range(listen_s, self.duration_s, 120.0),
+            "--listen-s must lie in [duration ({}), 120], got {listen_s}",
+            self.duration_s
+        );
+        ensure!(
+            self.pre_roll_s.is_finite()
+                && self.pre_roll_s >= 0.0
+                && self.pre_roll_s < self.duration_s,
+            "--pre-roll-s must lie in [0, duration), got {}",
+            self.pre_roll_s
+        );
+        Ok(())
+    }
+}
+
+/// Prints a meter line in place on stderr.
+fn show_meter(prefix: &str, samples: &[f32]) {
+    if samples.is_empty() {
+        return;
+    }
+    let clipped = samples.iter().any(|s| s.abs() >= CLIP_LEVEL);
+    eprint!("\r{prefix} {}   ", meter_line(peak_dbfs(samples), clipped));
+}
+
+/// Drains everything the microphone has, appending at most `room` samples to `keep` (when
+/// given); returns the samples of this tick for the meter.
+fn drain_tick(
+    mic: &mut CpalMicrophone,
+    now_ns: u64,
+    keep: Option<(&mut Vec<f32>, usize)>,
+    tick: &mut Vec<f32>,
+) -> anyhow::Result<()> {
+    tick.clear();
+    mic.drain(now_ns, &mut |block| tick.extend_from_slice(block.samples))
+        .context("reading the microphone")?;
+    if let Some((kept, limit)) = keep {
+        let room = limit.saturating_sub(kept.len());
+        kept.extend(tick.iter().take(room));
+    }
+    Ok(())
+}
+
+fn write_wav(path: &Path, samples: &[f32]) -> anyhow::Result<()> {
+    let spec = hound::WavSpec {
+        channels: 1,
+        sample_rate: SAMPLE_RATE_HZ,
+        bits_per_sample: 16,
+        sample_format: hound::SampleFormat::Int,
+    };
+    let mut writer = hound::WavWriter::create(path, spec)
+        .with_context(|| format!("creating {}", path.display()))?;
+    for &s in samples {
+        writer
+            .write_sample(to_i16(s))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    writer
+        .finalize()
+        .with_context(|| format!("finishing {}", path.display()))
+}
+
+/// Records, trims and writes the clip; prints progress on stderr and the summary on stdout.
+pub fn run(args: &RecordArgs) -> anyhow::Result<RecordSummary> {
+    args.validate()?;
+    let settings = CpalSettings {
+        device: args.device.clone(),
+        ..CpalSettings::default()
+    };
+    let mut mic = CpalMicrophone::open(&settings).context("opening the microphone")?;
+    let device = mic.device_label().to_owned();
+    eprintln!("Recording from {device}");
+    let mut clock = MonotonicClock;
+    mic.start(clock.now_ns())
+        .context("starting the microphone")?;
+
+    let mut tick = Vec::new();
+    let countdown_end_ns = clock
+        .now_ns()
+        .saturating_add(seconds_to_ns(args.countdown_s));
+    while clock.now_ns() < countdown_end_ns {
+        let now_ns = clock.now_ns();
+        let left_s = (countdown_end_ns - now_ns) as f64 * 1e-9;
+        drain_tick(&mut mic, now_ns, None, &mut tick)?;
+        show_meter(&format!("tap in {:.0} s", left_s.ceil()), &tick);
+        clock.sleep_until_ns(now_ns.saturating_add(TICK_NS).min(countdown_end_ns));
+    }
+
+    let listen_len = seconds_to_samples(args.listen_s());
+    let mut captured: Vec<f32> = Vec::with_capacity(listen_len);
+    let lost_before = mic.stats().overruns;
+    let mut last_audio_ns = clock.now_ns();
+    eprintln!("\nTap now!");
+    while captured.len() < listen_len {
+        let now_ns = clock.now_ns();
+        drain_tick(
+            &mut mic,
+            now_ns,
+            Some((&mut captured, listen_len)),
+            &mut tick,
+        )?;
+        if tick.is_empty() {
+            if now_ns.saturating_sub(last_audio_ns) > SILENT_INPUT_NS {
+                bail!("the microphone delivered no audio for 3 s");
+            }
+        } else {
+            last_audio_ns = now_ns;
+        }
+        show_meter("listening", &tick);
+        if captured.len() < listen_len {
+            clock.sleep_until_ns(now_ns.saturating_add(TICK_NS));
+        }
+    }
+    let lost_blocks = mic.stats().overruns.saturating_sub(lost_before);
+    mic.stop();
+    eprintln!();
+
+    let clip_len = seconds_to_samples(args.duration_s);
+    let pre_roll_len = seconds_to_samples(args.pre_roll_s);
+    let (start, onset) = select_clip(&captured, args.trim, clip_len, pre_roll_len)?;
+    let clip = captured
+        .get(start..start + clip_len)
+        .context("clip lies outside the capture")?;
+    write_wav(&args.out, clip)?;
+
+    let summary = RecordSummary {
+        out: args.out.clone(),
+        device,
+        length_s: clip.len() as f64 / f64::from(SAMPLE_RATE_HZ),
+        peak_dbfs: peak_dbfs(clip),
+        clipped_samples: clip.iter().filter(|s| s.abs() >= CLIP_LEVEL).count(),
+        onset_s: onset.map(|i| i as f64 / f64::from(SAMPLE_RATE_HZ)),
+        lost_blocks,
+    };
+    print_summary(&summary);
+    Ok(summary)
+}
+
+fn print_summary(summary: &RecordSummary) {
+    println!("wrote {}", summary.out.display());
+    println!(
+        "  length   {:.3} s (16-bit, {SAMPLE_RATE_HZ} Hz, mono)",
+        summary.length_s
+    );
+    println!("  peak     {:.1} dBFS", summary.peak_dbfs);
+    if let Some(onset_s) = summary.onset_s {
+        println!("  onset    {onset_s:.3} s into the clip");
+    }
+    if summary.clipped_samples > 0 {
+        println!(
+            "  warning: {} samples clipped; lower the input gain and record again",
+            summary.clipped_samples
+        );
+    }
+    if summary.peak_dbfs < QUIET_PEAK_DBFS {
+        println!("  warning: the peak is very low; was the tap heard?");
+    }
+    if summary.lost_blocks > 0 {
+        println!(
+            "  warning: {} audio blocks were lost while listening; the clip may have gaps",
+            summary.lost_blocks
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args() -> RecordArgs {
+        RecordArgs {
+            out: PathBuf::from("x.wav"),
+            device: None,
+            duration_s: 1.0,
+            countdown_s: 3.0,
+            listen_s: None,
+            trim: Trim::Tap,
+            pre_roll_s: 0.25,
+        }
+    }
+
+    #[test]
+    fn peak_level_is_in_dbfs() {
+        assert!((peak_dbfs(&[0.0, -0.5, 0.25]) + 6.0206).abs() < 1e-3);
+        assert_eq!(peak_dbfs(&[1.0]), 0.0);
+        assert_eq!(peak_dbfs(&[]), f32::NEG_INFINITY);
+    }
+
+    #[test]
+    fn onset_is_the_first_sample_within_20_db_of_the_peak() {
+        let mut samples = vec![0.001f32; 100];
+        samples[40] = 0.05;
+        samples[50] = 0.8;
+        samples[60] = -0.6;
+        assert_eq!(find_onset(&samples), Some(50));
+        samples[45] = 0.09;
+        assert_eq!(find_onset(&samples), Some(45));
+        assert_eq!(find_onset(&[0.0; 10]), None);
+    }
+
+    #[test]
+    fn tap_trim_keeps_the_pre_roll_before_the_onset() {
+        let mut samples = vec![0.0f32; 1000];
+        samples[600] = 0.9;
+        assert_eq!(
+            select_clip(&samples, Trim::Tap, 200, 50).unwrap(),
+            (550, Some(50))
+        );
+    }
+
+    #[test]
+    fn tap_trim_near_the_edges_stays_inside_the_capture() {
+        let mut early = vec![0.0f32; 1000];
+        early[10] = 0.9;
+        assert_eq!(
+            select_clip(&early, Trim::Tap, 200, 50).unwrap(),
+            (0, Some(10))
+        );
+        let mut late = vec![0.0f32; 1000];
+        late[950] = 0.9;
+        assert_eq!(
+            select_clip(&late, Trim::Tap, 200, 50).unwrap(),
+            (800, Some(150))
+        );
+    }
+
+    #[test]
+    fn start_trim_keeps_the_beginning() {
+        assert_eq!(
+            select_clip(&[0.0; 300], Trim::Start, 200, 50).unwrap(),
+            (0, None)
+        );
+    }
+
+    #[test]
+    fn clips_fail_on_short_or_silent_captures() {
+        let err = select_clip(&[0.5; 10], Trim::Start, 20, 0).unwrap_err();
+        assert!(err.to_string().contains("only 10 samples"), "{err}");
+        let err = select_clip(&[0.0; 30], Trim::Tap, 20, 0).unwrap_err();
+        assert!(err.to_string().contains("silent"), "{err}");
+    }
+
+    #[test]
+    fn samples_convert_to_i16_with_rounding_and_saturation() {
+        assert_eq!(to_i16(0.5), 16384);
+        assert_eq!(to_i16(-1.0), -32768);
+        assert_eq!(to_i16(1.0), 32767);
+        assert_eq!(to_i16(-12345.0 / 32768.0), -12345);
+        assert_eq!(to_i16(1.5), 32767);
+        assert_eq!(to_i16(-1.5), -32768);
+    }
+
+    #[test]
+    fn meter_fills_with_level_and_flags_clipping() {
+        assert_eq!(
+            meter_line(-60.0, false),
+            format!("[{}]  -60.0 dBFS", ".".repeat(30))
+        );
+        assert_eq!(
+            meter_line(0.0, true),
+            format!("[{}]    0.0 dBFS  CLIP", "#".repeat(30))
+        );
+        assert!(meter_line(-30.0, false).starts_with(&format!(
+            "[{}{}]",
+            "#".repeat(15),
+            ".".repeat(15)
+        )));
+        assert!(meter_line(f32::NEG_INFINITY, false).contains("-inf"));
+    }
+
+    #[test]
+    fn listen_time_defaults_depend_on_the_trim() {
+        assert_eq!(args().listen_s(), 3.0);
+        let start = RecordArgs {
+            trim: Trim::Start,
+            ..args()
+        };
+        assert_eq!(start.listen_s(), 1.0);
+    }
+
+    #[test]
+    fn bad_options_are_rejected_naming_the_option() {
+        let cases = [
+            (
+                "--duration-s",
+                RecordArgs {
+                    duration_s: 0.0,
+                    ..args()
+                },
+            ),
+            (
+                "--duration-s",
+                RecordArgs {
+                    duration_s: f64::NAN,
+                    ..args()
+                },
+            ),
+            (
+                "--countdown-s",
+                RecordArgs {
+                    countdown_s: -1.0,
+                    ..args()
+                },
+            ),
+            (
+                "--listen-s",
+                RecordArgs {
+                    listen_s: Some(0.5),
+                    ..args()
+                },
+            ),
+            (
+                "--pre-roll-s",
+                RecordArgs {
+                    pre_roll_s: 1.0,
+                    ..args()
+                },
+            ),
+        ];
+        for (option, bad) in cases {
+            let err = bad.validate().unwrap_err();
+            assert!(err.to_string().contains(option), "{option}: {err}");
+        }
+        assert!(args().validate().is_ok());
+    }
+}
