@@ -56,7 +56,8 @@ impl Rig {
         rig
     }
 
-    /// `count` commands one period apart, sweeping the target up and down the range.
+    /// `count` commands on absolute deadlines one period apart, sweeping the target up and down
+    /// the range; like the control loop, a late command skips the deadlines it missed.
     fn command(&mut self, count: usize) -> Run {
         let mut run = Run {
             results: Vec::new(),
@@ -74,6 +75,10 @@ impl Rig {
             }
             run.results.push(result);
             deadline_ns += PERIOD_NS;
+            let now_ns = self.clock.now_ns();
+            if now_ns > deadline_ns {
+                deadline_ns += (now_ns - deadline_ns).div_ceil(PERIOD_NS) * PERIOD_NS;
+            }
             self.clock.sleep_until_ns(deadline_ns);
         }
         run
@@ -236,7 +241,9 @@ fn late_replies_are_discarded_as_stale() {
     let status = rig.status();
     assert_eq!(status.replies_delayed, 4);
     assert!(last.is_ok(), "{last:?}");
-    assert!(stats.timeouts >= 4, "{stats:?}");
+    // A late reply can be taken for the next command's (the protocol has no sequence numbers),
+    // so a delay costs one or more timeouts, never none.
+    assert!((1..=8).contains(&stats.timeouts), "{stats:?}");
     assert_eq!(stats.link_losses, 0);
     // Every reply that timed out arrived later and was thrown away unread.
     assert!(

@@ -30,6 +30,11 @@
 //! One missing reply is [`HandError::Timeout`]. `max_consecutive_timeouts` in a row, end of file
 //! or an I/O error is [`HandError::LinkLost`]: the hand stays lost (every call but `connect` and
 //! `deactivate` returns `LinkLost`) until `connect` succeeds again.
+//!
+//! A reply later than the read timeout is normally found waiting before the next frame and
+//! discarded. If it arrives while the next exchange waits, it is taken as that exchange's reply:
+//! replies carry no sequence number. It is still a real measurement, one exchange old, and the
+//! extra reply behind it is discarded at the following exchange.
 
 use std::io::{self, Read, Write};
 use std::time::Duration;

@@ -152,11 +152,13 @@ mod tests {
 
     fn frames(bytes: &[u8]) -> Vec<Vec<u8>> {
         let mut unstuffer = Unstuffer::new();
-        bytes
-            .iter()
-            .filter(|&&b| unstuffer.push(b) == UnstuffEvent::Frame)
-            .map(|_| unstuffer.frame().to_vec())
-            .collect::<Vec<_>>()
+        let mut out = Vec::new();
+        for &b in bytes {
+            if unstuffer.push(b) == UnstuffEvent::Frame {
+                out.push(unstuffer.frame().to_vec());
+            }
+        }
+        out
     }
 
     #[test]

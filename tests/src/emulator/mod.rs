@@ -104,7 +104,6 @@ pub struct EmulatorStatus {
 struct Requests {
     plan: Option<FaultPlan>,
     hang_up: bool,
-    clear_log: bool,
 }
 
 #[derive(Debug, Default)]
@@ -131,6 +130,8 @@ pub struct Emulator {
 
 /// How long one master read waits, which bounds how late a watchdog expiry or a stop is seen.
 const POLL_TIMEOUT: Duration = Duration::from_millis(2);
+/// Pause between the last reply and a planned hang-up (ns).
+const HANG_UP_LINGER_NS: u64 = 50_000_000;
 
 impl Emulator {
     /// Opens a pty pair and starts answering on it.
@@ -174,7 +175,9 @@ impl Emulator {
 
     /// Empties the target and position logs.
     pub fn clear_log(&self) {
-        lock(&self.shared.requests).clear_log = true;
+        let mut status = lock(&self.shared.status);
+        status.accepted_index_targets.clear();
+        status.intact_index_positions.clear();
     }
 
     /// Hangs up the line (the controller sees end of file or a broken pipe).
@@ -251,7 +254,8 @@ impl Worker {
                 Err(_) => break,
             };
             let arrival_ns = self.clock.now_ns();
-            let mut hang_up = false;
+            // A plan set before the controller wrote this frame applies to its reply.
+            let mut hang_up = self.take_requests();
             for &byte in &buf[..n] {
                 if self.unstuffer.push(byte) != UnstuffEvent::Frame {
                     continue;
@@ -268,6 +272,9 @@ impl Worker {
             self.firmware.tick(self.clock.now_ns());
             self.publish();
             if hang_up {
+                // A hang-up flushes what the slave has not read yet: let the last reply land.
+                let now_ns = self.clock.now_ns();
+                self.clock.sleep_until_ns(now_ns + HANG_UP_LINGER_NS);
                 break;
             }
         }
@@ -281,11 +288,6 @@ impl Worker {
         let mut requests = lock(&self.shared.requests);
         if let Some(plan) = requests.plan.take() {
             self.injector.set_plan(plan);
-        }
-        if std::mem::take(&mut requests.clear_log) {
-            let mut status = lock(&self.shared.status);
-            status.accepted_index_targets.clear();
-            status.intact_index_positions.clear();
         }
         requests.hang_up
     }
