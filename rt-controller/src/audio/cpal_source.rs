@@ -123,7 +123,7 @@ pub struct CaptureFormat {
 }
 
 /// Picks the capture format for 44.1 kHz from the ranges a device offers: fewest channels
-/// (mono first), then [`FORMAT_PREFERENCE`].
+/// (mono first), then i16, i32, f32.
 pub fn choose_format(
     device: &str,
     ranges: &[SupportedStreamConfigRange],
@@ -164,13 +164,18 @@ pub fn choose_format(
     })
 }
 
-/// Merged rate ranges, e.g. `8000-48000 Hz, 96000 Hz`.
+/// Merged rate ranges of `ranges` as text, e.g. `8000-48000 Hz, 96000 Hz`.
 fn describe_rates(ranges: &[SupportedStreamConfigRange]) -> String {
     let merged = merge_rate_ranges(ranges);
     if merged.is_empty() {
         return "no rates".to_owned();
     }
-    merged
+    format_rate_ranges(&merged)
+}
+
+/// Rate ranges (Hz) as text: `lo-hi Hz`, or `rate Hz` for a single rate, comma-separated.
+pub fn format_rate_ranges(ranges_hz: &[(u32, u32)]) -> String {
+    ranges_hz
         .iter()
         .map(|&(lo, hi)| {
             if lo == hi {

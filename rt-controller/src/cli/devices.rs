@@ -7,7 +7,9 @@ use std::io::Write;
 use anyhow::Context;
 use serialport::{SerialPortInfo, SerialPortType};
 
-use crate::audio::cpal_source::{InputCapabilities, InputDeviceInfo, list_input_devices};
+use crate::audio::cpal_source::{
+    InputCapabilities, InputDeviceInfo, format_rate_ranges, list_input_devices,
+};
 
 /// Arguments of `devices` (none yet).
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -44,20 +46,6 @@ fn format_counts(values: &[u16]) -> String {
     }
 }
 
-fn format_rates(ranges: &[(u32, u32)]) -> String {
-    ranges
-        .iter()
-        .map(|&(lo, hi)| {
-            if lo == hi {
-                format!("{lo} Hz")
-            } else {
-                format!("{lo}-{hi} Hz")
-            }
-        })
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
 fn format_capabilities(caps: &InputCapabilities) -> String {
     let opens = match &caps.capture {
         Ok(format) => format!(
@@ -75,7 +63,7 @@ fn format_capabilities(caps: &InputCapabilities) -> String {
     format!(
         "      channels {}; rates {}; formats {}\n      {opens}\n",
         format_counts(&caps.channels),
-        format_rates(&caps.rate_ranges_hz),
+        format_rate_ranges(&caps.rate_ranges_hz),
         caps.formats.join(", "),
     )
 }

@@ -93,15 +93,19 @@ const SILENT_INPUT_NS: u64 = 3_000_000_000;
 /// Width of the level meter (characters), spanning -60..0 dBFS.
 const METER_WIDTH: usize = 30;
 
-/// Peak level of `samples` (dBFS); -inf when all are zero or there are none.
-pub fn peak_dbfs(samples: &[f32]) -> f32 {
-    let peak = samples.iter().fold(0f32, |m, s| m.max(s.abs()));
-    20.0 * peak.log10()
+/// Largest magnitude in `samples` (0 when empty).
+fn peak(samples: &[f32]) -> f32 {
+    samples.iter().fold(0f32, |m, s| m.max(s.abs()))
 }
 
-/// Index of the first sample reaching [`ONSET_FRACTION`] of the peak, if any sound at all.
+/// Peak level of `samples` (dBFS); -inf when all are zero or there are none.
+pub fn peak_dbfs(samples: &[f32]) -> f32 {
+    20.0 * peak(samples).log10()
+}
+
+/// Index of the first sample reaching a tenth (-20 dB) of the peak, if there is any sound.
 pub fn find_onset(samples: &[f32]) -> Option<usize> {
-    let peak = samples.iter().fold(0f32, |m, s| m.max(s.abs()));
+    let peak = peak(samples);
     if peak <= 0.0 {
         return None;
     }

@@ -18,7 +18,7 @@ use rt_controller::clock::{Clock, MonotonicClock};
 /// An emulated Ability Hand on a pseudo-terminal (variant-3 position protocol, byte stuffing,
 /// 300 ms API watchdog, injectable line faults).
 #[derive(Debug, Parser)]
-#[command(version, about, long_about = None)]
+#[command(version)]
 struct Args {
     /// Line rate used to pace replies (baud).
     #[arg(long, default_value_t = 460_800)]
