@@ -15,4 +15,5 @@
 
 pub mod audio;
 pub mod clock;
+pub mod control;
 pub mod hand;
