@@ -17,3 +17,6 @@ pub mod audio;
 pub mod clock;
 pub mod control;
 pub mod hand;
+pub mod realtime;
+pub mod safety;
+pub mod shutdown;
