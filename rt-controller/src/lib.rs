@@ -16,6 +16,7 @@
 pub mod audio;
 pub mod clock;
 pub mod control;
+pub mod episode_log;
 pub mod hand;
 pub mod realtime;
 pub mod safety;
