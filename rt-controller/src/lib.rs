@@ -18,6 +18,7 @@ pub mod clock;
 pub mod control;
 pub mod episode_log;
 pub mod hand;
+pub mod ipc;
 pub mod realtime;
 pub mod safety;
 pub mod shutdown;
