@@ -3,6 +3,14 @@
 //! The control loop sees three traits and nothing else: [`clock::Clock`] (time),
 //! [`hand::Hand`] (the finger) and [`audio::AudioSource`] (timestamped microphone blocks).
 //! Hardware and the simulator implement the same traits, so the loop cannot tell them apart.
+//!
+//! - [`control`]: [`control::ControlLoop`], the fixed-rate loop and the episode lifecycle.
+//! - [`safety`]: [`safety::SafetyGuard`], the clamp, velocity limit and watchdogs.
+//! - [`policy_slot`]: [`policy_slot::PolicySlot`], the policy double buffer.
+//! - [`ipc`]: the publisher thread and the weights subscriber (iceoryx2).
+//! - [`episode_log`]: the run's append-only episode log.
+//! - [`shutdown`] and [`realtime`]: the stop flag on SIGINT/SIGTERM, optional SCHED_FIFO and
+//!   mlockall.
 #![cfg_attr(
     not(test),
     deny(
@@ -19,6 +27,7 @@ pub mod control;
 pub mod episode_log;
 pub mod hand;
 pub mod ipc;
+pub mod policy_slot;
 pub mod realtime;
 pub mod safety;
 pub mod shutdown;

@@ -56,6 +56,13 @@ impl Schedule {
         })
     }
 
+    /// Starts the schedule again with step 0 due at `t0_ns` and no deadline missed.
+    pub fn restart(&mut self, t0_ns: u64) {
+        self.t0_ns = t0_ns;
+        self.next_k = 0;
+        self.missed = 0;
+    }
+
     /// Time of step 0 (ns).
     pub fn t0_ns(&self) -> u64 {
         self.t0_ns
@@ -180,6 +187,25 @@ mod tests {
         clock.advance_ns(PERIOD_NS + 1);
         let tick = sut.wait(&mut clock);
         assert_eq!((tick.k, tick.skipped), (2, 1));
+    }
+
+    #[test]
+    fn restart_begins_again_at_step_zero_with_no_misses() {
+        let mut clock = SimClock::new(0);
+        let mut sut = Schedule::new(0, PERIOD_NS).unwrap();
+        sut.wait(&mut clock);
+        clock.advance_ns(5 * PERIOD_NS);
+        sut.wait(&mut clock);
+        sut.restart(10 * PERIOD_NS);
+        assert_eq!(
+            (sut.next_k(), sut.missed(), sut.t0_ns()),
+            (0, 0, 10 * PERIOD_NS)
+        );
+        let tick = sut.wait(&mut clock);
+        assert_eq!(
+            (tick.k, tick.deadline_ns, tick.skipped),
+            (0, 10 * PERIOD_NS, 0)
+        );
     }
 
     #[test]
