@@ -1,6 +1,8 @@
 //! The control step allocates nothing: a counting global allocator watches the loop thread
 //! through 1000 steps after a warm-up episode, and through whole episodes (reset, steps,
-//! scoring, publication into the outbox, weights poll) with the test doubles' hooks.
+//! scoring, publication into the outbox, weights poll) with the test doubles' hooks, and
+//! with the real publisher thread and weights subscriber (iceoryx2 `local` transport; only
+//! the loop thread is counted, the publisher thread allocates once per sample it sends).
 
 mod support;
 
@@ -8,12 +10,15 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use iceoryx2::prelude::*;
 use rt_controller::clock::SimClock;
 use rt_controller::control::{ControlLoop, Hooks, LoopConfig, ReferenceTracks, ResetSpec};
-use rt_controller::ipc::publisher::Outbox;
+use rt_controller::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
+use rt_controller::ipc::weights::{WeightsPoll, WeightsSubscriber};
 use rt_controller::policy_slot::PolicySlot;
 use rt_controller::safety::{SafetyLimits, WatchdogLimits};
 use rt_controller::shutdown::StopFlag;
+use shared::msg::services;
 use shared::obs::ObservationLayout;
 use shared::policy::{ActionMode, Activation, PolicyLayout, PolicyWeights};
 use support::*;
@@ -150,4 +155,73 @@ fn a_thousand_steps_and_whole_episodes_allocate_nothing_on_the_loop_thread() {
         assert_eq!(allocations, 0, "allocations in a whole episode");
         while outbox.queue().pop().is_some() {}
     }
+}
+
+#[test]
+fn whole_episodes_with_the_real_publisher_and_weights_subscriber_allocate_nothing_on_the_loop_thread()
+ {
+    let prefix = format!("test-{}-no-alloc", std::process::id());
+    let publisher = TransitionPublisher::spawn::<local::Service, _>(
+        PublisherConfig {
+            prefix: prefix.clone(),
+            node_name: "no-alloc-publisher".to_owned(),
+            queue_capacity: 4 * 64,
+            transitions_buffer: 256,
+            heartbeat_period_ns: 100 * MS,
+            episode_log: None,
+        },
+        SimClock::new(0),
+    )
+    .unwrap();
+    let mut subscriber =
+        WeightsSubscriber::<local::Service>::open("no-alloc-weights", &prefix, 1_000 * MS).unwrap();
+    let learner = services::node::<local::Service>("no-alloc-learner").unwrap();
+    let layout = PolicyLayout::new(6, Activation::Tanh);
+    let weights_service = services::weights(&learner, &prefix).unwrap();
+    let weights_publisher =
+        services::weights_publisher(&weights_service, layout.n_params()).unwrap();
+
+    let clock = SimClock::new(1_000_000_000);
+    let hand = TestHand::new(clock.clone(), 0.5);
+    let mic = TestMic::new(
+        12_345,
+        20 * MS,
+        441,
+        Box::new(|t_ns| ((t_ns / 1_000) % 7) as f32 * 1e-4),
+    );
+    let slot = PolicySlot::new(PolicyWeights::initial(layout, 5).unwrap(), 0);
+    let mut sut = ControlLoop::new(hand, mic, clock, config(), slot, publisher.outbox()).unwrap();
+    sut.start().unwrap();
+    let (mut scorer, mut episode_scorer) = (TestScorer::default(), TestScorer::default());
+    let stop = StopFlag::new();
+    let mut run_episode = |sut: &mut ControlLoop<_, _, _>,
+                           subscriber: &mut WeightsSubscriber<_>| {
+        let mut hooks = Hooks {
+            step_scorer: &mut scorer,
+            episode_scorer: &mut episode_scorer,
+            weights: Some(subscriber),
+        };
+        sut.run_episode(&mut hooks, &stop).unwrap()
+    };
+    run_episode(&mut sut, &mut subscriber);
+
+    for version in 1..=4u64 {
+        let weights = PolicyWeights::initial(layout, version).unwrap();
+        let mut sample = weights_publisher
+            .loan_slice_uninit(layout.n_params())
+            .unwrap();
+        *sample.user_header_mut() = weights.weights_header(version, 0);
+        sample.write_from_slice(weights.params()).send().unwrap();
+        let (report, allocations) = allocations_in(|| run_episode(&mut sut, &mut subscriber));
+        assert!(report.published);
+        assert_eq!(allocations, 0, "allocations in episode {version}");
+        assert_eq!(sut.policy().version(), version);
+    }
+    assert_eq!(subscriber.rejections().total(), 0);
+    assert_eq!(
+        sut.swap_weights(Some(&mut subscriber)).poll,
+        WeightsPoll::Nothing
+    );
+    let stats = publisher.finish().unwrap();
+    assert_eq!(stats.transitions_sent, 5 * u64::from(N_STEPS));
 }
