@@ -362,7 +362,7 @@ impl ReferenceTap {
         control_hz: u32,
         duration_s: f64,
     ) -> Result<Self, TapError> {
-        if control_hz == 0 || SAMPLE_RATE_HZ % control_hz != 0 {
+        if control_hz == 0 || !SAMPLE_RATE_HZ.is_multiple_of(control_hz) {
             return Err(TapError::ControlRate { control_hz });
         }
         let samples_per_step = (SAMPLE_RATE_HZ / control_hz) as usize;

@@ -82,7 +82,7 @@ pub struct ClipAnalyzer {
     mel: MelFilterbank,
     picker: PeakPicker,
     beats: BeatCounter,
-    power: Vec<f64>,
+    power: Box<[f64; N_BINS]>,
     log_mel: Vec<f64>,
     normalised: Vec<f32>,
 }
@@ -100,7 +100,7 @@ impl ClipAnalyzer {
             mel: MelFilterbank::new(sample_rate_hz, N_MELS),
             picker: PeakPicker::for_sample_rate(sample_rate_hz),
             beats: BeatCounter::new(sample_rate_hz, max_len_samples, BeatRule::default()),
-            power: vec![0.0; N_BINS],
+            power: Box::new([0.0; N_BINS]),
             log_mel: vec![0.0; frames * N_MELS],
             normalised: Vec::with_capacity(frames),
         })
@@ -170,7 +170,7 @@ impl ClipAnalyzer {
         let log_mel = &mut self.log_mel[..n_frames * N_MELS];
         for (frame, bands) in log_mel.chunks_exact_mut(N_MELS).enumerate() {
             self.spectrum.frame_power(samples, frame, &mut self.power);
-            self.mel.apply(&self.power, bands);
+            self.mel.apply(self.power.as_slice(), bands);
         }
         power_to_db_in_place(log_mel);
         onset_envelope_into(log_mel, N_MELS, env);

@@ -83,29 +83,39 @@ impl Dtw {
 
     fn accumulate(&mut self, a: &[f64], b: &[f64]) {
         let m = b.len();
-        for (i, &ai) in a.iter().enumerate() {
-            for (j, &bj) in b.iter().enumerate() {
-                let cost = (ai - bj).abs();
-                let cell = i * m + j;
-                if cell == 0 {
-                    self.acc[0] = cost;
-                    self.steps[0] = 0;
-                    continue;
-                }
-                let mut best = f64::INFINITY;
+        let acc = &mut self.acc[..a.len() * m];
+        let steps = &mut self.steps[..a.len() * m];
+        // Row 0: only (0,1) steps after the start cell.
+        let mut run = 0.0;
+        for (j, ((d, step), &bj)) in acc.iter_mut().zip(steps.iter_mut()).zip(b).enumerate() {
+            run = if j == 0 { 0.0 } else { run } + (a[0] - bj).abs();
+            *d = run;
+            *step = if j == 0 { 0 } else { 1 };
+        }
+        for (i, &ai) in a.iter().enumerate().skip(1) {
+            let (done, rest) = acc.split_at_mut(i * m);
+            let prev = &done[(i - 1) * m..];
+            let cur = &mut rest[..m];
+            let cur_steps = &mut steps[i * m..(i + 1) * m];
+            // Column 0: only a (1,0) step.
+            cur[0] = prev[0] + (ai - b[0]).abs();
+            cur_steps[0] = 2;
+            for j in 1..m {
+                let cost = (ai - b[j]).abs();
+                let mut best = prev[j - 1] + cost;
                 let mut best_step = 0;
-                for (step, &(di, dj)) in STEPS.iter().enumerate() {
-                    if i < di || j < dj {
-                        continue;
-                    }
-                    let candidate = self.acc[(i - di) * m + (j - dj)] + cost;
-                    if candidate < best {
-                        best = candidate;
-                        best_step = step as u8;
-                    }
+                let same_row = cur[j - 1] + cost;
+                if same_row < best {
+                    best = same_row;
+                    best_step = 1;
                 }
-                self.acc[cell] = best;
-                self.steps[cell] = best_step;
+                let same_column = prev[j] + cost;
+                if same_column < best {
+                    best = same_column;
+                    best_step = 2;
+                }
+                cur[j] = best;
+                cur_steps[j] = best_step;
             }
         }
     }

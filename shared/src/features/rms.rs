@@ -5,9 +5,9 @@
 //! real-time path. [`frame_rms_into`] and [`frame_rms_db_in_place`] reproduce
 //! `librosa.feature.rms` and `amplitude_to_db` on the centred frames of [`super::frame`].
 
-use super::N_FFT;
 use super::db::power_to_db_in_place;
-use super::frame::{FrameSpan, frame_count};
+use super::frame::frame_count;
+use super::{HOP_LENGTH, N_FFT};
 
 /// Lowest level reported (dBFS): librosa's `amin` of 1e-5 in amplitude.
 pub const FLOOR_DBFS: f64 = -100.0;
@@ -28,8 +28,24 @@ pub fn window_rms_dbfs(samples: &[f32]) -> f32 {
     if samples.is_empty() {
         return FLOOR_DBFS as f32;
     }
-    let sum_sq: f64 = samples.iter().map(|&s| f64::from(s) * f64::from(s)).sum();
-    mean_square_dbfs(sum_sq / samples.len() as f64) as f32
+    mean_square_dbfs(sum_of_squares(samples) / samples.len() as f64) as f32
+}
+
+/// `sum(x^2)` in `f64`, over eight interleaved partial sums so the additions pipeline.
+pub fn sum_of_squares(samples: &[f32]) -> f64 {
+    let mut lanes = [0.0_f64; 8];
+    let chunks = samples.chunks_exact(8);
+    let tail: f64 = chunks
+        .remainder()
+        .iter()
+        .map(|&s| f64::from(s) * f64::from(s))
+        .sum();
+    for chunk in chunks {
+        for (lane, &s) in lanes.iter_mut().zip(chunk) {
+            *lane += f64::from(s) * f64::from(s);
+        }
+    }
+    lanes.iter().sum::<f64>() + tail
 }
 
 /// Peak level of a clip in dBFS: `20 log10(max |x|)`, floored at [`FLOOR_DBFS`].
@@ -40,17 +56,26 @@ pub fn peak_dbfs(samples: &[f32]) -> f64 {
 
 /// librosa's `feature.rms(y)`: for each centred frame, `sqrt(sum(x^2) / N_FFT)` with the
 /// padding zeros counted and no window. Writes `frame_count(samples.len())` values into `out`.
+///
+/// A frame spans the four hop blocks `t-2 .. t+1` (`[512 b, 512 (b + 1))`), so each block's sum
+/// of squares is computed once and the frame sums roll over them.
 pub fn frame_rms_into(samples: &[f32], out: &mut Vec<f64>) {
+    const BLOCKS_PER_FRAME: usize = N_FFT / HOP_LENGTH;
+    let block_sum = |b: usize| {
+        let start = (b * HOP_LENGTH).min(samples.len());
+        let end = ((b + 1) * HOP_LENGTH).min(samples.len());
+        samples.get(start..end).map_or(0.0, sum_of_squares)
+    };
+    // blocks[i] holds block t - 2 + i for the frame t being summed; blocks before 0 are zeros.
+    let mut blocks = [0.0; BLOCKS_PER_FRAME];
+    blocks[2] = block_sum(0);
     out.clear();
-    out.extend((0..frame_count(samples.len())).map(|t| {
-        let span = FrameSpan::of(t, samples.len());
-        let sum_sq: f64 = span
-            .samples(samples)
-            .iter()
-            .map(|&s| f64::from(s) * f64::from(s))
-            .sum();
-        (sum_sq / N_FFT as f64).sqrt()
-    }));
+    for t in 0..frame_count(samples.len()) {
+        blocks[BLOCKS_PER_FRAME - 1] = block_sum(t + 1);
+        let sum_sq: f64 = blocks.iter().sum();
+        out.push((sum_sq / N_FFT as f64).sqrt());
+        blocks.rotate_left(1);
+    }
 }
 
 /// librosa's `amplitude_to_db(rms)`: `10 log10(max(1e-10, rms^2))`, then floored at the clip's
@@ -110,6 +135,32 @@ mod tests {
         assert!((sut[2] - 1.0).abs() < 1e-12);
         // Frame 86 holds 2048 - 956 = 1092 ones.
         assert!((sut[86] - (1092.0_f64 / 2048.0).sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn frame_rms_equals_direct_sum_over_each_frame() {
+        let clip: Vec<f32> = (0..5_000)
+            .map(|n| (n * 37 % 101) as f32 / 50.0 - 1.0)
+            .collect();
+        let mut sut = Vec::new();
+        frame_rms_into(&clip, &mut sut);
+        assert_eq!(sut.len(), 10);
+        for (t, &got) in sut.iter().enumerate() {
+            let span = crate::features::frame::FrameSpan::of(t, clip.len());
+            let direct: f64 = span
+                .samples(&clip)
+                .iter()
+                .map(|&s| f64::from(s).powi(2))
+                .sum();
+            assert!((got - (direct / 2048.0).sqrt()).abs() < 1e-12, "frame {t}");
+        }
+    }
+
+    #[test]
+    fn sum_of_squares_covers_the_tail_after_whole_lanes() {
+        assert_eq!(sum_of_squares(&[]), 0.0);
+        assert_eq!(sum_of_squares(&[2.0; 11]), 44.0);
+        assert_eq!(sum_of_squares(&[1.0, -3.0]), 10.0);
     }
 
     #[test]

@@ -32,6 +32,7 @@ pub fn periodic_hann(len: usize) -> Vec<f64> {
 pub struct PowerSpectrum {
     fft: Arc<dyn Fft<f64>>,
     window: Vec<f64>,
+    windowed: Vec<f64>,
     packed: Vec<Complex<f64>>,
     scratch: Vec<Complex<f64>>,
     twiddles: Vec<Complex<f64>>,
@@ -62,40 +63,48 @@ impl PowerSpectrum {
         Self {
             fft,
             window: periodic_hann(N_FFT),
+            windowed: vec![0.0; N_FFT],
             packed: vec![Complex::default(); HALF],
             scratch,
             twiddles,
         }
     }
 
-    /// Writes `|X[k]|^2`, k = 0..N_BINS, of frame `frame` of `clip` into `power`
-    /// (which must hold [`N_BINS`] values; extra values are left untouched).
-    pub fn frame_power(&mut self, clip: &[f32], frame: usize, power: &mut [f64]) {
+    /// Writes `|X[k]|^2`, k = 0..N_BINS, of frame `frame` of `clip` into `power`.
+    pub fn frame_power(&mut self, clip: &[f32], frame: usize, power: &mut [f64; N_BINS]) {
         let span = FrameSpan::of(frame, clip.len());
-        self.packed.fill(Complex::default());
-        let windowed = span
-            .samples(clip)
-            .iter()
-            .zip(&self.window[span.offset_in_frame..])
-            .map(|(&s, &w)| f64::from(s) * w);
-        for (pos, value) in (span.offset_in_frame..).zip(windowed) {
-            let cell = &mut self.packed[pos / 2];
-            if pos % 2 == 0 {
-                cell.re = value;
-            } else {
-                cell.im = value;
-            }
+        let inside = span.offset_in_frame..span.offset_in_frame + span.len;
+        self.windowed.fill(0.0);
+        for ((out, &w), &s) in self.windowed[inside.clone()]
+            .iter_mut()
+            .zip(&self.window[inside])
+            .zip(span.samples(clip))
+        {
+            *out = f64::from(s) * w;
+        }
+        for (z, pair) in self.packed.iter_mut().zip(self.windowed.chunks_exact(2)) {
+            *z = Complex::new(pair[0], pair[1]);
         }
         self.fft
             .process_with_scratch(&mut self.packed, &mut self.scratch);
         // z[m] = x[2m] + i x[2m+1] has Z[k] = E[k] + i O[k], with E and O the half-size spectra
-        // of the even and odd samples; X[k] = E[k] + W^k O[k], W = exp(-2 pi i / N_FFT).
-        for (k, (p, w)) in power.iter_mut().zip(&self.twiddles).enumerate() {
-            let zk = self.packed[k % HALF];
-            let zc = self.packed[(HALF - k) % HALF].conj();
-            let even = (zk + zc) * 0.5;
-            let odd = (zk - zc) * Complex::new(0.0, -0.5);
-            *p = (even + w * odd).norm_sqr();
+        // of the even and odd samples; X[k] = E[k] + W^k O[k], W = exp(-2 pi i / N_FFT). With
+        // Z[k] = a + ib and Z[N/2 - k] = c + id: 2E = (a + c) + i(b - d), 2O = (b + d) + i(c - a).
+        let z0 = self.packed[0];
+        power[0] = (z0.re + z0.im).powi(2);
+        power[HALF] = (z0.re - z0.im).powi(2);
+        let mirrored = self.packed[1..].iter().rev();
+        for (((p, zk), zc), w) in power[1..HALF]
+            .iter_mut()
+            .zip(&self.packed[1..])
+            .zip(mirrored)
+            .zip(&self.twiddles[1..HALF])
+        {
+            let (even_re, even_im) = (zk.re + zc.re, zk.im - zc.im);
+            let (odd_re, odd_im) = (zk.im + zc.im, zc.re - zk.re);
+            let x_re = even_re + w.re * odd_re - w.im * odd_im;
+            let x_im = even_im + w.re * odd_im + w.im * odd_re;
+            *p = 0.25 * (x_re * x_re + x_im * x_im);
         }
     }
 }
@@ -133,11 +142,11 @@ mod tests {
     #[test]
     fn frame_power_equals_naive_dft_of_windowed_frame() {
         let clip: Vec<f32> = (0..6000)
-            .map(|n| ((n as f32 * 0.37).sin() * 0.6 + (n as f32 * 0.011).cos() * 0.3))
+            .map(|n| (n as f32 * 0.37).sin() * 0.6 + (n as f32 * 0.011).cos() * 0.3)
             .collect();
         let window = periodic_hann(N_FFT);
         let mut sut = PowerSpectrum::new();
-        let mut power = vec![0.0; N_BINS];
+        let mut power = [0.0; N_BINS];
         for frame in [0, 1, 5, 11] {
             sut.frame_power(&clip, frame, &mut power);
             let span = FrameSpan::of(frame, clip.len());
@@ -161,7 +170,7 @@ mod tests {
     fn dc_clip_puts_its_energy_in_bins_zero_and_one() {
         let clip = vec![0.5_f32; 8192];
         let mut sut = PowerSpectrum::new();
-        let mut power = vec![0.0; N_BINS];
+        let mut power = [0.0; N_BINS];
         sut.frame_power(&clip, 6, &mut power);
         // Sum of the periodic Hann is N/2, so X[0] = 0.5 * 1024 and X[1] = -0.5 * 512.
         assert!((power[0] - 512.0_f64.powi(2)).abs() < 1e-6);
