@@ -3,6 +3,9 @@
 //! The control loop sees three traits and nothing else: [`clock::Clock`] (time),
 //! [`hand::Hand`] (the finger) and [`audio::AudioSource`] (timestamped microphone blocks).
 //! Hardware and the simulator implement the same traits, so the loop cannot tell them apart.
+//!
+//! [`cli`] holds the subcommands that work on WAV files (`inspect`, `dtw`); [`plot`] draws
+//! waveform and onset-envelope figures of one or several clips.
 #![cfg_attr(
     not(test),
     deny(
@@ -14,5 +17,7 @@
 )]
 
 pub mod audio;
+pub mod cli;
 pub mod clock;
 pub mod hand;
+pub mod plot;

@@ -1,6 +1,9 @@
 //! `rt-controller`: the command line of soundtap's real-time process.
 
+use std::process::ExitCode;
+
 use clap::{Parser, Subcommand};
+use rt_controller::cli;
 
 /// soundtap's real-time controller: trains and plays a prosthetic finger's tap against a reference sound.
 #[derive(Debug, Parser)]
@@ -11,9 +14,22 @@ struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
-enum Command {}
+enum Command {
+    // Each subcommand's help text lives on its `Args`.
+    Inspect(cli::inspect::Args),
+    Dtw(cli::dtw::Args),
+}
 
-fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
-    match cli.command {}
+fn main() -> ExitCode {
+    let result = match Cli::parse().command {
+        Command::Inspect(args) => cli::inspect::run(&args),
+        Command::Dtw(args) => cli::dtw::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::FAILURE
+        }
+    }
 }
