@@ -188,6 +188,12 @@ pub fn load_wav(path: &Path) -> Result<LoadedClip, ReferenceError> {
         other => read_err(other),
     })?;
     let spec = reader.spec();
+    if !(MIN_SAMPLE_RATE_HZ..=MAX_SAMPLE_RATE_HZ).contains(&spec.sample_rate) {
+        return Err(unsupported(format!(
+            "sample rate {} Hz (8000 to 192000 Hz expected)",
+            spec.sample_rate
+        )));
+    }
     let float = spec.sample_format == hound::SampleFormat::Float;
     let interleaved: Vec<f32> = match (spec.sample_format, spec.bits_per_sample) {
         (hound::SampleFormat::Int, bits @ (16 | 24 | 32)) => {
@@ -213,12 +219,6 @@ pub fn load_wav(path: &Path) -> Result<LoadedClip, ReferenceError> {
             )));
         }
     };
-    if !(MIN_SAMPLE_RATE_HZ..=MAX_SAMPLE_RATE_HZ).contains(&spec.sample_rate) {
-        return Err(unsupported(format!(
-            "sample rate {} Hz (8000 to 192000 Hz expected)",
-            spec.sample_rate
-        )));
-    }
     let channels = usize::from(spec.channels.max(1));
     let source = SourceFormat {
         sample_rate_hz: spec.sample_rate,

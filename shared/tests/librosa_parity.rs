@@ -14,6 +14,7 @@ const RMS_DB_TOL: f64 = 1e-4;
 const TIME_TOL: f64 = 1e-12;
 const DTW_END_TO_END_REL_TOL: f64 = 1e-5;
 const DTW_STORED_REL_TOL: f64 = 1e-9;
+const DTW_F64_REL_TOL: f64 = 1e-9;
 
 const GOLDEN: [&str; 6] = [
     "single_tap",
@@ -164,7 +165,7 @@ fn every_pair_matches_librosa_dtw() {
     let mut sut = Dtw::new(87, 87);
     let mut failures = Vec::new();
     let mut compared = 0;
-    let (mut worst_end_to_end, mut worst_stored) = (0.0_f64, 0.0_f64);
+    let (mut worst_end_to_end, mut worst_f64, mut worst_stored) = (0.0_f64, 0.0_f64, 0.0_f64);
     for pair in pairs["pairs"].as_array().expect("pairs") {
         let names = [&pair["a"], &pair["b"]].map(|v| v.as_str().expect("name").replace(".wav", ""));
         let want_norm = pair["dtw_norm"].as_f64().expect("dtw_norm");
@@ -192,6 +193,18 @@ fn every_pair_matches_librosa_dtw() {
             ));
         }
 
+        // librosa run on float64 samples: our float64 envelopes should match it far closer.
+        let want_f64 = pair["f64"]["dtw_norm"].as_f64().expect("f64 dtw_norm");
+        let rel_f64 = (got.dtw_norm - want_f64).abs() / want_f64;
+        worst_f64 = worst_f64.max(rel_f64);
+        if rel_f64 > DTW_F64_REL_TOL
+            || Some(got.path_len as u64) != pair["f64"]["path_length"].as_u64()
+        {
+            failures.push(format!(
+                "{names:?}: dtw_norm vs librosa's f64 run, rel {rel_f64:e}"
+            ));
+        }
+
         // librosa's stored float32 envelopes: cost within 1e-9 and the exact path.
         let [a, b] = names
             .clone()
@@ -211,8 +224,8 @@ fn every_pair_matches_librosa_dtw() {
         compared += 1;
     }
     println!(
-        "compared {compared} pairs: worst end-to-end dtw_norm rel {worst_end_to_end:.2e}, \
-         stored-envelope cost rel {worst_stored:.2e}"
+        "compared {compared} pairs: worst end-to-end dtw_norm rel {worst_end_to_end:.2e} \
+         (vs librosa's f64 run {worst_f64:.2e}), stored-envelope cost rel {worst_stored:.2e}"
     );
     assert!(
         failures.is_empty() && compared == 4,
