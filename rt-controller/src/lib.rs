@@ -11,6 +11,8 @@
 //! - [`episode_log`]: the run's append-only episode log.
 //! - [`shutdown`] and [`realtime`]: the stop flag on SIGINT/SIGTERM, optional SCHED_FIFO and
 //!   mlockall.
+//! - [`cli`]: the subcommands behind `main.rs`; [`plot`]: waveform and onset-envelope figures of
+//!   one or several clips.
 #![cfg_attr(
     not(test),
     deny(
@@ -28,6 +30,7 @@ pub mod control;
 pub mod episode_log;
 pub mod hand;
 pub mod ipc;
+pub mod plot;
 pub mod policy_slot;
 pub mod realtime;
 pub mod safety;

@@ -8,9 +8,13 @@
 //!   Gaussian sampling, the policy file and the checks on a weights message.
 //! - [`reward`]: the paper's reward, eq. 1-5, as pure functions (`RewardFunction`), in soundtap's and the
 //!   paper code's reading.
+//! - [`features`]: librosa-matching sound features (onset strength, onsets, beats, RMS, DTW).
+//! - [`reference`](mod@reference): a reference tap loaded from a WAV and precomputed for the rewards.
 
 pub mod config;
+pub mod features;
 pub mod msg;
 pub mod obs;
 pub mod policy;
 pub mod reward;
+pub mod reference;
