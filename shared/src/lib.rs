@@ -16,5 +16,5 @@ pub mod features;
 pub mod msg;
 pub mod obs;
 pub mod policy;
-pub mod reward;
 pub mod reference;
+pub mod reward;
