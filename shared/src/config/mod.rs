@@ -5,6 +5,8 @@
 
 use thiserror::Error;
 
+pub mod ppo;
+
 /// An invalid or unreadable settings file.
 #[derive(Debug, Error, PartialEq)]
 pub enum ConfigError {

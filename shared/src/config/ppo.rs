@@ -1,0 +1,266 @@
+//! PPO hyperparameters of the learner: [`PpoSettings`] and the hidden-layer [`Activation`].
+//!
+//! Two presets: [`PpoSettings::default`] (the project's defaults, CleanRL's `ppo_continuous_action.py`
+//! where the paper leaves a choice open) and [`PpoSettings::paper`] (Table I of the paper plus what its
+//! public code did: 40 episodes of 50 steps per update, minibatch 40, ReLU, PyTorch's default init
+//! and Adam epsilon, bootstrap from the last value, no observation normalisation).
+
+use serde::{Deserialize, Serialize};
+
+use super::{ConfigError, check_range};
+
+/// Nonlinearity between the hidden layers of the actor and the critic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Activation {
+    /// `max(0, x)`, as in the paper's code.
+    Relu,
+    /// `tanh(x)`, as in CleanRL and SB3's `MlpPolicy`.
+    Tanh,
+}
+
+/// PPO hyperparameters (the `[ppo]` section of the settings).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoSettings {
+    /// Seed of the weight initialisation and of the minibatch shuffling.
+    pub seed: u64,
+    /// Adam step size (constant over training).
+    pub learning_rate: f64,
+    /// Adam epsilon, added to `sqrt(v_hat)` as in PyTorch (CleanRL and SB3 use 1e-5, PyTorch's default is 1e-8).
+    pub adam_eps: f64,
+    /// Number of hidden layers in each of the actor and the critic.
+    pub hidden_layers: usize,
+    /// Width of every hidden layer (units).
+    pub hidden_width: usize,
+    /// Nonlinearity after every hidden layer.
+    pub activation: Activation,
+    /// Orthogonal initialisation (gain sqrt(2) hidden, 0.01 actor output, 1 critic output, zero biases)
+    /// instead of PyTorch's default uniform init.
+    pub orthogonal_init: bool,
+    /// Initial value of the state-independent log standard deviation of the action (log rad).
+    pub log_std_init: f64,
+    /// Transitions per rollout: an update starts once whole episodes hold at least this many.
+    pub n_steps: usize,
+    /// Transitions per minibatch (one Adam step each).
+    pub minibatch_size: usize,
+    /// Passes over the rollout per update.
+    pub update_epochs: usize,
+    /// Discount factor per step.
+    pub gamma: f64,
+    /// GAE lambda.
+    pub gae_lambda: f64,
+    /// Surrogate clipping range epsilon: the ratio is clipped to `[1 - clip, 1 + clip]`.
+    pub clip_coef: f64,
+    /// Weight of the value loss (mean squared error) in the total loss.
+    pub vf_coef: f64,
+    /// Weight of the entropy bonus (subtracted from the loss, so it raises entropy).
+    pub ent_coef: f64,
+    /// Global L2 norm the gradient of all parameters is clipped to (PyTorch `clip_grad_norm_`).
+    pub max_grad_norm: f64,
+    /// Normalise advantages per minibatch to zero mean and unit standard deviation.
+    pub norm_adv: bool,
+    /// Clip the value loss around the rollout's values with `clip_coef` (CleanRL `clip_vloss`).
+    pub clip_vloss: bool,
+    /// Stop the epochs of an update early once the approximate KL exceeds this (none = never).
+    pub target_kl: Option<f64>,
+    /// Bootstrap the last step of an episode from the critic instead of treating it as terminal
+    /// (the paper's code); the value of the episode's last observation stands in for the next one.
+    pub bootstrap_last_value: bool,
+    /// Normalise observations by running mean and variance (updated from every rollout, exported
+    /// with the actor).
+    pub normalize_obs: bool,
+    /// Normalised observations are clipped to `[-obs_clip, obs_clip]`.
+    pub obs_clip: f64,
+    /// Oldest usable data: an episode is kept when `current_version - policy_version <= max_policy_lag`.
+    pub max_policy_lag: u64,
+    /// Save a checkpoint every this many updates (and always on shutdown).
+    pub checkpoint_every_updates: u64,
+}
+
+impl Default for PpoSettings {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            learning_rate: 3e-4,
+            adam_eps: 1e-5,
+            hidden_layers: 2,
+            hidden_width: 128,
+            activation: Activation::Tanh,
+            orthogonal_init: true,
+            log_std_init: 0.0,
+            n_steps: 2048,
+            minibatch_size: 64,
+            update_epochs: 10,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip_coef: 0.2,
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            max_grad_norm: 0.5,
+            norm_adv: true,
+            clip_vloss: false,
+            target_kl: None,
+            bootstrap_last_value: false,
+            normalize_obs: true,
+            obs_clip: 10.0,
+            max_policy_lag: 1,
+            checkpoint_every_updates: 10,
+        }
+    }
+}
+
+impl PpoSettings {
+    /// The paper's Table I and what its public code did where the table is silent.
+    pub fn paper() -> Self {
+        Self {
+            seed: 111,
+            learning_rate: 3e-4,
+            adam_eps: 1e-8,
+            hidden_layers: 2,
+            hidden_width: 128,
+            activation: Activation::Relu,
+            orthogonal_init: false,
+            log_std_init: 0.0,
+            n_steps: 2000,
+            minibatch_size: 40,
+            update_epochs: 10,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip_coef: 0.2,
+            vf_coef: 0.5,
+            ent_coef: 0.01,
+            max_grad_norm: 0.5,
+            norm_adv: true,
+            clip_vloss: false,
+            target_kl: None,
+            bootstrap_last_value: true,
+            normalize_obs: false,
+            obs_clip: 10.0,
+            max_policy_lag: 0,
+            checkpoint_every_updates: 5,
+        }
+    }
+
+    /// Checks every value against its allowed range; the error names the key (`ppo.<field>`).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check_range("ppo.learning_rate", self.learning_rate, 1e-8, 1.0)?;
+        check_range("ppo.adam_eps", self.adam_eps, 1e-12, 1e-2)?;
+        check_range("ppo.hidden_layers", self.hidden_layers, 1, 8)?;
+        check_range("ppo.hidden_width", self.hidden_width, 1, 4096)?;
+        check_range("ppo.log_std_init", self.log_std_init, -10.0, 5.0)?;
+        check_range("ppo.n_steps", self.n_steps, 1, 1_000_000)?;
+        check_range("ppo.minibatch_size", self.minibatch_size, 1, self.n_steps)?;
+        check_range("ppo.update_epochs", self.update_epochs, 1, 1000)?;
+        check_range("ppo.gamma", self.gamma, 0.0, 1.0)?;
+        check_range("ppo.gae_lambda", self.gae_lambda, 0.0, 1.0)?;
+        check_range("ppo.clip_coef", self.clip_coef, 1e-6, 10.0)?;
+        check_range("ppo.vf_coef", self.vf_coef, 0.0, 100.0)?;
+        check_range("ppo.ent_coef", self.ent_coef, 0.0, 100.0)?;
+        check_range("ppo.max_grad_norm", self.max_grad_norm, 1e-6, 1e6)?;
+        if let Some(kl) = self.target_kl {
+            check_range("ppo.target_kl", kl, 1e-9, 100.0)?;
+        }
+        check_range("ppo.obs_clip", self.obs_clip, 1e-3, 1e6)?;
+        check_range("ppo.max_policy_lag", self.max_policy_lag, 0, 1_000_000)?;
+        check_range(
+            "ppo.checkpoint_every_updates",
+            self.checkpoint_every_updates,
+            1,
+            1_000_000,
+        )?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn both_presets_validate() {
+        PpoSettings::default().validate().unwrap();
+        PpoSettings::paper().validate().unwrap();
+    }
+
+    #[test]
+    fn paper_preset_follows_table_one() {
+        let sut = PpoSettings::paper();
+        assert_eq!(sut.seed, 111);
+        assert_eq!(sut.learning_rate, 3e-4);
+        assert_eq!((sut.hidden_layers, sut.hidden_width), (2, 128));
+        assert_eq!(sut.clip_coef, 0.2);
+        assert_eq!((sut.gamma, sut.gae_lambda), (0.99, 0.95));
+        assert_eq!((sut.vf_coef, sut.ent_coef, sut.max_grad_norm), (0.5, 0.01, 0.5));
+        assert_eq!((sut.n_steps, sut.minibatch_size, sut.update_epochs), (2000, 40, 10));
+        assert_eq!(sut.activation, Activation::Relu);
+        assert_eq!(sut.log_std_init, 0.0);
+    }
+
+    #[test]
+    fn out_of_range_value_names_its_key() {
+        let sut = PpoSettings {
+            gamma: 1.5,
+            ..PpoSettings::default()
+        };
+        let err = sut.validate().unwrap_err();
+        assert!(err.to_string().contains("`ppo.gamma` = 1.5"), "{err}");
+    }
+
+    #[test]
+    fn minibatch_larger_than_rollout_is_rejected() {
+        let sut = PpoSettings {
+            n_steps: 32,
+            minibatch_size: 64,
+            ..PpoSettings::default()
+        };
+        let err = sut.validate().unwrap_err();
+        assert!(err.to_string().contains("ppo.minibatch_size"), "{err}");
+    }
+
+    #[test]
+    fn nan_learning_rate_is_rejected() {
+        let sut = PpoSettings {
+            learning_rate: f64::NAN,
+            ..PpoSettings::default()
+        };
+        assert!(sut.validate().is_err());
+    }
+
+    #[test]
+    fn non_positive_target_kl_is_rejected() {
+        let sut = PpoSettings {
+            target_kl: Some(0.0),
+            ..PpoSettings::default()
+        };
+        let err = sut.validate().unwrap_err();
+        assert!(err.to_string().contains("ppo.target_kl"), "{err}");
+    }
+
+    #[test]
+    fn toml_round_trip_keeps_every_field() {
+        let sut = PpoSettings::paper();
+        let text = toml::to_string(&sut).unwrap();
+        let back: PpoSettings = toml::from_str(&text).unwrap();
+        assert_eq!(back, sut);
+    }
+
+    #[test]
+    fn missing_keys_take_project_defaults() {
+        let sut: PpoSettings = toml::from_str("learning_rate = 0.001\n").unwrap();
+        assert_eq!(sut.learning_rate, 0.001);
+        assert_eq!(sut.n_steps, PpoSettings::default().n_steps);
+    }
+
+    #[test]
+    fn unknown_key_is_rejected() {
+        let err = toml::from_str::<PpoSettings>("learning_rat = 0.001\n").unwrap_err();
+        assert!(err.to_string().contains("learning_rat"), "{err}");
+    }
+
+    #[test]
+    fn activation_is_written_in_lowercase() {
+        let sut: PpoSettings = toml::from_str("activation = \"relu\"\n").unwrap();
+        assert_eq!(sut.activation, Activation::Relu);
+    }
+}
