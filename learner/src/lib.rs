@@ -1,1 +1,24 @@
 //! soundtap's PPO learner: a burn actor-critic trained on the controller's transitions.
+//!
+//! Brief overview, in the order data flows:
+//! - [`episode::EpisodeAssembler`] turns the transition stream into whole episodes;
+//!   [`rollout::RolloutCollector`] keeps the clean, fresh ones in a [`rollout::Rollout`].
+//! - [`trainer::Trainer`] owns the training state and runs [`ppo::update`] on a rollout: the
+//!   [`model::ActorCritic`] (burn, `flex` backend), Adam, the [`normalizer::ObsNormalizer`], GAE
+//!   ([`gae::compute_gae`]) and global gradient clipping ([`grad_clip::clip_grad_norm`]).
+//! - [`checkpoint`] saves and restores a trainer bit-exactly; [`metrics`] writes `updates.csv`
+//!   (CleanRL's metric names) and `episodes.csv`.
+//! - [`synthetic::TargetTask`] is a tiny task in the controller's message type, for smoke tests
+//!   and benchmarks.
+
+pub mod checkpoint;
+pub mod episode;
+pub mod gae;
+pub mod grad_clip;
+pub mod metrics;
+pub mod model;
+pub mod normalizer;
+pub mod ppo;
+pub mod rollout;
+pub mod synthetic;
+pub mod trainer;

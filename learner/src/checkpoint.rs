@@ -1,0 +1,378 @@
+//! Checkpoints of a [`Trainer`]: [`save`], [`load`] and [`latest`], with [`CheckpointError`].
+//!
+//! A checkpoint is a directory `update-NNNNNN/` holding
+//!
+//! | file | content | format |
+//! | --- | --- | --- |
+//! | `model.bpk` | actor, critic and log-std, each tensor with its module path and `ParamId` | burn `ModuleRecord` (burnpack) |
+//! | `optimizer.bpk` | Adam's per-parameter step count and moments, keyed by `ParamId` | burn `OptimizerRecord` (burnpack) |
+//! | `state.bin` | format version, observation length, counters, normaliser (f64), shuffling RNG (seed, stream, word position) | postcard |
+//! | `settings.toml` | the resolved PPO settings of the run | TOML (`[ppo]` keys) |
+//! | `manifest.json` | format version, update, policy version, and the length and CRC-32 of every file above | JSON |
+//!
+//! The model record keeps each parameter's `ParamId`, and the optimiser record is keyed by the same
+//! ids, so the restored Adam state attaches to the restored parameters; every value is stored with
+//! its exact bits, so a resumed run continues bit-exactly. The directory is written under a
+//! temporary name and renamed into place once complete, and the manifest's checksums catch a file
+//! changed or truncated afterwards.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::optim::ModuleOptimizer;
+use burn::store::ModuleRecord;
+use burn::tensor::Bytes;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use shared::config::ppo::PpoSettings;
+use thiserror::Error;
+
+use crate::model::ActorCriticConfig;
+use crate::normalizer::ObsNormalizer;
+use crate::trainer::{Counters, Trainer, TrainerParts, adam};
+
+/// Version of the checkpoint layout; bumped on any incompatible change.
+pub const FORMAT_VERSION: u32 = 1;
+
+const MODEL_FILE: &str = "model.bpk";
+const OPTIMIZER_FILE: &str = "optimizer.bpk";
+const STATE_FILE: &str = "state.bin";
+const SETTINGS_FILE: &str = "settings.toml";
+const MANIFEST_FILE: &str = "manifest.json";
+
+/// A checkpoint that could not be written or read back.
+#[derive(Debug, Error)]
+pub enum CheckpointError {
+    /// Reading or writing a file failed.
+    #[error("checkpoint file {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The directory has no manifest, so it is not a checkpoint (or was never finished).
+    #[error("{0} is not a checkpoint (no {MANIFEST_FILE})")]
+    NotACheckpoint(PathBuf),
+    /// A file does not match its manifest entry or does not decode.
+    #[error("checkpoint {dir} is corrupt: {file}: {reason}")]
+    Corrupt {
+        /// The checkpoint directory.
+        dir: PathBuf,
+        /// The file at fault.
+        file: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The checkpoint is valid but does not fit the run it should resume.
+    #[error(
+        "checkpoint {dir} does not match: {key} is {checkpoint} in the checkpoint but {current} now"
+    )]
+    Mismatch {
+        /// The checkpoint directory.
+        dir: PathBuf,
+        /// What differs (a settings key such as `ppo.hidden_width`, or `format_version`, `obs_dim`).
+        key: String,
+        /// Its value in the checkpoint.
+        checkpoint: String,
+        /// Its value in the current run.
+        current: String,
+    },
+    /// Encoding a part failed (should not happen for valid state).
+    #[error("cannot encode {file}: {reason}")]
+    Encode {
+        /// The file being encoded.
+        file: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// One file's entry in the manifest.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+struct FileEntry {
+    name: String,
+    len: u64,
+    crc32: u32,
+}
+
+/// `manifest.json`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+struct Manifest {
+    format_version: u32,
+    update: u64,
+    policy_version: u64,
+    files: Vec<FileEntry>,
+}
+
+/// The shuffling RNG's exact position.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+struct RngState {
+    seed: [u8; 32],
+    stream: u64,
+    word_pos_hi: u64,
+    word_pos_lo: u64,
+}
+
+/// `state.bin`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct SavedState {
+    format_version: u32,
+    obs_dim: u32,
+    counters: Counters,
+    normalizer: ObsNormalizer,
+    rng: RngState,
+}
+
+/// Name of the checkpoint directory for `update`.
+pub fn dir_name(update: u64) -> String {
+    format!("update-{update:06}")
+}
+
+/// Writes `trainer` to `parent/update-NNNNNN/` and returns that directory.
+pub fn save(trainer: &Trainer, parent: &Path) -> Result<PathBuf, CheckpointError> {
+    let counters = trainer.counters();
+    let dir = parent.join(dir_name(counters.updates));
+    let tmp = parent.join(format!(".{}.tmp", dir_name(counters.updates)));
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| CheckpointError::Io { path, source }
+    };
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+
+    let encode = |file: &str| {
+        let file = file.to_owned();
+        move |e: &dyn std::fmt::Display| CheckpointError::Encode {
+            file,
+            reason: e.to_string(),
+        }
+    };
+    let model = trainer
+        .model()
+        .clone()
+        .into_record()
+        .into_bytes()
+        .map_err(|e| encode(MODEL_FILE)(&e))?;
+    let optimizer = trainer
+        .optimizer()
+        .into_bytes()
+        .map_err(|e| encode(OPTIMIZER_FILE)(&e))?;
+    let rng = trainer.rng();
+    let word_pos = rng.get_word_pos();
+    let state = SavedState {
+        format_version: FORMAT_VERSION,
+        obs_dim: trainer.obs_dim() as u32,
+        counters,
+        normalizer: trainer.normalizer().clone(),
+        rng: RngState {
+            seed: rng.get_seed(),
+            stream: rng.get_stream(),
+            word_pos_hi: (word_pos >> 64) as u64,
+            word_pos_lo: word_pos as u64,
+        },
+    };
+    let state = postcard::to_stdvec(&state).map_err(|e| encode(STATE_FILE)(&e))?;
+    let settings = settings_toml(trainer.settings()).map_err(|e| encode(SETTINGS_FILE)(&e))?;
+
+    let parts: [(&str, &[u8]); 4] = [
+        (MODEL_FILE, &model),
+        (OPTIMIZER_FILE, &optimizer),
+        (STATE_FILE, &state),
+        (SETTINGS_FILE, settings.as_bytes()),
+    ];
+    let mut files = Vec::new();
+    for (name, bytes) in parts {
+        let path = tmp.join(name);
+        std::fs::write(&path, bytes).map_err(io(&path))?;
+        files.push(FileEntry {
+            name: name.to_owned(),
+            len: bytes.len() as u64,
+            crc32: crc32fast::hash(bytes),
+        });
+    }
+    let manifest = Manifest {
+        format_version: FORMAT_VERSION,
+        update: counters.updates,
+        policy_version: counters.policy_version,
+        files,
+    };
+    let manifest =
+        serde_json::to_string_pretty(&manifest).map_err(|e| encode(MANIFEST_FILE)(&e))?;
+    let path = tmp.join(MANIFEST_FILE);
+    std::fs::write(&path, manifest).map_err(io(&path))?;
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).map_err(io(&dir))?;
+    }
+    std::fs::rename(&tmp, &dir).map_err(io(&dir))?;
+    Ok(dir)
+}
+
+/// The settings as written to `settings.toml`: the `[ppo]` table.
+fn settings_toml(settings: &PpoSettings) -> Result<String, toml::ser::Error> {
+    #[derive(Serialize)]
+    struct Wrapper<'a> {
+        ppo: &'a PpoSettings,
+    }
+    toml::to_string(&Wrapper { ppo: settings })
+}
+
+/// The newest checkpoint under `parent` (the highest `update-NNNNNN` with a manifest), if any.
+pub fn latest(parent: &Path) -> Option<PathBuf> {
+    let entries = std::fs::read_dir(parent).ok()?;
+    entries
+        .filter_map(Result::ok)
+        .filter_map(|e| {
+            let name = e.file_name().into_string().ok()?;
+            let update: u64 = name.strip_prefix("update-")?.parse().ok()?;
+            e.path().join(MANIFEST_FILE).is_file().then(|| (update, e.path()))
+        })
+        .max_by_key(|(update, _)| *update)
+        .map(|(_, path)| path)
+}
+
+/// Reads a checkpoint directory back into a trainer.
+///
+/// With `expected`, the checkpoint's settings must equal it (the first differing key is reported);
+/// without, the checkpoint's own settings are used.
+pub fn load(dir: &Path, expected: Option<&PpoSettings>) -> Result<Trainer, CheckpointError> {
+    let corrupt = |file: &str, reason: String| CheckpointError::Corrupt {
+        dir: dir.to_path_buf(),
+        file: file.to_owned(),
+        reason,
+    };
+    let mismatch = |key: &str, checkpoint: String, current: String| CheckpointError::Mismatch {
+        dir: dir.to_path_buf(),
+        key: key.to_owned(),
+        checkpoint,
+        current,
+    };
+
+    let manifest_path = dir.join(MANIFEST_FILE);
+    if !manifest_path.is_file() {
+        return Err(CheckpointError::NotACheckpoint(dir.to_path_buf()));
+    }
+    let manifest = std::fs::read(&manifest_path).map_err(|source| CheckpointError::Io {
+        path: manifest_path.clone(),
+        source,
+    })?;
+    let manifest: Manifest =
+        serde_json::from_slice(&manifest).map_err(|e| corrupt(MANIFEST_FILE, e.to_string()))?;
+    if manifest.format_version != FORMAT_VERSION {
+        return Err(mismatch(
+            "format_version",
+            manifest.format_version.to_string(),
+            FORMAT_VERSION.to_string(),
+        ));
+    }
+    let read = |name: &str| -> Result<Vec<u8>, CheckpointError> {
+        let entry = manifest
+            .files
+            .iter()
+            .find(|f| f.name == name)
+            .ok_or_else(|| corrupt(name, "missing from the manifest".into()))?;
+        let path = dir.join(name);
+        let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path, source })?;
+        if bytes.len() as u64 != entry.len {
+            return Err(corrupt(
+                name,
+                format!("{} bytes, the manifest says {}", bytes.len(), entry.len),
+            ));
+        }
+        let crc = crc32fast::hash(&bytes);
+        if crc != entry.crc32 {
+            return Err(corrupt(
+                name,
+                format!("CRC-32 {crc:08x}, the manifest says {:08x}", entry.crc32),
+            ));
+        }
+        Ok(bytes)
+    };
+
+    let settings_text = String::from_utf8(read(SETTINGS_FILE)?)
+        .map_err(|e| corrupt(SETTINGS_FILE, e.to_string()))?;
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Wrapper {
+        ppo: PpoSettings,
+    }
+    let settings = toml::from_str::<Wrapper>(&settings_text)
+        .map_err(|e| corrupt(SETTINGS_FILE, e.to_string()))?
+        .ppo;
+    if let Some(expected) = expected
+        && let Some((key, saved, current)) = first_difference(&settings, expected)
+    {
+        return Err(mismatch(&key, saved, current));
+    }
+
+    let state: SavedState =
+        postcard::from_bytes(&read(STATE_FILE)?).map_err(|e| corrupt(STATE_FILE, e.to_string()))?;
+    if state.format_version != FORMAT_VERSION {
+        return Err(mismatch(
+            "format_version",
+            state.format_version.to_string(),
+            FORMAT_VERSION.to_string(),
+        ));
+    }
+    let obs_dim = state.obs_dim as usize;
+    if state.normalizer.obs_dim() != obs_dim {
+        return Err(corrupt(
+            STATE_FILE,
+            format!(
+                "normaliser of length {} for observations of length {obs_dim}",
+                state.normalizer.obs_dim()
+            ),
+        ));
+    }
+
+    let device = burn::tensor::Device::flex().autodiff();
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(read(MODEL_FILE)?))
+        .map_err(|e| corrupt(MODEL_FILE, e.to_string()))?;
+    let model = ActorCriticConfig::from_settings(&settings, obs_dim)
+        .init(&device)
+        .try_load_record(record)
+        .map_err(|e| {
+            mismatch(
+                "model",
+                format!("a record that does not fit ({e})"),
+                format!("{obs_dim} inputs with the settings' layers"),
+            )
+        })?;
+    let optimizer: ModuleOptimizer = adam(&settings)
+        .from_bytes(Bytes::from_bytes_vec(read(OPTIMIZER_FILE)?))
+        .map_err(|e| corrupt(OPTIMIZER_FILE, e.to_string()))?;
+
+    let mut rng = ChaCha8Rng::from_seed(state.rng.seed);
+    rng.set_stream(state.rng.stream);
+    rng.set_word_pos((u128::from(state.rng.word_pos_hi) << 64) | u128::from(state.rng.word_pos_lo));
+
+    Ok(Trainer::from_parts(TrainerParts {
+        settings,
+        device,
+        model,
+        optimizer,
+        normalizer: state.normalizer,
+        rng,
+        counters: state.counters,
+    }))
+}
+
+/// The first key (in sorted order) whose value differs between two settings, as
+/// (`ppo.key`, value in `saved`, value in `current`).
+fn first_difference(saved: &PpoSettings, current: &PpoSettings) -> Option<(String, String, String)> {
+    let table = |s: &PpoSettings| {
+        toml::Table::try_from(s).unwrap_or_default()
+    };
+    let (a, b) = (table(saved), table(current));
+    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    let show = |v: Option<&toml::Value>| v.map_or_else(|| "unset".to_owned(), ToString::to_string);
+    keys.into_iter().find_map(|k| {
+        let (x, y) = (a.get(k), b.get(k));
+        (x != y).then(|| (format!("ppo.{k}"), show(x), show(y)))
+    })
+}

@@ -1,0 +1,259 @@
+//! Per-update and per-episode CSV files of a run: [`UpdateLog`] (`updates.csv`, CleanRL's metric
+//! names) and [`EpisodeLog`] (`episodes.csv`, from the controller's `EpisodeSummary`).
+//!
+//! Both files are appended to, so a resumed run continues them; the header is written only when a
+//! file is new. Every row is flushed at once, so a crash loses nothing already logged. Each
+//! update is also logged through `tracing`.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use shared::msg::EpisodeSummary;
+
+use crate::ppo::UpdateStats;
+use crate::rollout::DropCounts;
+
+/// Columns of `updates.csv`, in order.
+pub const UPDATE_COLUMNS: [&str; 20] = [
+    "update",
+    "policy_version",
+    "global_step",
+    "losses/policy_loss",
+    "losses/value_loss",
+    "losses/entropy",
+    "losses/old_approx_kl",
+    "losses/approx_kl",
+    "losses/clipfrac",
+    "losses/explained_variance",
+    "charts/learning_rate",
+    "charts/episodic_return",
+    "rollout/episodes",
+    "rollout/transitions",
+    "rollout/epochs",
+    "dropped/stale",
+    "dropped/flagged",
+    "dropped/incomplete",
+    "dropped/malformed",
+    "time/wall_s",
+];
+
+/// Columns of `episodes.csv`, in order.
+pub const EPISODE_COLUMNS: [&str; 16] = [
+    "run_id",
+    "episode",
+    "policy_version",
+    "t_start_ns",
+    "n_steps",
+    "return",
+    "reward_amp",
+    "reward_onset",
+    "reward_timing",
+    "reward_hit",
+    "beat_count",
+    "reference_beat_count",
+    "onset_error_ms",
+    "peak_error_db",
+    "dtw_norm",
+    "flags",
+];
+
+/// One row of `updates.csv`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UpdateRow {
+    /// Updates done, including this one.
+    pub update: u64,
+    /// Version of the weights this update produced.
+    pub policy_version: u64,
+    /// Transitions trained on so far.
+    pub global_step: u64,
+    /// What the update measured.
+    pub stats: UpdateStats,
+    /// Episodes dropped so far, by reason (cumulative).
+    pub dropped: DropCounts,
+    /// Seconds since the learner started.
+    pub wall_s: f64,
+}
+
+/// Opens `path` for appending; writes `header` first when the file is new or empty.
+fn open_with_header(path: &Path, header: &[&str]) -> std::io::Result<BufWriter<File>> {
+    let is_new = std::fs::metadata(path).map(|m| m.len() == 0).unwrap_or(true);
+    let file = OpenOptions::new().create(true).append(true).open(path)?;
+    let mut writer = BufWriter::new(file);
+    if is_new {
+        writeln!(writer, "{}", header.join(","))?;
+        writer.flush()?;
+    }
+    Ok(writer)
+}
+
+/// Appends rows to `updates.csv`.
+pub struct UpdateLog {
+    writer: BufWriter<File>,
+}
+
+impl UpdateLog {
+    /// Opens (or creates) the file at `path`.
+    pub fn open(path: &Path) -> std::io::Result<Self> {
+        Ok(Self {
+            writer: open_with_header(path, &UPDATE_COLUMNS)?,
+        })
+    }
+
+    /// Appends one row and logs it.
+    pub fn append(&mut self, row: &UpdateRow) -> std::io::Result<()> {
+        let s = &row.stats;
+        let d = &row.dropped;
+        tracing::info!(
+            update = row.update,
+            policy_version = row.policy_version,
+            policy_loss = s.policy_loss,
+            value_loss = s.value_loss,
+            entropy = s.entropy,
+            approx_kl = s.approx_kl,
+            clipfrac = s.clipfrac,
+            explained_variance = s.explained_variance,
+            episodic_return = s.mean_episode_return,
+            dropped_stale = d.stale,
+            dropped_flagged = d.flagged,
+            "ppo update"
+        );
+        writeln!(
+            self.writer,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
+            row.update,
+            row.policy_version,
+            row.global_step,
+            s.policy_loss,
+            s.value_loss,
+            s.entropy,
+            s.old_approx_kl,
+            s.approx_kl,
+            s.clipfrac,
+            s.explained_variance,
+            s.learning_rate,
+            s.mean_episode_return,
+            s.n_episodes,
+            s.n_transitions,
+            s.epochs,
+            d.stale,
+            d.flagged,
+            d.incomplete,
+            d.malformed,
+            row.wall_s,
+        )?;
+        self.writer.flush()
+    }
+}
+
+/// Appends rows to `episodes.csv`.
+pub struct EpisodeLog {
+    writer: BufWriter<File>,
+}
+
+impl EpisodeLog {
+    /// Opens (or creates) the file at `path`.
+    pub fn open(path: &Path) -> std::io::Result<Self> {
+        Ok(Self {
+            writer: open_with_header(path, &EPISODE_COLUMNS)?,
+        })
+    }
+
+    /// Appends the row of one episode summary.
+    pub fn append(&mut self, e: &EpisodeSummary) -> std::io::Result<()> {
+        writeln!(
+            self.writer,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            e.run_id,
+            e.episode,
+            e.policy_version,
+            e.t_start_ns,
+            e.n_steps,
+            e.episode_return,
+            e.reward_amp,
+            e.reward_onset,
+            e.reward_timing,
+            e.reward_hit,
+            e.beat_count,
+            e.reference_beat_count,
+            e.onset_error_ms,
+            e.peak_error_db,
+            e.dtw_norm,
+            e.flags,
+        )?;
+        self.writer.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(update: u64) -> UpdateRow {
+        UpdateRow {
+            update,
+            policy_version: update + 1,
+            global_step: 2000 * update,
+            stats: UpdateStats {
+                policy_loss: -0.01,
+                approx_kl: 0.002,
+                ..UpdateStats::default()
+            },
+            dropped: DropCounts {
+                stale: 3,
+                flagged: 1,
+                ..DropCounts::default()
+            },
+            wall_s: 1.5,
+        }
+    }
+
+    #[test]
+    fn update_csv_has_cleanrl_columns_and_one_line_per_update() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("updates.csv");
+        let mut sut = UpdateLog::open(&path).unwrap();
+        sut.append(&row(1)).unwrap();
+        sut.append(&row(2)).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 3);
+        assert!(lines[0].contains("losses/policy_loss,losses/value_loss,losses/entropy"));
+        assert!(lines[0].contains("losses/clipfrac,losses/explained_variance,charts/learning_rate"));
+        let cells: Vec<&str> = lines[2].split(',').collect();
+        assert_eq!(cells.len(), UPDATE_COLUMNS.len());
+        assert_eq!(cells[0], "2");
+        assert_eq!(cells[7], "0.002");
+        assert_eq!(cells[15], "3");
+    }
+
+    #[test]
+    fn reopening_appends_without_a_second_header() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("updates.csv");
+        UpdateLog::open(&path).unwrap().append(&row(1)).unwrap();
+        UpdateLog::open(&path).unwrap().append(&row(2)).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.lines().filter(|l| l.starts_with("update,")).count(), 1);
+        assert_eq!(text.lines().count(), 3);
+    }
+
+    #[test]
+    fn episode_csv_writes_every_summary_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("episodes.csv");
+        let mut sut = EpisodeLog::open(&path).unwrap();
+        sut.append(&EpisodeSummary {
+            episode: 4,
+            episode_return: 12.5,
+            beat_count: 2,
+            flags: 1,
+            ..EpisodeSummary::default()
+        })
+        .unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let cells: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
+        assert_eq!(cells.len(), EPISODE_COLUMNS.len());
+        assert_eq!((cells[1], cells[5], cells[10], cells[15]), ("4", "12.5", "2", "1"));
+    }
+}

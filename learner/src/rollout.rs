@@ -1,0 +1,326 @@
+//! The data of one PPO update: [`Rollout`] (whole, clean episodes) and [`RolloutCollector`], which
+//! fills it from the transition stream.
+//!
+//! The collector assembles episodes ([`EpisodeAssembler`]) and keeps one only when
+//! - every step carries a clean flag word (`Transition::flags == 0`): flagged episodes (recorder
+//!   dropout, hand fault, …) never enter an update;
+//! - its observation length is the model's;
+//! - its policy version is within `max_policy_lag` of the version the learner last published
+//!   (`current - policy_version <= max_policy_lag`; a version newer than the current one comes from
+//!   another learner's lineage and is stale too).
+//!
+//! Each reason is counted in [`DropCounts`], per episode. An update starts once the rollout holds
+//! at least `n_steps` transitions; episodes are never split.
+
+use shared::msg::Transition;
+use thiserror::Error;
+
+use crate::episode::EpisodeAssembler;
+
+/// An episode that cannot be trained on.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum EpisodeError {
+    /// The episode has no steps.
+    #[error("episode has no steps")]
+    Empty,
+    /// Steps are missing, out of order or not terminated by a `done` step.
+    #[error("episode {episode} is incomplete: step {index} is {step} (of {n_steps})")]
+    Incomplete {
+        /// Episode number.
+        episode: u32,
+        /// Position in the episode's vector.
+        index: usize,
+        /// Step number found there.
+        step: u32,
+        /// Steps the episode announces.
+        n_steps: u32,
+    },
+    /// A step is flagged (corrupted episode).
+    #[error("episode {episode} is flagged 0x{flags:x}")]
+    Flagged {
+        /// Episode number.
+        episode: u32,
+        /// The flag bits.
+        flags: u32,
+    },
+    /// The observation length is not the model's.
+    #[error("episode {episode} has observations of length {got}, the model takes {expected}")]
+    ObsLen {
+        /// Episode number.
+        episode: u32,
+        /// The model's observation length.
+        expected: usize,
+        /// The episode's.
+        got: usize,
+    },
+}
+
+/// Whole, clean episodes of one observation length: what one PPO update trains on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rollout {
+    obs_dim: usize,
+    episodes: Vec<Vec<Transition>>,
+    n_transitions: usize,
+}
+
+impl Rollout {
+    /// An empty rollout for observations of length `obs_dim`.
+    pub fn new(obs_dim: usize) -> Self {
+        Self {
+            obs_dim,
+            episodes: Vec::new(),
+            n_transitions: 0,
+        }
+    }
+
+    /// A rollout of `episodes`, each checked by [`Rollout::push_episode`].
+    pub fn from_episodes(
+        obs_dim: usize,
+        episodes: impl IntoIterator<Item = Vec<Transition>>,
+    ) -> Result<Self, EpisodeError> {
+        let mut rollout = Self::new(obs_dim);
+        for ep in episodes {
+            rollout.push_episode(ep)?;
+        }
+        Ok(rollout)
+    }
+
+    /// Adds an episode after checking that it is complete, in order, clean and of the right
+    /// observation length.
+    pub fn push_episode(&mut self, episode: Vec<Transition>) -> Result<(), EpisodeError> {
+        check_episode(&episode, self.obs_dim)?;
+        self.n_transitions += episode.len();
+        self.episodes.push(episode);
+        Ok(())
+    }
+
+    /// Observation length.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// The episodes, in arrival order.
+    pub fn episodes(&self) -> &[Vec<Transition>] {
+        &self.episodes
+    }
+
+    /// Transitions over all episodes.
+    pub fn n_transitions(&self) -> usize {
+        self.n_transitions
+    }
+
+    /// True when the rollout holds no episode.
+    pub fn is_empty(&self) -> bool {
+        self.episodes.is_empty()
+    }
+}
+
+/// Checks one episode for [`Rollout::push_episode`].
+fn check_episode(episode: &[Transition], obs_dim: usize) -> Result<(), EpisodeError> {
+    let first = episode.first().ok_or(EpisodeError::Empty)?;
+    for (index, t) in episode.iter().enumerate() {
+        let last = index + 1 == episode.len();
+        if t.step as usize != index || t.n_steps as usize != episode.len() || t.is_done() != last {
+            return Err(EpisodeError::Incomplete {
+                episode: first.episode,
+                index,
+                step: t.step,
+                n_steps: t.n_steps,
+            });
+        }
+        if t.flags != 0 {
+            return Err(EpisodeError::Flagged {
+                episode: t.episode,
+                flags: t.flags,
+            });
+        }
+        if t.obs_len as usize != obs_dim {
+            return Err(EpisodeError::ObsLen {
+                episode: t.episode,
+                expected: obs_dim,
+                got: t.obs_len as usize,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Episodes the collector did not keep, by reason.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DropCounts {
+    /// Played by a policy older than `max_policy_lag` versions (or not of this learner's lineage).
+    pub stale: u64,
+    /// Flagged as corrupted by the controller.
+    pub flagged: u64,
+    /// Missing, repeated or out-of-order steps, or inconsistent headers.
+    pub incomplete: u64,
+    /// Observation length different from the model's.
+    pub malformed: u64,
+}
+
+impl DropCounts {
+    /// All dropped episodes.
+    pub fn total(&self) -> u64 {
+        self.stale + self.flagged + self.incomplete + self.malformed
+    }
+}
+
+/// Fills a [`Rollout`] from the transition stream, dropping and counting what it cannot use.
+#[derive(Debug)]
+pub struct RolloutCollector {
+    assembler: EpisodeAssembler,
+    rollout: Rollout,
+    max_policy_lag: u64,
+    dropped: DropCounts,
+    accepted_episodes: u64,
+}
+
+impl RolloutCollector {
+    /// A collector for observations of length `obs_dim`.
+    pub fn new(obs_dim: usize, max_policy_lag: u64) -> Self {
+        Self {
+            assembler: EpisodeAssembler::new(),
+            rollout: Rollout::new(obs_dim),
+            max_policy_lag,
+            dropped: DropCounts::default(),
+            accepted_episodes: 0,
+        }
+    }
+
+    /// Feeds one transition; `current_version` is the version the learner last published.
+    pub fn push(&mut self, t: Transition, current_version: u64) {
+        let Some(episode) = self.assembler.push(t) else {
+            self.dropped.incomplete = self.assembler.dropped().total();
+            return;
+        };
+        let version = t.policy_version;
+        let lag_ok = version <= current_version && current_version - version <= self.max_policy_lag;
+        if episode.iter().any(|s| s.flags != 0) {
+            self.dropped.flagged += 1;
+        } else if !lag_ok {
+            self.dropped.stale += 1;
+        } else {
+            match self.rollout.push_episode(episode) {
+                Ok(()) => self.accepted_episodes += 1,
+                Err(EpisodeError::ObsLen { .. }) => self.dropped.malformed += 1,
+                Err(_) => self.dropped.incomplete += 1,
+            }
+        }
+    }
+
+    /// Episodes dropped so far, by reason.
+    pub fn dropped(&self) -> DropCounts {
+        self.dropped
+    }
+
+    /// Episodes accepted into rollouts so far.
+    pub fn accepted_episodes(&self) -> u64 {
+        self.accepted_episodes
+    }
+
+    /// Transitions waiting in the current rollout.
+    pub fn n_transitions(&self) -> usize {
+        self.rollout.n_transitions()
+    }
+
+    /// The rollout once it holds at least `n_steps` transitions; a new empty one takes its place.
+    pub fn take_if_ready(&mut self, n_steps: usize) -> Option<Rollout> {
+        if self.rollout.n_transitions() < n_steps {
+            return None;
+        }
+        let obs_dim = self.rollout.obs_dim();
+        Some(std::mem::replace(&mut self.rollout, Rollout::new(obs_dim)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::episode::tests::episode;
+
+    fn feed(sut: &mut RolloutCollector, ep: &[Transition], current: u64) {
+        ep.iter().for_each(|t| sut.push(*t, current));
+    }
+
+    #[test]
+    fn episodes_within_the_lag_are_kept_and_older_ones_dropped_and_counted() {
+        let mut sut = RolloutCollector::new(2, 1);
+        feed(&mut sut, &episode(0, 5, 7), 7);
+        feed(&mut sut, &episode(1, 5, 6), 7);
+        feed(&mut sut, &episode(2, 5, 5), 7);
+        feed(&mut sut, &episode(3, 5, 8), 7);
+        assert_eq!(sut.n_transitions(), 10);
+        assert_eq!(sut.dropped().stale, 2);
+        assert_eq!(sut.accepted_episodes(), 2);
+    }
+
+    #[test]
+    fn zero_lag_keeps_only_the_current_version() {
+        let mut sut = RolloutCollector::new(2, 0);
+        feed(&mut sut, &episode(0, 5, 3), 4);
+        feed(&mut sut, &episode(1, 5, 4), 4);
+        assert_eq!(sut.n_transitions(), 5);
+        assert_eq!(sut.dropped().stale, 1);
+    }
+
+    #[test]
+    fn a_flagged_episode_never_enters_the_rollout() {
+        let mut sut = RolloutCollector::new(2, 1);
+        let mut ep = episode(0, 5, 1);
+        ep[4].flags = shared::msg::EpisodeFlags::AUDIO_DROPOUT.0;
+        feed(&mut sut, &ep, 1);
+        assert_eq!(sut.n_transitions(), 0);
+        assert_eq!(sut.dropped().flagged, 1);
+        assert!(sut.take_if_ready(1).is_none());
+    }
+
+    #[test]
+    fn wrong_observation_length_is_counted_as_malformed() {
+        let mut sut = RolloutCollector::new(3, 1);
+        feed(&mut sut, &episode(0, 5, 1), 1);
+        assert_eq!(sut.dropped().malformed, 1);
+    }
+
+    #[test]
+    fn incomplete_episodes_are_counted() {
+        let mut sut = RolloutCollector::new(2, 1);
+        let mut ep = episode(0, 5, 1);
+        ep.remove(1);
+        feed(&mut sut, &ep, 1);
+        feed(&mut sut, &episode(1, 5, 1), 1);
+        assert_eq!(sut.dropped().incomplete, 1);
+        assert_eq!(sut.n_transitions(), 5);
+    }
+
+    #[test]
+    fn rollout_is_released_once_it_holds_n_steps_and_whole_episodes() {
+        let mut sut = RolloutCollector::new(2, 1);
+        feed(&mut sut, &episode(0, 5, 1), 1);
+        assert!(sut.take_if_ready(8).is_none());
+        feed(&mut sut, &episode(1, 5, 1), 1);
+        let rollout = sut.take_if_ready(8).unwrap();
+        assert_eq!(rollout.n_transitions(), 10);
+        assert_eq!(rollout.episodes().len(), 2);
+        assert_eq!(sut.n_transitions(), 0);
+    }
+
+    #[test]
+    fn push_episode_rejects_flagged_out_of_order_and_empty_episodes() {
+        let mut sut = Rollout::new(2);
+        let mut flagged = episode(0, 3, 1);
+        flagged[0].flags = 1;
+        assert!(matches!(sut.push_episode(flagged), Err(EpisodeError::Flagged { .. })));
+        let mut swapped = episode(0, 3, 1);
+        swapped.swap(0, 1);
+        assert!(matches!(sut.push_episode(swapped), Err(EpisodeError::Incomplete { .. })));
+        let mut no_done = episode(0, 3, 1);
+        no_done[2].done = 0;
+        assert!(matches!(sut.push_episode(no_done), Err(EpisodeError::Incomplete { .. })));
+        assert_eq!(sut.push_episode(Vec::new()), Err(EpisodeError::Empty));
+        assert!(matches!(
+            Rollout::from_episodes(3, [episode(0, 3, 1)]),
+            Err(EpisodeError::ObsLen { expected: 3, got: 2, .. })
+        ));
+        assert!(sut.is_empty());
+    }
+}

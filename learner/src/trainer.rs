@@ -1,0 +1,185 @@
+//! The learner's whole training state: [`Trainer`] (model, Adam state, observation normaliser,
+//! shuffling RNG and counters) and its one operation, [`Trainer::update`] on a [`Rollout`].
+//!
+//! Everything a bit-exact resume needs lives here, so a checkpoint is this struct written out
+//! ([`crate::checkpoint`]). Updates take plain rollouts, so training online (from iceoryx2) and
+//! offline (from episode logs) run the same code.
+
+use burn::module::AutodiffModule;
+use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use shared::config::ppo::PpoSettings;
+
+use crate::model::{ActorCritic, ActorCriticConfig};
+use crate::normalizer::ObsNormalizer;
+use crate::ppo::{self, PpoBatch, UpdateStats};
+use crate::rollout::Rollout;
+
+/// Stream of the shuffling RNG (the weight init uses burn's generator, seeded separately).
+const SHUFFLE_STREAM: u64 = 1;
+
+/// Progress counters, saved with every checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct Counters {
+    /// PPO updates done.
+    pub updates: u64,
+    /// Version of the current weights: 1 for the initial weights, +1 per update.
+    pub policy_version: u64,
+    /// Transitions trained on, over all updates (CleanRL's `global_step`).
+    pub transitions: u64,
+}
+
+/// Model, optimiser, normaliser, RNG and counters of one training run.
+pub struct Trainer {
+    settings: PpoSettings,
+    device: Device,
+    model: ActorCritic,
+    optimizer: ModuleOptimizer,
+    normalizer: ObsNormalizer,
+    rng: ChaCha8Rng,
+    counters: Counters,
+}
+
+impl Trainer {
+    /// A fresh run: initial weights from `settings.seed`, version 1, empty statistics.
+    pub fn new(settings: &PpoSettings, obs_dim: usize) -> Self {
+        let device = Device::flex().autodiff();
+        let model = ActorCriticConfig::from_settings(settings, obs_dim).init(&device);
+        let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
+        rng.set_stream(SHUFFLE_STREAM);
+        Self {
+            settings: settings.clone(),
+            device,
+            model,
+            optimizer: adam(settings),
+            normalizer: ObsNormalizer::new(
+                obs_dim,
+                settings.obs_clip as f32,
+                settings.normalize_obs,
+            ),
+            rng,
+            counters: Counters {
+                policy_version: 1,
+                ..Counters::default()
+            },
+        }
+    }
+
+    /// Reassembles a trainer from saved parts (see [`crate::checkpoint`]).
+    pub(crate) fn from_parts(parts: TrainerParts) -> Self {
+        Self {
+            settings: parts.settings,
+            device: parts.device,
+            model: parts.model,
+            optimizer: parts.optimizer,
+            normalizer: parts.normalizer,
+            rng: parts.rng,
+            counters: parts.counters,
+        }
+    }
+
+    /// Runs one PPO update on `rollout`: normaliser update, GAE, epochs × minibatches; the policy
+    /// version then advances by one.
+    pub fn update(&mut self, rollout: &Rollout) -> UpdateStats {
+        self.normalizer
+            .update(rollout.episodes().iter().flatten().map(|t| t.observation()));
+        let batch = PpoBatch::prepare(
+            rollout,
+            &self.normalizer,
+            &self.model,
+            &self.settings,
+            &self.device,
+        );
+        let model = self.model.clone();
+        let (model, stats) = ppo::update(
+            model,
+            &mut self.optimizer,
+            &batch,
+            &self.settings,
+            &mut self.rng,
+        );
+        self.model = model;
+        self.counters.updates += 1;
+        self.counters.policy_version += 1;
+        self.counters.transitions += batch.len as u64;
+        stats
+    }
+
+    /// Mean action of the current actor for one raw observation, normalised as the controller
+    /// normalises it.
+    pub fn action_mean(&self, raw_obs: &[f32]) -> f32 {
+        let obs = self.normalizer.normalize_rows(std::iter::once(raw_obs));
+        let inference = self.device.clone().without_autodiff();
+        let obs = Tensor::<2>::from_data(TensorData::new(obs, [1, self.obs_dim()]), &inference);
+        self.model
+            .valid()
+            .action_mean(obs)
+            .into_scalar::<f32>()
+    }
+
+    /// Current log standard deviation of the action.
+    pub fn log_std(&self) -> f32 {
+        self.model.log_std.val().into_scalar::<f32>()
+    }
+
+    /// The PPO settings of this run.
+    pub fn settings(&self) -> &PpoSettings {
+        &self.settings
+    }
+
+    /// The current model (on the autodiff device).
+    pub fn model(&self) -> &ActorCritic {
+        &self.model
+    }
+
+    /// The observation statistics exported with the actor.
+    pub fn normalizer(&self) -> &ObsNormalizer {
+        &self.normalizer
+    }
+
+    /// Progress counters.
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// Observation length of the model.
+    pub fn obs_dim(&self) -> usize {
+        self.normalizer.obs_dim()
+    }
+
+    /// The device the model trains on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    pub(crate) fn optimizer(&self) -> &ModuleOptimizer {
+        &self.optimizer
+    }
+
+    pub(crate) fn rng(&self) -> &ChaCha8Rng {
+        &self.rng
+    }
+}
+
+/// The pieces of a [`Trainer`], as a checkpoint restores them.
+pub(crate) struct TrainerParts {
+    pub settings: PpoSettings,
+    pub device: Device,
+    pub model: ActorCritic,
+    pub optimizer: ModuleOptimizer,
+    pub normalizer: ObsNormalizer,
+    pub rng: ChaCha8Rng,
+    pub counters: Counters,
+}
+
+/// Adam with the run's epsilon and no built-in clipping (clipping is global, in [`crate::grad_clip`]).
+///
+/// burn adds epsilon to `sqrt(v_hat)` like PyTorch, so `adam_eps` means what it means in CleanRL
+/// (1e-5) and in PyTorch's default (1e-8).
+pub(crate) fn adam(settings: &PpoSettings) -> ModuleOptimizer {
+    AdamConfig::new()
+        .with_epsilon(settings.adam_eps as f32)
+        .init()
+}
