@@ -72,7 +72,7 @@ pub enum CheckpointError {
     Mismatch {
         /// The checkpoint directory.
         dir: PathBuf,
-        /// What differs (a settings key such as `ppo.hidden_width`, or `format_version`, `obs_dim`).
+        /// What differs (a settings key such as `ppo.hidden`, or `format_version`, `obs_dim`).
         key: String,
         /// Its value in the checkpoint.
         checkpoint: String,
@@ -211,8 +211,8 @@ pub fn save(trainer: &Trainer, parent: &Path) -> Result<PathBuf, CheckpointError
     Ok(dir)
 }
 
-/// The settings as written to `settings.toml`: the `[ppo]` table.
-fn settings_toml(settings: &PpoSettings) -> Result<String, toml::ser::Error> {
+/// The settings as a TOML document with one `[ppo]` table (`settings.toml`).
+pub fn settings_toml(settings: &PpoSettings) -> Result<String, toml::ser::Error> {
     #[derive(Serialize)]
     struct Wrapper<'a> {
         ppo: &'a PpoSettings,
@@ -375,4 +375,193 @@ fn first_difference(saved: &PpoSettings, current: &PpoSettings) -> Option<(Strin
         let (x, y) = (a.get(k), b.get(k));
         (x != y).then(|| (format!("ppo.{k}"), show(x), show(y)))
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rollout::Rollout;
+    use crate::synthetic::TargetTask;
+    use burn::module::{ModuleVisitor, Param};
+    use burn::tensor::Tensor;
+
+    fn settings() -> PpoSettings {
+        PpoSettings {
+            n_steps: 100,
+            minibatch_size: 25,
+            update_epochs: 2,
+            hidden: [32, 32],
+            ..PpoSettings::default()
+        }
+    }
+
+    /// Three rollouts of two 50-step episodes each, played by fixed policies.
+    fn rollouts() -> Vec<Rollout> {
+        let task = TargetTask {
+            target: 0.4,
+            n_steps: 50,
+            obs_dim: 6,
+        };
+        let mut rng = <ChaCha8Rng as SeedableRng>::seed_from_u64(21);
+        (0..3)
+            .map(|r| {
+                let episodes: Vec<_> = (0..2)
+                    .map(|e| task.play(2 * r + e, 1, &mut |o| 0.3 * o[0], -0.2, &mut rng))
+                    .collect();
+                Rollout::from_episodes(6, episodes).unwrap()
+            })
+            .collect()
+    }
+
+    /// The bit patterns of every parameter of the trainer's model, in visiting order.
+    fn parameter_bits(trainer: &Trainer) -> Vec<Vec<u32>> {
+        struct Bits(Vec<Vec<u32>>);
+        impl ModuleVisitor for Bits {
+            fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+                let v = p.val().into_data().try_to_vec::<f32>().unwrap();
+                self.0.push(v.iter().map(|x| x.to_bits()).collect());
+            }
+        }
+        let mut bits = Bits(Vec::new());
+        trainer.model().visit(&mut bits);
+        bits.0
+    }
+
+    #[test]
+    fn resume_after_two_updates_continues_bit_exactly() {
+        let data = rollouts();
+        let mut straight = Trainer::new(&settings(), 6);
+        data.iter().for_each(|r| {
+            straight.update(r);
+        });
+
+        let dir = tempfile::tempdir().unwrap();
+        let mut first = Trainer::new(&settings(), 6);
+        first.update(&data[0]);
+        first.update(&data[1]);
+        let saved = save(&first, dir.path()).unwrap();
+        drop(first);
+        let mut resumed = load(&saved, Some(&settings())).unwrap();
+        resumed.update(&data[2]);
+
+        let expected = parameter_bits(&straight);
+        assert_eq!(expected.len(), 13, "weights and biases of 2 × 3 layers, and log_std");
+        assert_eq!(parameter_bits(&resumed), expected);
+        assert_eq!(resumed.normalizer(), straight.normalizer());
+        assert_eq!(resumed.counters(), straight.counters());
+        assert_eq!(resumed.rng(), straight.rng());
+    }
+
+    #[test]
+    fn resume_without_the_optimiser_state_would_differ() {
+        // Guards the test above: a trainer that restarts Adam (same weights, fresh moments)
+        // diverges, so equal parameters really mean the optimiser state was restored.
+        let data = rollouts();
+        let mut straight = Trainer::new(&settings(), 6);
+        data.iter().for_each(|r| {
+            straight.update(r);
+        });
+        let dir = tempfile::tempdir().unwrap();
+        let mut first = Trainer::new(&settings(), 6);
+        first.update(&data[0]);
+        first.update(&data[1]);
+        let saved = save(&first, dir.path()).unwrap();
+        let mut restarted = load(&saved, None).unwrap();
+        restarted.restart_optimizer();
+        restarted.update(&data[2]);
+        assert_ne!(parameter_bits(&restarted), parameter_bits(&straight));
+    }
+
+    fn saved_checkpoint() -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let mut trainer = Trainer::new(&settings(), 6);
+        trainer.update(&rollouts()[0]);
+        let path = save(&trainer, dir.path()).unwrap();
+        (dir, path)
+    }
+
+    #[test]
+    fn a_changed_byte_is_reported_as_corruption_of_that_file() {
+        let (_dir, path) = saved_checkpoint();
+        let model = path.join(MODEL_FILE);
+        let mut bytes = std::fs::read(&model).unwrap();
+        let mid = bytes.len() / 2;
+        bytes[mid] ^= 0x40;
+        std::fs::write(&model, bytes).unwrap();
+        let err = load(&path, None).err().unwrap();
+        assert!(
+            matches!(&err, CheckpointError::Corrupt { file, .. } if file == MODEL_FILE),
+            "{err}"
+        );
+        assert!(err.to_string().contains("CRC-32"), "{err}");
+    }
+
+    #[test]
+    fn a_truncated_file_is_reported_as_corrupt() {
+        let (_dir, path) = saved_checkpoint();
+        let state = path.join(STATE_FILE);
+        let bytes = std::fs::read(&state).unwrap();
+        std::fs::write(&state, &bytes[..bytes.len() - 3]).unwrap();
+        let err = load(&path, None).err().unwrap();
+        assert!(
+            matches!(&err, CheckpointError::Corrupt { file, .. } if file == STATE_FILE),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn different_settings_are_reported_with_the_first_differing_key() {
+        let (_dir, path) = saved_checkpoint();
+        let other = PpoSettings {
+            hidden: [64, 64],
+            ..settings()
+        };
+        let err = load(&path, Some(&other)).err().unwrap();
+        match &err {
+            CheckpointError::Mismatch {
+                key,
+                checkpoint,
+                current,
+                ..
+            } => {
+                assert_eq!(key, "ppo.hidden");
+                assert_eq!((checkpoint.as_str(), current.as_str()), ("[32, 32]", "[64, 64]"));
+            }
+            other => panic!("expected a mismatch, got {other}"),
+        }
+    }
+
+    #[test]
+    fn another_format_version_is_a_mismatch() {
+        let (_dir, path) = saved_checkpoint();
+        let manifest = path.join(MANIFEST_FILE);
+        let text = std::fs::read_to_string(&manifest).unwrap();
+        let text = text.replace("\"format_version\": 1", "\"format_version\": 99");
+        std::fs::write(&manifest, text).unwrap();
+        let err = load(&path, None).err().unwrap();
+        assert!(
+            matches!(&err, CheckpointError::Mismatch { key, .. } if key == "format_version"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_directory_without_manifest_is_not_a_checkpoint() {
+        let dir = tempfile::tempdir().unwrap();
+        let err = load(dir.path(), None).err().unwrap();
+        assert!(matches!(err, CheckpointError::NotACheckpoint(_)), "{err}");
+    }
+
+    #[test]
+    fn latest_picks_the_highest_finished_update() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut trainer = Trainer::new(&settings(), 6);
+        let data = rollouts();
+        trainer.update(&data[0]);
+        save(&trainer, dir.path()).unwrap();
+        trainer.update(&data[1]);
+        let second = save(&trainer, dir.path()).unwrap();
+        std::fs::create_dir(dir.path().join(dir_name(7))).unwrap();
+        assert_eq!(latest(dir.path()), Some(second));
+    }
 }

@@ -73,13 +73,12 @@ mod tests {
     use super::*;
     use crate::model::{ActorCritic, ActorCriticConfig};
     use burn::tensor::{Device, TensorData};
-    use shared::config::ppo::Activation;
+    use shared::policy::Activation;
 
     fn model(device: &Device) -> ActorCritic {
         ActorCriticConfig {
             obs_dim: 3,
-            hidden_layers: 2,
-            hidden_width: 16,
+            hidden: [16, 16],
             activation: Activation::Tanh,
             orthogonal_init: true,
             log_std_init: 0.0,
@@ -107,7 +106,7 @@ mod tests {
         impl ModuleVisitor for Collect<'_> {
             fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
                 if let Some(g) = self.0.get::<D>(p.id) {
-                    let v = g.into_data().to_vec::<f32>().unwrap();
+                    let v = g.into_data().try_to_vec::<f32>().unwrap();
                     self.1 += v.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>();
                 }
             }

@@ -6,19 +6,26 @@
 //! - [`trainer::Trainer`] owns the training state and runs [`ppo::update`] on a rollout: the
 //!   [`model::ActorCritic`] (burn, `flex` backend), Adam, the [`normalizer::ObsNormalizer`], GAE
 //!   ([`gae::compute_gae`]) and global gradient clipping ([`grad_clip::clip_grad_norm`]).
+//! - [`export::export`] turns the actor and normaliser into `shared::policy::PolicyWeights`, the
+//!   flat layout the controller runs; [`ipc::LearnerIpc`] moves transitions, episode summaries,
+//!   weights and heartbeats over iceoryx2; [`server::serve`] is the online loop around all of it.
 //! - [`checkpoint`] saves and restores a trainer bit-exactly; [`metrics`] writes `updates.csv`
-//!   (CleanRL's metric names) and `episodes.csv`.
+//!   (CleanRL's metric names) and `episodes.csv`; [`clock`] is the one time source.
 //! - [`synthetic::TargetTask`] is a tiny task in the controller's message type, for smoke tests
 //!   and benchmarks.
 
 pub mod checkpoint;
+pub mod clock;
 pub mod episode;
+pub mod export;
 pub mod gae;
 pub mod grad_clip;
+pub mod ipc;
 pub mod metrics;
 pub mod model;
 pub mod normalizer;
 pub mod ppo;
 pub mod rollout;
+pub mod server;
 pub mod synthetic;
 pub mod trainer;

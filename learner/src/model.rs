@@ -6,8 +6,8 @@
 //!
 //! | part | layers | init (orthogonal mode) |
 //! | --- | --- | --- |
-//! | actor | `obs_dim → width → … → width → 1` | hidden gain sqrt(2), output gain 0.01, zero biases |
-//! | critic | `obs_dim → width → … → width → 1` | hidden gain sqrt(2), output gain 1, zero biases |
+//! | actor | `obs_dim → h0 → h1 → 1` | hidden gain sqrt(2), output gain 0.01, zero biases |
+//! | critic | `obs_dim → h0 → h1 → 1` | hidden gain sqrt(2), output gain 1, zero biases |
 //! | `log_std` | `[1]` | `log_std_init` |
 //!
 //! Without orthogonal init every layer takes PyTorch's default, `U(-1/sqrt(fan_in), 1/sqrt(fan_in))`
@@ -19,7 +19,8 @@ use std::sync::Mutex;
 use burn::module::{Module, Param};
 use burn::nn::{Initializer, Linear};
 use burn::tensor::{Device, Tensor};
-use shared::config::ppo::{Activation, PpoSettings};
+use shared::config::ppo::PpoSettings;
+use shared::policy::Activation;
 
 /// `0.5 * ln(2π)`, the constant of the Gaussian log-density.
 const HALF_LN_2PI: f32 = 0.918_938_5;
@@ -128,10 +129,8 @@ impl ActorCritic {
 pub struct ActorCriticConfig {
     /// Length of the observation vector.
     pub obs_dim: usize,
-    /// Hidden layers per network.
-    pub hidden_layers: usize,
-    /// Units per hidden layer.
-    pub hidden_width: usize,
+    /// Widths of the two hidden layers of each network.
+    pub hidden: [usize; 2],
     /// Nonlinearity after every hidden layer.
     pub activation: Activation,
     /// CleanRL's orthogonal init instead of PyTorch's default.
@@ -147,8 +146,7 @@ impl ActorCriticConfig {
     pub fn from_settings(settings: &PpoSettings, obs_dim: usize) -> Self {
         Self {
             obs_dim,
-            hidden_layers: settings.hidden_layers,
-            hidden_width: settings.hidden_width,
+            hidden: settings.hidden,
             activation: settings.activation,
             orthogonal_init: settings.orthogonal_init,
             log_std_init: settings.log_std_init as f32,
@@ -172,9 +170,7 @@ impl ActorCriticConfig {
     }
 
     fn mlp(&self, output_gain: f64, device: &Device) -> Mlp {
-        let mut sizes = vec![self.obs_dim];
-        sizes.extend(std::iter::repeat_n(self.hidden_width, self.hidden_layers));
-        sizes.push(1);
+        let sizes = [self.obs_dim, self.hidden[0], self.hidden[1], 1];
         let n_layers = sizes.len() - 1;
         let layers = sizes
             .windows(2)
@@ -225,8 +221,7 @@ mod tests {
     fn config(orthogonal_init: bool) -> ActorCriticConfig {
         ActorCriticConfig {
             obs_dim: 6,
-            hidden_layers: 2,
-            hidden_width: 128,
+            hidden: [128, 128],
             activation: Activation::Relu,
             orthogonal_init,
             log_std_init: -0.5,
@@ -235,7 +230,7 @@ mod tests {
     }
 
     fn weights(layer: &Linear) -> Vec<f32> {
-        layer.weight.val().into_data().to_vec::<f32>().unwrap()
+        layer.weight.val().into_data().try_to_vec::<f32>().unwrap()
     }
 
     #[test]
@@ -254,7 +249,7 @@ mod tests {
     fn orthogonal_hidden_layer_has_orthogonal_columns_scaled_by_gain() {
         let sut = config(true).init(&Device::flex());
         let w = sut.actor.layers[1].weight.val();
-        let gram = w.clone().transpose().matmul(w).into_data().to_vec::<f32>().unwrap();
+        let gram = w.clone().transpose().matmul(w).into_data().try_to_vec::<f32>().unwrap();
         for i in 0..128 {
             for j in 0..128 {
                 let expected = if i == j { 2.0 } else { 0.0 };
@@ -270,7 +265,7 @@ mod tests {
         assert!((norm(&sut.actor.layers[2]) - 0.01).abs() < 1e-4);
         assert!((norm(&sut.critic.layers[2]) - 1.0).abs() < 1e-4);
         let bias = sut.actor.layers[0].bias.as_ref().unwrap().val();
-        assert!(bias.into_data().to_vec::<f32>().unwrap().iter().all(|b| *b == 0.0));
+        assert!(bias.into_data().try_to_vec::<f32>().unwrap().iter().all(|b| *b == 0.0));
     }
 
     #[test]
@@ -296,15 +291,14 @@ mod tests {
     }
 
     #[test]
-    fn log_prob_matches_the_gaussian_density() {
+    fn log_prob_matches_the_controllers_gaussian_density() {
         let d = Device::flex();
         let sut = config(true).init(&d);
         let mean = Tensor::<1>::from_data(TensorData::new(vec![0.0f32, 1.0], [2]), &d);
         let action = Tensor::<1>::from_data(TensorData::new(vec![0.3f32, 0.0], [2]), &d);
-        let got = sut.log_prob(mean, action).into_data().to_vec::<f32>().unwrap();
-        let std = (-0.5f32).exp();
+        let got = sut.log_prob(mean, action).into_data().try_to_vec::<f32>().unwrap();
         for (g, (m, a)) in got.iter().zip([(0.0f32, 0.3f32), (1.0, 0.0)]) {
-            let expected = -0.5 * ((a - m) / std).powi(2) - std.ln() - HALF_LN_2PI;
+            let expected = shared::policy::log_prob(a, m, -0.5);
             assert!((g - expected).abs() < 1e-6, "{g} vs {expected}");
         }
     }
@@ -321,7 +315,7 @@ mod tests {
     fn tanh_network_outputs_bounded_hidden_activations() {
         let d = Device::flex();
         let x = Tensor::<2>::from_data(TensorData::new(vec![100.0f32, -100.0], [1, 2]), &d);
-        let y = activate(Activation::Tanh, x).into_data().to_vec::<f32>().unwrap();
+        let y = activate(Activation::Tanh, x).into_data().try_to_vec::<f32>().unwrap();
         assert_eq!(y, vec![1.0, -1.0]);
     }
 }

@@ -1,42 +1,39 @@
 //! Running observation statistics: [`ObsNormalizer`].
 //!
 //! The semantics of SB3's `RunningMeanStd` and gymnasium's `NormalizeObservation` (which CleanRL
-//! uses): the mean and the population variance start at 0 and 1 with a pseudo-count of 1e-4, every
-//! batch is merged with Chan's parallel update, and an observation is normalised to
-//! `clip((x - mean) / sqrt(var + 1e-8), -clip, clip)`.
+//! uses): the mean and the population variance start at 0 and 1 with a pseudo-count of 1e-4, and
+//! every batch is merged with Chan's parallel update. An observation is normalised exactly as the
+//! controller does it, by [`shared::policy::normalise_obs`] on the f32 statistics that are
+//! exported: `clamp((x - mean) / sqrt(var + 1e-8), ±10)`.
 //!
 //! The statistics are updated from each rollout before the PPO update that uses it, and the rollout
 //! is normalised with the updated values; the same values are exported with the actor, so the
-//! controller feeds the network exactly what it was trained on. The normalisation itself runs in
-//! f32 on the exported `mean` and `inv_std`, as the controller does.
+//! controller feeds the network exactly what it was trained on. A disabled normaliser (paper mode)
+//! never updates and passes observations through unchanged.
 
 use serde::{Deserialize, Serialize};
-
-/// Added to the variance before the square root.
-pub const VAR_EPS: f64 = 1e-8;
+use shared::policy::normalise_obs;
 
 /// Pseudo-count of the initial statistics (mean 0, variance 1).
 const INITIAL_COUNT: f64 = 1e-4;
 
-/// Running mean and variance of observations, plus the clip range of normalised values.
+/// Running mean and variance of observations.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ObsNormalizer {
     mean: Vec<f64>,
     var: Vec<f64>,
     count: f64,
-    clip: f32,
     enabled: bool,
 }
 
 impl ObsNormalizer {
     /// Fresh statistics for observations of length `obs_dim`. A disabled normaliser never updates
     /// and maps every observation to itself.
-    pub fn new(obs_dim: usize, clip: f32, enabled: bool) -> Self {
+    pub fn new(obs_dim: usize, enabled: bool) -> Self {
         Self {
             mean: vec![0.0; obs_dim],
             var: vec![1.0; obs_dim],
             count: INITIAL_COUNT,
-            clip,
             enabled,
         }
     }
@@ -44,6 +41,11 @@ impl ObsNormalizer {
     /// Length of the observations.
     pub fn obs_dim(&self) -> usize {
         self.mean.len()
+    }
+
+    /// False when observations pass through unchanged.
+    pub fn is_enabled(&self) -> bool {
+        self.enabled
     }
 
     /// Observations seen so far (plus the initial pseudo-count).
@@ -89,59 +91,35 @@ impl ObsNormalizer {
         self.count = total;
     }
 
-    /// Mean to subtract, as exported (zeros when disabled).
+    /// The running mean in f32, as exported.
     pub fn mean_f32(&self) -> Vec<f32> {
-        if self.enabled {
-            self.mean.iter().map(|m| *m as f32).collect()
-        } else {
-            vec![0.0; self.obs_dim()]
-        }
+        self.mean.iter().map(|m| *m as f32).collect()
     }
 
-    /// `1 / sqrt(var + 1e-8)`, as exported (ones when disabled).
-    pub fn inv_std_f32(&self) -> Vec<f32> {
-        if self.enabled {
-            self.var
-                .iter()
-                .map(|v| (1.0 / (v + VAR_EPS).sqrt()) as f32)
-                .collect()
-        } else {
-            vec![1.0; self.obs_dim()]
-        }
+    /// The running variance in f32, as exported.
+    pub fn var_f32(&self) -> Vec<f32> {
+        self.var.iter().map(|v| *v as f32).collect()
     }
 
-    /// Clip range of normalised values (infinite when disabled).
-    pub fn clip(&self) -> f32 {
-        if self.enabled { self.clip } else { f32::INFINITY }
-    }
-
-    /// Normalises `raw` into `out` (both of length `obs_dim`) with the exported f32 statistics.
-    pub fn normalize_into(&self, raw: &[f32], out: &mut [f32]) {
-        let mean = self.mean_f32();
-        let inv_std = self.inv_std_f32();
-        normalize_with(&mean, &inv_std, self.clip(), raw, out);
-    }
-
-    /// Normalises a whole batch of raw rows into one row-major buffer.
+    /// Normalises a batch of raw rows (each of length `obs_dim`) into one row-major buffer.
     pub fn normalize_rows<'a>(&self, rows: impl Iterator<Item = &'a [f32]>) -> Vec<f32> {
-        let mean = self.mean_f32();
-        let inv_std = self.inv_std_f32();
-        let clip = self.clip();
         let dim = self.obs_dim();
         let mut out = Vec::new();
+        if !self.enabled {
+            rows.for_each(|row| out.extend(row.iter().take(dim)));
+            return out;
+        }
+        let mean = self.mean_f32();
+        let var = self.var_f32();
         for row in rows {
-            let start = out.len();
-            out.resize(start + dim, 0.0);
-            normalize_with(&mean, &inv_std, clip, row, &mut out[start..]);
+            out.extend(
+                row.iter()
+                    .zip(&mean)
+                    .zip(&var)
+                    .map(|((x, m), v)| normalise_obs(*x, *m, *v)),
+            );
         }
         out
-    }
-}
-
-/// `clamp((x - mean) * inv_std, -clip, clip)` elementwise.
-fn normalize_with(mean: &[f32], inv_std: &[f32], clip: f32, raw: &[f32], out: &mut [f32]) {
-    for (((o, x), m), s) in out.iter_mut().zip(raw).zip(mean).zip(inv_std) {
-        *o = ((x - m) * s).clamp(-clip, clip);
     }
 }
 
@@ -155,7 +133,7 @@ mod tests {
 
     #[test]
     fn statistics_after_one_batch_match_the_batch_moments() {
-        let mut sut = ObsNormalizer::new(2, 10.0, true);
+        let mut sut = ObsNormalizer::new(2, true);
         let data = [1.0, 10.0, 3.0, 20.0, 5.0, 30.0];
         sut.update(rows(&data, 2));
         // The pseudo-count of 1e-4 pulls the moments by about 1e-4 relative.
@@ -167,38 +145,36 @@ mod tests {
 
     #[test]
     fn two_batches_merge_to_the_moments_of_their_union() {
-        let mut split = ObsNormalizer::new(1, 10.0, true);
+        let mut split = ObsNormalizer::new(1, true);
         split.update(rows(&[1.0, 2.0, 3.0], 1));
         split.update(rows(&[10.0, 20.0], 1));
-        let mut whole = ObsNormalizer::new(1, 10.0, true);
+        let mut whole = ObsNormalizer::new(1, true);
         whole.update(rows(&[1.0, 2.0, 3.0, 10.0, 20.0], 1));
         assert!((split.mean[0] - whole.mean[0]).abs() < 1e-9);
         assert!((split.var[0] - whole.var[0]).abs() < 1e-9);
     }
 
     #[test]
-    fn normalised_values_are_standardised_and_clipped() {
-        let mut sut = ObsNormalizer::new(1, 1.5, true);
+    fn normalised_values_are_standardised_and_clipped_at_ten() {
+        let mut sut = ObsNormalizer::new(1, true);
         sut.update(rows(&[-1.0, 1.0, -1.0, 1.0], 1));
-        let mut out = [0.0f32; 1];
-        sut.normalize_into(&[1.0], &mut out);
+        let out = sut.normalize_rows(rows(&[1.0, 100.0], 1));
         assert!((out[0] - 1.0).abs() < 1e-3);
-        sut.normalize_into(&[100.0], &mut out);
-        assert_eq!(out[0], 1.5);
+        assert_eq!(out[1], shared::policy::OBS_CLIP);
     }
 
     #[test]
     fn disabled_normaliser_is_the_identity_and_ignores_updates() {
-        let mut sut = ObsNormalizer::new(2, 10.0, false);
+        let mut sut = ObsNormalizer::new(2, false);
         sut.update(rows(&[5.0, 5.0, 7.0, 7.0], 2));
         assert_eq!(sut.normalize_rows(rows(&[123.0, -456.0], 2)), vec![123.0, -456.0]);
         assert_eq!(sut.mean_f32(), vec![0.0, 0.0]);
-        assert_eq!(sut.inv_std_f32(), vec![1.0, 1.0]);
+        assert_eq!(sut.var_f32(), vec![1.0, 1.0]);
     }
 
     #[test]
     fn empty_batch_leaves_statistics_unchanged() {
-        let mut sut = ObsNormalizer::new(2, 10.0, true);
+        let mut sut = ObsNormalizer::new(2, true);
         let before = sut.clone();
         sut.update(rows(&[], 2));
         assert_eq!(sut, before);

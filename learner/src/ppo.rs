@@ -15,7 +15,7 @@
 //! - With `target_kl`, the remaining epochs are skipped once the last minibatch's `approx_kl`
 //!   exceeds it (CleanRL's check, once per epoch).
 
-use burn::module::AutodiffModule;
+use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::seq::SliceRandom;
@@ -82,7 +82,7 @@ impl PpoBatch {
         let values_host = critic
             .value(obs.clone().inner())
             .into_data()
-            .to_vec::<f32>()
+            .try_to_vec::<f32>()
             .unwrap_or_default();
 
         let rewards: Vec<f32> = steps().map(|t| t.reward).collect();
@@ -405,7 +405,7 @@ mod tests {
     fn normalized_advantages_have_zero_mean_and_unit_unbiased_std() {
         let got = normalize_advantages(t(&[1.0, 2.0, 3.0, 10.0]))
             .into_data()
-            .to_vec::<f32>()
+            .try_to_vec::<f32>()
             .unwrap();
         let mean = got.iter().sum::<f32>() / 4.0;
         let var = got.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / 3.0;
@@ -424,13 +424,18 @@ mod tests {
         PpoSettings {
             n_steps: 100,
             minibatch_size: 50,
-            hidden_width: 16,
+            hidden: [16, 16],
             ..PpoSettings::default()
         }
     }
 
-    /// Two synthetic episodes played by a zero-mean policy, with the model and device they need.
+    /// Two synthetic episodes played by a zero-mean policy, prepared for `settings`, with the model.
     fn batch(settings: &PpoSettings) -> (ActorCritic, PpoBatch) {
+        let (model, batch, _) = batch_and_rollout(settings);
+        (model, batch)
+    }
+
+    fn batch_and_rollout(settings: &PpoSettings) -> (ActorCritic, PpoBatch, Rollout) {
         let device = Device::flex().autodiff();
         let model = ActorCriticConfig::from_settings(settings, 2).init(&device);
         let task = TargetTask {
@@ -441,9 +446,9 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let episodes = (0..2).map(|e| task.play(e, 1, &mut |_| 0.0, 0.0, &mut rng));
         let rollout = Rollout::from_episodes(2, episodes).unwrap();
-        let normalizer = ObsNormalizer::new(2, 10.0, false);
+        let normalizer = ObsNormalizer::new(2, false);
         let batch = PpoBatch::prepare(&rollout, &normalizer, &model, settings, &device);
-        (model, batch)
+        (model, batch, rollout)
     }
 
     /// Entropy after one Adam step on the total loss of a batch whose advantages are all zero, so
@@ -483,13 +488,15 @@ mod tests {
     }
 
     #[test]
-    fn terminal_episodes_end_with_advantage_reward_minus_value() {
-        let settings = settings();
-        let (_, batch) = batch(&settings);
-        let adv = batch.advantages.clone().into_data().to_vec::<f32>().unwrap();
-        let rewards = batch.returns_host[49] - adv[49];
-        // Last step of the first episode: A = r - V, so R = A + V = r.
-        assert!((rewards - batch.values_host[49]).abs() < 1e-5);
+    fn terminal_episodes_end_with_the_last_reward_as_return() {
+        let (_, batch, rollout) = batch_and_rollout(&settings());
+        // Last step of each episode: A = r - V, so the value target R = A + V is the reward alone.
+        for (end, episode) in [(49, 0), (99, 1)] {
+            let reward = rollout.episodes()[episode][49].reward;
+            assert!((batch.returns_host[end] - reward).abs() < 1e-5, "episode {episode}");
+        }
+        let adv = batch.advantages.clone().into_data().try_to_vec::<f32>().unwrap();
+        assert!((adv[49] - (batch.returns_host[49] - batch.values_host[49])).abs() < 1e-5);
     }
 
     #[test]

@@ -10,9 +10,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use shared::msg::{OBS_MAX, Transition};
-
-/// `0.5 * ln(2π)`.
-const HALF_LN_2PI: f32 = 0.918_938_5;
+use shared::policy::log_prob;
 
 /// Reward `-(action - target)^2` per step, episodes of `n_steps`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,7 +55,7 @@ impl TargetTask {
                     obs_len: self.obs_dim as u32,
                     obs,
                     action,
-                    log_prob: -0.5 * z * z - log_std - HALF_LN_2PI,
+                    log_prob: log_prob(action, mu, log_std),
                     commanded_rad: action,
                     reward: -(action - self.target).powi(2),
                     reward_amp: -(action - self.target).powi(2),
@@ -101,7 +99,7 @@ mod tests {
         let log_std = -0.3f32;
         for t in sut.play(0, 1, &mut |_| 0.2, log_std, &mut rng) {
             let z = (t.action - 0.2) / log_std.exp();
-            let expected = -0.5 * z * z - log_std - HALF_LN_2PI;
+            let expected = -0.5 * z * z - log_std - 0.5 * (2.0 * std::f32::consts::PI).ln();
             assert!((t.log_prob - expected).abs() < 1e-5);
         }
     }

@@ -5,7 +5,7 @@
 //! ([`crate::checkpoint`]). Updates take plain rollouts, so training online (from iceoryx2) and
 //! offline (from episode logs) run the same code.
 
-use burn::module::AutodiffModule;
+use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
@@ -54,11 +54,7 @@ impl Trainer {
             device,
             model,
             optimizer: adam(settings),
-            normalizer: ObsNormalizer::new(
-                obs_dim,
-                settings.obs_clip as f32,
-                settings.normalize_obs,
-            ),
+            normalizer: ObsNormalizer::new(obs_dim, settings.normalize_obs),
             rng,
             counters: Counters {
                 policy_version: 1,
@@ -160,6 +156,12 @@ impl Trainer {
 
     pub(crate) fn rng(&self) -> &ChaCha8Rng {
         &self.rng
+    }
+
+    /// Forgets Adam's state (tests show that a resume depends on it).
+    #[cfg(test)]
+    pub(crate) fn restart_optimizer(&mut self) {
+        self.optimizer = adam(&self.settings);
     }
 }
 

@@ -1,4 +1,4 @@
-//! PPO hyperparameters of the learner: [`PpoSettings`] and the hidden-layer [`Activation`].
+//! PPO hyperparameters of the learner: [`PpoSettings`].
 //!
 //! Two presets: [`PpoSettings::default`] (the project's defaults, CleanRL's `ppo_continuous_action.py`
 //! where the paper leaves a choice open) and [`PpoSettings::paper`] (Table I of the paper plus what its
@@ -8,16 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::{ConfigError, check_range};
-
-/// Nonlinearity between the hidden layers of the actor and the critic.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Activation {
-    /// `max(0, x)`, as in the paper's code.
-    Relu,
-    /// `tanh(x)`, as in CleanRL and SB3's `MlpPolicy`.
-    Tanh,
-}
+use crate::policy::{Activation, HIDDEN_MAX};
 
 /// PPO hyperparameters (the `[ppo]` section of the settings).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -29,11 +20,10 @@ pub struct PpoSettings {
     pub learning_rate: f64,
     /// Adam epsilon, added to `sqrt(v_hat)` as in PyTorch (CleanRL and SB3 use 1e-5, PyTorch's default is 1e-8).
     pub adam_eps: f64,
-    /// Number of hidden layers in each of the actor and the critic.
-    pub hidden_layers: usize,
-    /// Width of every hidden layer (units).
-    pub hidden_width: usize,
-    /// Nonlinearity after every hidden layer.
+    /// Widths of the two hidden layers of each of the actor and the critic (units; the policy
+    /// layout the controller runs has two).
+    pub hidden: [usize; 2],
+    /// Nonlinearity after every hidden layer (`relu` or `tanh`).
     pub activation: Activation,
     /// Orthogonal initialisation (gain sqrt(2) hidden, 0.01 actor output, 1 critic output, zero biases)
     /// instead of PyTorch's default uniform init.
@@ -68,10 +58,8 @@ pub struct PpoSettings {
     /// (the paper's code); the value of the episode's last observation stands in for the next one.
     pub bootstrap_last_value: bool,
     /// Normalise observations by running mean and variance (updated from every rollout, exported
-    /// with the actor).
+    /// with the actor; normalised values are clipped to `±policy::OBS_CLIP`).
     pub normalize_obs: bool,
-    /// Normalised observations are clipped to `[-obs_clip, obs_clip]`.
-    pub obs_clip: f64,
     /// Oldest usable data: an episode is kept when `current_version - policy_version <= max_policy_lag`.
     pub max_policy_lag: u64,
     /// Save a checkpoint every this many updates (and always on shutdown).
@@ -84,8 +72,7 @@ impl Default for PpoSettings {
             seed: 1,
             learning_rate: 3e-4,
             adam_eps: 1e-5,
-            hidden_layers: 2,
-            hidden_width: 128,
+            hidden: [128, 128],
             activation: Activation::Tanh,
             orthogonal_init: true,
             log_std_init: 0.0,
@@ -103,7 +90,6 @@ impl Default for PpoSettings {
             target_kl: None,
             bootstrap_last_value: false,
             normalize_obs: true,
-            obs_clip: 10.0,
             max_policy_lag: 1,
             checkpoint_every_updates: 10,
         }
@@ -117,8 +103,7 @@ impl PpoSettings {
             seed: 111,
             learning_rate: 3e-4,
             adam_eps: 1e-8,
-            hidden_layers: 2,
-            hidden_width: 128,
+            hidden: [128, 128],
             activation: Activation::Relu,
             orthogonal_init: false,
             log_std_init: 0.0,
@@ -136,7 +121,6 @@ impl PpoSettings {
             target_kl: None,
             bootstrap_last_value: true,
             normalize_obs: false,
-            obs_clip: 10.0,
             max_policy_lag: 0,
             checkpoint_every_updates: 5,
         }
@@ -146,8 +130,8 @@ impl PpoSettings {
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_range("ppo.learning_rate", self.learning_rate, 1e-8, 1.0)?;
         check_range("ppo.adam_eps", self.adam_eps, 1e-12, 1e-2)?;
-        check_range("ppo.hidden_layers", self.hidden_layers, 1, 8)?;
-        check_range("ppo.hidden_width", self.hidden_width, 1, 4096)?;
+        check_range("ppo.hidden[0]", self.hidden[0], 1, HIDDEN_MAX)?;
+        check_range("ppo.hidden[1]", self.hidden[1], 1, HIDDEN_MAX)?;
         check_range("ppo.log_std_init", self.log_std_init, -10.0, 5.0)?;
         check_range("ppo.n_steps", self.n_steps, 1, 1_000_000)?;
         check_range("ppo.minibatch_size", self.minibatch_size, 1, self.n_steps)?;
@@ -161,7 +145,6 @@ impl PpoSettings {
         if let Some(kl) = self.target_kl {
             check_range("ppo.target_kl", kl, 1e-9, 100.0)?;
         }
-        check_range("ppo.obs_clip", self.obs_clip, 1e-3, 1e6)?;
         check_range("ppo.max_policy_lag", self.max_policy_lag, 0, 1_000_000)?;
         check_range(
             "ppo.checkpoint_every_updates",
@@ -188,7 +171,7 @@ mod tests {
         let sut = PpoSettings::paper();
         assert_eq!(sut.seed, 111);
         assert_eq!(sut.learning_rate, 3e-4);
-        assert_eq!((sut.hidden_layers, sut.hidden_width), (2, 128));
+        assert_eq!(sut.hidden, [128, 128]);
         assert_eq!(sut.clip_coef, 0.2);
         assert_eq!((sut.gamma, sut.gae_lambda), (0.99, 0.95));
         assert_eq!((sut.vf_coef, sut.ent_coef, sut.max_grad_norm), (0.5, 0.01, 0.5));
@@ -216,6 +199,16 @@ mod tests {
         };
         let err = sut.validate().unwrap_err();
         assert!(err.to_string().contains("ppo.minibatch_size"), "{err}");
+    }
+
+    #[test]
+    fn empty_hidden_layer_is_rejected() {
+        let sut = PpoSettings {
+            hidden: [128, 0],
+            ..PpoSettings::default()
+        };
+        let err = sut.validate().unwrap_err();
+        assert!(err.to_string().contains("ppo.hidden[1]"), "{err}");
     }
 
     #[test]
