@@ -16,7 +16,7 @@
 use std::time::Duration;
 
 use iceoryx2::node::Node;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::service::Service;
@@ -111,12 +111,13 @@ impl<S: Service> LearnerIpc<S> {
         })
     }
 
-    /// Blocks until the controller signals waiting transitions or `timeout` passes.
+    /// Blocks until the controller signals waiting transitions, `timeout` passes or a signal
+    /// (Ctrl-C) interrupts the wait; the caller then looks at its stop flag.
     pub fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
-        self.ready
-            .timed_wait(|_| {}, timeout)
-            .map(|_| ())
-            .map_err(|e| transfer_error("waiting for transitions")(&e))
+        match self.ready.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(transfer_error("waiting for transitions")(&e)),
+        }
     }
 
     /// Hands every waiting transition to `sink`; returns how many there were.
