@@ -5,21 +5,22 @@
 //! | file | content | format |
 //! | --- | --- | --- |
 //! | `model.bpk` | actor, critic and log-std, each tensor with its module path and `ParamId` | burn `ModuleRecord` (burnpack) |
-//! | `optimizer.bpk` | Adam's per-parameter step count and moments, keyed by `ParamId` | burn `OptimizerRecord` (burnpack) |
+//! | `optimizer.bin` | Adam's per-parameter step counts and moments, in the model's parameter order | postcard |
 //! | `state.bin` | format version, observation length, counters, normaliser (f64), shuffling RNG (seed, stream, word position) | postcard |
 //! | `settings.toml` | the resolved PPO settings of the run | TOML (`[ppo]` keys) |
 //! | `manifest.json` | format version, update, policy version, and the length and CRC-32 of every file above | JSON |
 //!
-//! The model record keeps each parameter's `ParamId`, and the optimiser record is keyed by the same
-//! ids, so the restored Adam state attaches to the restored parameters; every value is stored with
-//! its exact bits, so a resumed run continues bit-exactly. The directory is written under a
+//! Every value is stored with its exact bits (burnpack for tensors, postcard for `f32`/`f64`), so
+//! a resumed run continues bit-exactly. The model record also keeps each parameter's `ParamId`
+//! (burn's `OptimizerRecord` is keyed by those ids, which is what would let burn's own optimiser
+//! state reattach); the learner's [`crate::adam::FusedAdam`] keeps its state in the parameters'
+//! visiting order instead, which [`load`] checks against the model. The directory is written under a
 //! temporary name and renamed into place once complete, and the manifest's checksums catch a file
 //! changed or truncated afterwards.
 
 use std::path::{Path, PathBuf};
 
 use burn::module::Module;
-use burn::optim::ModuleOptimizer;
 use burn::store::ModuleRecord;
 use burn::tensor::Bytes;
 use rand::SeedableRng;
@@ -28,15 +29,16 @@ use serde::{Deserialize, Serialize};
 use shared::config::ppo::PpoSettings;
 use thiserror::Error;
 
+use crate::adam::FusedAdam;
 use crate::model::ActorCriticConfig;
 use crate::normalizer::ObsNormalizer;
-use crate::trainer::{Counters, Trainer, TrainerParts, adam};
+use crate::trainer::{Counters, Trainer, TrainerParts};
 
 /// Version of the checkpoint layout; bumped on any incompatible change.
 pub const FORMAT_VERSION: u32 = 1;
 
 const MODEL_FILE: &str = "model.bpk";
-const OPTIMIZER_FILE: &str = "optimizer.bpk";
+const OPTIMIZER_FILE: &str = "optimizer.bin";
 const STATE_FILE: &str = "state.bin";
 const SETTINGS_FILE: &str = "settings.toml";
 const MANIFEST_FILE: &str = "manifest.json";
@@ -157,10 +159,8 @@ pub fn save(trainer: &Trainer, parent: &Path) -> Result<PathBuf, CheckpointError
         .into_record()
         .into_bytes()
         .map_err(|e| encode(MODEL_FILE)(&e))?;
-    let optimizer = trainer
-        .optimizer()
-        .into_bytes()
-        .map_err(|e| encode(OPTIMIZER_FILE)(&e))?;
+    let optimizer =
+        postcard::to_stdvec(trainer.optimizer()).map_err(|e| encode(OPTIMIZER_FILE)(&e))?;
     let rng = trainer.rng();
     let word_pos = rng.get_word_pos();
     let state = SavedState {
@@ -341,9 +341,14 @@ pub fn load(dir: &Path, expected: Option<&PpoSettings>) -> Result<Trainer, Check
                 format!("{obs_dim} inputs with the settings' layers"),
             )
         })?;
-    let optimizer: ModuleOptimizer = adam(&settings)
-        .from_bytes(Bytes::from_bytes_vec(read(OPTIMIZER_FILE)?))
+    let optimizer: FusedAdam = postcard::from_bytes(&read(OPTIMIZER_FILE)?)
         .map_err(|e| corrupt(OPTIMIZER_FILE, e.to_string()))?;
+    if !optimizer.fits(&model) {
+        return Err(corrupt(
+            OPTIMIZER_FILE,
+            "optimiser state of another model shape".into(),
+        ));
+    }
 
     let mut rng = ChaCha8Rng::from_seed(state.rng.seed);
     rng.set_stream(state.rng.stream);

@@ -4,8 +4,9 @@
 //! - [`episode::EpisodeAssembler`] turns the transition stream into whole episodes;
 //!   [`rollout::RolloutCollector`] keeps the clean, fresh ones in a [`rollout::Rollout`].
 //! - [`trainer::Trainer`] owns the training state and runs [`ppo::update`] on a rollout: the
-//!   [`model::ActorCritic`] (burn, `flex` backend), Adam, the [`normalizer::ObsNormalizer`], GAE
-//!   ([`gae::compute_gae`]) and global gradient clipping ([`grad_clip::clip_grad_norm`]).
+//!   [`model::ActorCritic`] (burn, `flex` backend), the [`normalizer::ObsNormalizer`], GAE
+//!   ([`gae::compute_gae`]) and [`adam::FusedAdam`] (global gradient clipping as in PyTorch's
+//!   `clip_grad_norm_`, see [`grad_clip`], then Adam, in one pass).
 //! - [`export::export`] turns the actor and normaliser into `shared::policy::PolicyWeights`, the
 //!   flat layout the controller runs; [`ipc::LearnerIpc`] moves transitions, episode summaries,
 //!   weights and heartbeats over iceoryx2; [`server::serve`] is the online loop around all of it.
@@ -14,6 +15,7 @@
 //! - [`synthetic::TargetTask`] is a tiny task in the controller's message type, for smoke tests
 //!   and benchmarks.
 
+pub mod adam;
 pub mod checkpoint;
 pub mod clock;
 pub mod episode;

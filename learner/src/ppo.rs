@@ -1,6 +1,7 @@
 //! One PPO update in the order of the paper's Algorithm 1 and CleanRL's `ppo_continuous_action.py`:
 //! [`PpoBatch::prepare`] (normalise, value, GAE) then [`update`] (epochs × minibatches of clipped
-//! surrogate + value loss − entropy bonus, global gradient clipping, Adam), giving [`UpdateStats`].
+//! surrogate + value loss − entropy bonus, then global gradient clipping and Adam in
+//! [`FusedAdam`]), giving [`UpdateStats`].
 //!
 //! Conventions, where PPO implementations differ:
 //! - The value loss is the plain mean squared error, weighted by `vf_coef` (SB3 and the paper's code;
@@ -16,14 +17,14 @@
 //!   exceeds it (CleanRL's check, once per epoch).
 
 use burn::module::Module;
-use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::optim::GradientsParams;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use shared::config::ppo::PpoSettings;
 
+use crate::adam::FusedAdam;
 use crate::gae::compute_gae;
-use crate::grad_clip::clip_grad_norm;
 use crate::model::ActorCritic;
 use crate::normalizer::ObsNormalizer;
 use crate::rollout::Rollout;
@@ -281,7 +282,7 @@ pub fn minibatch_losses(
 /// `rng` shuffles the transitions at the start of every epoch.
 pub fn update(
     mut model: ActorCritic,
-    optimizer: &mut ModuleOptimizer,
+    optimizer: &mut FusedAdam,
     batch: &PpoBatch,
     settings: &PpoSettings,
     rng: &mut ChaCha8Rng,
@@ -308,9 +309,8 @@ pub fn update(
                 &device,
             );
             let losses = minibatch_losses(&model, batch, indices, settings);
-            let mut grads = GradientsParams::from_grads(losses.total.backward(), &model);
-            clip_grad_norm(&model, &mut grads, settings.max_grad_norm as f32);
-            model = optimizer.step(lr, model, grads);
+            let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+            model = optimizer.step(model, &grads, lr, settings.max_grad_norm).0;
             stats.optimizer_steps += 1;
             let clipfrac = losses.clipfrac.clone();
             clipfrac_sum = Some(match clipfrac_sum.take() {
@@ -467,11 +467,11 @@ mod tests {
         let indices = Tensor::<1, Int>::arange(0..batch.len as i64, &batch.obs.device());
         let losses = minibatch_losses(&model, &batch, indices, &settings);
         let grads = GradientsParams::from_grads(losses.total.backward(), &model);
-        let model = trainer_adam(&settings).step(settings.learning_rate, model, grads);
+        let (model, _) = trainer_adam(&settings).step(model, &grads, settings.learning_rate, 1e9);
         (before, model.entropy().into_scalar::<f32>())
     }
 
-    fn trainer_adam(settings: &PpoSettings) -> ModuleOptimizer {
+    fn trainer_adam(settings: &PpoSettings) -> FusedAdam {
         crate::trainer::adam(settings)
     }
 

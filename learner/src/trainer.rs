@@ -6,12 +6,12 @@
 //! offline (from episode logs) run the same code.
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use shared::config::ppo::PpoSettings;
 
+use crate::adam::{AdamConfig, FusedAdam};
 use crate::model::{ActorCritic, ActorCriticConfig};
 use crate::normalizer::ObsNormalizer;
 use crate::ppo::{self, PpoBatch, UpdateStats};
@@ -36,7 +36,7 @@ pub struct Trainer {
     settings: PpoSettings,
     device: Device,
     model: ActorCritic,
-    optimizer: ModuleOptimizer,
+    optimizer: FusedAdam,
     normalizer: ObsNormalizer,
     rng: ChaCha8Rng,
     counters: Counters,
@@ -150,7 +150,7 @@ impl Trainer {
         &self.device
     }
 
-    pub(crate) fn optimizer(&self) -> &ModuleOptimizer {
+    pub(crate) fn optimizer(&self) -> &FusedAdam {
         &self.optimizer
     }
 
@@ -170,18 +170,14 @@ pub(crate) struct TrainerParts {
     pub settings: PpoSettings,
     pub device: Device,
     pub model: ActorCritic,
-    pub optimizer: ModuleOptimizer,
+    pub optimizer: FusedAdam,
     pub normalizer: ObsNormalizer,
     pub rng: ChaCha8Rng,
     pub counters: Counters,
 }
 
-/// Adam with the run's epsilon and no built-in clipping (clipping is global, in [`crate::grad_clip`]).
-///
-/// burn adds epsilon to `sqrt(v_hat)` like PyTorch, so `adam_eps` means what it means in CleanRL
-/// (1e-5) and in PyTorch's default (1e-8).
-pub(crate) fn adam(settings: &PpoSettings) -> ModuleOptimizer {
-    AdamConfig::new()
-        .with_epsilon(settings.adam_eps as f32)
-        .init()
+/// Adam with PyTorch's betas and the run's epsilon, which is added to `sqrt(v_hat)` as in PyTorch,
+/// so `adam_eps` means what it means in CleanRL (1e-5) and in PyTorch's default (1e-8).
+pub(crate) fn adam(settings: &PpoSettings) -> FusedAdam {
+    FusedAdam::new(AdamConfig::with_eps(settings.adam_eps as f32))
 }
