@@ -16,6 +16,10 @@
 //! gradients and parameters to the host once, updates 35k floats in one loop and writes the
 //! parameters back, keeping their `ParamId`s.
 //!
+//! Moments that decay below `f32::MIN_POSITIVE` (a parameter whose gradient has died) are set to
+//! zero: subnormal arithmetic is tens of times slower and made this loop the update's bottleneck;
+//! such a moment moves its parameter by less than 1e-30.
+//!
 //! The state (`m`, `v`, step counts) is plain `f32`/`u64` vectors, saved exactly by the checkpoint.
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
@@ -144,7 +148,7 @@ impl FusedAdam {
             slot.step += 1;
             let t = slot.step as i32;
             let bias1 = 1.0 - f64::from(beta1).powi(t);
-            let bias2_sqrt = (1.0 - f64::from(beta2).powi(t)).sqrt() as f32;
+            let inv_bias2_sqrt = (1.0 / (1.0 - f64::from(beta2).powi(t)).sqrt()) as f32;
             let step_size = (lr / bias1) as f32;
             for (((w, g), m), v) in p
                 .value
@@ -154,9 +158,10 @@ impl FusedAdam {
                 .zip(&mut slot.v)
             {
                 let g = g * coef;
-                *m = beta1 * *m + (1.0 - beta1) * g;
-                *v = beta2 * *v + (1.0 - beta2) * g * g;
-                let denom = v.sqrt() / bias2_sqrt + eps;
+                *m = flush(beta1 * *m + (1.0 - beta1) * g);
+                *v = flush(beta2 * *v + (1.0 - beta2) * g * g);
+                // One square root and one division per value: they bound the loop's speed.
+                let denom = v.sqrt() * inv_bias2_sqrt + eps;
                 *w -= step_size * *m / denom;
             }
         }
@@ -172,6 +177,13 @@ impl FusedAdam {
             },
         )
     }
+}
+
+/// `x`, or 0 when it is subnormal: moments of parameters whose gradient has died decay into the
+/// subnormal range, where every operation on them costs tens of times more.
+#[inline]
+fn flush(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
 }
 
 /// One parameter tensor on the host.
@@ -373,6 +385,14 @@ mod tests {
         }
         .init(&d);
         assert!(!sut.fits(&wider));
+    }
+
+    #[test]
+    fn subnormal_moments_are_flushed_to_zero() {
+        assert_eq!(flush(1e-39), 0.0);
+        assert_eq!(flush(-1e-40), 0.0);
+        assert_eq!(flush(f32::MIN_POSITIVE), f32::MIN_POSITIVE);
+        assert_eq!(flush(-0.5), -0.5);
     }
 
     #[test]

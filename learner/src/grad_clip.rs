@@ -13,12 +13,22 @@ pub const NORM_EPS: f64 = 1e-6;
 
 /// L2 norm of the concatenation of `grads`, accumulated in f64.
 pub fn global_norm<'a>(grads: impl IntoIterator<Item = &'a [f32]>) -> f64 {
-    grads
-        .into_iter()
-        .flatten()
-        .map(|g| f64::from(*g) * f64::from(*g))
-        .sum::<f64>()
-        .sqrt()
+    /// Independent partial sums, so the additions pipeline instead of waiting on each other.
+    const LANES: usize = 8;
+    let mut lanes = [0.0f64; LANES];
+    for g in grads {
+        let chunks = g.chunks_exact(LANES);
+        let rest = chunks.remainder();
+        for chunk in chunks {
+            for (acc, x) in lanes.iter_mut().zip(chunk) {
+                *acc += f64::from(*x) * f64::from(*x);
+            }
+        }
+        for (acc, x) in lanes.iter_mut().zip(rest) {
+            *acc += f64::from(*x) * f64::from(*x);
+        }
+    }
+    lanes.iter().sum::<f64>().sqrt()
 }
 
 /// The factor every gradient is multiplied by: `min(1, max_norm / (norm + 1e-6))`.
