@@ -239,8 +239,8 @@ impl ModuleMapper for Scatter {
 mod tests {
     use super::*;
     use crate::model::{ActorCritic, ActorCriticConfig};
-    use burn::optim::{AdamConfig as BurnAdamConfig, ModuleOptimizer};
     use burn::module::list_param_ids;
+    use burn::optim::{AdamConfig as BurnAdamConfig, ModuleOptimizer};
     use burn::tensor::Device;
     use shared::policy::Activation;
 

@@ -228,7 +228,10 @@ pub fn latest(parent: &Path) -> Option<PathBuf> {
         .filter_map(|e| {
             let name = e.file_name().into_string().ok()?;
             let update: u64 = name.strip_prefix("update-")?.parse().ok()?;
-            e.path().join(MANIFEST_FILE).is_file().then(|| (update, e.path()))
+            e.path()
+                .join(MANIFEST_FILE)
+                .is_file()
+                .then(|| (update, e.path()))
         })
         .max_by_key(|(update, _)| *update)
         .map(|(_, path)| path)
@@ -367,10 +370,11 @@ pub fn load(dir: &Path, expected: Option<&PpoSettings>) -> Result<Trainer, Check
 
 /// The first key (in sorted order) whose value differs between two settings, as
 /// (`ppo.key`, value in `saved`, value in `current`).
-fn first_difference(saved: &PpoSettings, current: &PpoSettings) -> Option<(String, String, String)> {
-    let table = |s: &PpoSettings| {
-        toml::Table::try_from(s).unwrap_or_default()
-    };
+fn first_difference(
+    saved: &PpoSettings,
+    current: &PpoSettings,
+) -> Option<(String, String, String)> {
+    let table = |s: &PpoSettings| toml::Table::try_from(s).unwrap_or_default();
     let (a, b) = (table(saved), table(current));
     let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
     keys.sort();
@@ -450,7 +454,11 @@ mod tests {
         resumed.update(&data[2]);
 
         let expected = parameter_bits(&straight);
-        assert_eq!(expected.len(), 13, "weights and biases of 2 × 3 layers, and log_std");
+        assert_eq!(
+            expected.len(),
+            13,
+            "weights and biases of 2 × 3 layers, and log_std"
+        );
         assert_eq!(parameter_bits(&resumed), expected);
         assert_eq!(resumed.normalizer(), straight.normalizer());
         assert_eq!(resumed.counters(), straight.counters());
@@ -530,7 +538,10 @@ mod tests {
                 ..
             } => {
                 assert_eq!(key, "ppo.hidden");
-                assert_eq!((checkpoint.as_str(), current.as_str()), ("[32, 32]", "[64, 64]"));
+                assert_eq!(
+                    (checkpoint.as_str(), current.as_str()),
+                    ("[32, 32]", "[64, 64]")
+                );
             }
             other => panic!("expected a mismatch, got {other}"),
         }

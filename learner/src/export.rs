@@ -65,10 +65,22 @@ fn append_actor(model: &ActorCritic, first_layer_scale: f32, params: &mut Vec<f3
             params.extend(weight);
         }
         if let Some(bias) = &layer.bias {
-            params.extend(bias.val().into_data().try_to_vec::<f32>().unwrap_or_default());
+            params.extend(
+                bias.val()
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .unwrap_or_default(),
+            );
         }
     }
-    params.extend(model.log_std.val().into_data().try_to_vec::<f32>().unwrap_or_default());
+    params.extend(
+        model
+            .log_std
+            .val()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default(),
+    );
 }
 
 #[cfg(test)]

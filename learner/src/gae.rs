@@ -59,7 +59,13 @@ mod tests {
             .collect()
     }
 
-    fn run(rewards: &[f32], values: &[f32], last: f32, gamma: f32, lambda: f32) -> (Vec<f32>, Vec<f32>) {
+    fn run(
+        rewards: &[f32],
+        values: &[f32],
+        last: f32,
+        gamma: f32,
+        lambda: f32,
+    ) -> (Vec<f32>, Vec<f32>) {
         let mut adv = vec![0.0; rewards.len()];
         let mut ret = vec![0.0; rewards.len()];
         compute_gae(rewards, values, last, gamma, lambda, &mut adv, &mut ret);
@@ -73,7 +79,11 @@ mod tests {
             let n = rng.random_range(1..80);
             let rewards: Vec<f32> = (0..n).map(|_| rng.random_range(-2.0..2.0)).collect();
             let values: Vec<f32> = (0..n).map(|_| rng.random_range(-5.0..5.0)).collect();
-            let last = if rng.random_bool(0.5) { 0.0 } else { rng.random_range(-5.0..5.0) };
+            let last = if rng.random_bool(0.5) {
+                0.0
+            } else {
+                rng.random_range(-5.0..5.0)
+            };
             let (adv, ret) = run(&rewards, &values, last, 0.99, 0.95);
             let expected = naive_gae(&rewards, &values, last, 0.99, 0.95);
             for t in 0..n {

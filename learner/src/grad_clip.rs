@@ -47,7 +47,11 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         [768, 128, 16384, 128, 128, 1, 1]
             .iter()
-            .map(|n| (0..*n).map(|_| scale * rng.random_range(-1.0f32..1.0)).collect())
+            .map(|n| {
+                (0..*n)
+                    .map(|_| scale * rng.random_range(-1.0f32..1.0))
+                    .collect()
+            })
             .collect()
     }
 
@@ -66,7 +70,10 @@ mod tests {
             let before = global_norm(g.iter().map(Vec::as_slice));
             assert!(before > 50.0);
             let after = global_norm(clipped(&g, 0.5).iter().map(Vec::as_slice));
-            assert!(after <= 0.5 + 1e-6 && after > 0.4999, "norm after clipping {after}");
+            assert!(
+                after <= 0.5 + 1e-6 && after > 0.4999,
+                "norm after clipping {after}"
+            );
         }
     }
 

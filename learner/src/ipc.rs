@@ -246,7 +246,9 @@ mod tests {
 
     #[test]
     fn an_invalid_prefix_is_reported() {
-        let err = LearnerIpc::<ipc::Service>::open("bad\u{fc}prefix", 10).err().unwrap();
+        let err = LearnerIpc::<ipc::Service>::open("bad\u{fc}prefix", 10)
+            .err()
+            .unwrap();
         assert!(matches!(err, IpcError::Service(_)), "{err}");
     }
 }

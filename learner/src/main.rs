@@ -80,6 +80,9 @@ fn main() -> std::process::ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
+    // iceoryx2 warns on every start that no config file was found; its defaults are what the
+    // learner wants (including the cleanup of dead nodes), so only errors are worth printing.
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Serve(args) => run_serve(&args),

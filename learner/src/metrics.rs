@@ -77,7 +77,9 @@ pub struct UpdateRow {
 
 /// Opens `path` for appending; writes `header` first when the file is new or empty.
 fn open_with_header(path: &Path, header: &[&str]) -> std::io::Result<BufWriter<File>> {
-    let is_new = std::fs::metadata(path).map(|m| m.len() == 0).unwrap_or(true);
+    let is_new = std::fs::metadata(path)
+        .map(|m| m.len() == 0)
+        .unwrap_or(true);
     let file = OpenOptions::new().create(true).append(true).open(path)?;
     let mut writer = BufWriter::new(file);
     if is_new {
@@ -219,7 +221,9 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 3);
         assert!(lines[0].contains("losses/policy_loss,losses/value_loss,losses/entropy"));
-        assert!(lines[0].contains("losses/clipfrac,losses/explained_variance,charts/learning_rate"));
+        assert!(
+            lines[0].contains("losses/clipfrac,losses/explained_variance,charts/learning_rate")
+        );
         let cells: Vec<&str> = lines[2].split(',').collect();
         assert_eq!(cells.len(), UPDATE_COLUMNS.len());
         assert_eq!(cells[0], "2");
@@ -254,6 +258,9 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap();
         let cells: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
         assert_eq!(cells.len(), EPISODE_COLUMNS.len());
-        assert_eq!((cells[1], cells[5], cells[10], cells[15]), ("4", "12.5", "2", "1"));
+        assert_eq!(
+            (cells[1], cells[5], cells[10], cells[15]),
+            ("4", "12.5", "2", "1")
+        );
     }
 }

@@ -47,17 +47,14 @@ impl Mlp {
     /// - output: `[batch, d_output]`
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         let last = self.layers.len().saturating_sub(1);
-        self.layers
-            .iter()
-            .enumerate()
-            .fold(x, |h, (i, layer)| {
-                let y = layer.forward(h);
-                if i == last {
-                    y
-                } else {
-                    activate(self.activation, y)
-                }
-            })
+        self.layers.iter().enumerate().fold(x, |h, (i, layer)| {
+            let y = layer.forward(h);
+            if i == last {
+                y
+            } else {
+                activate(self.activation, y)
+            }
+        })
     }
 }
 
@@ -249,7 +246,13 @@ mod tests {
     fn orthogonal_hidden_layer_has_orthogonal_columns_scaled_by_gain() {
         let sut = config(true).init(&Device::flex());
         let w = sut.actor.layers[1].weight.val();
-        let gram = w.clone().transpose().matmul(w).into_data().try_to_vec::<f32>().unwrap();
+        let gram = w
+            .clone()
+            .transpose()
+            .matmul(w)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         for i in 0..128 {
             for j in 0..128 {
                 let expected = if i == j { 2.0 } else { 0.0 };
@@ -265,7 +268,13 @@ mod tests {
         assert!((norm(&sut.actor.layers[2]) - 0.01).abs() < 1e-4);
         assert!((norm(&sut.critic.layers[2]) - 1.0).abs() < 1e-4);
         let bias = sut.actor.layers[0].bias.as_ref().unwrap().val();
-        assert!(bias.into_data().try_to_vec::<f32>().unwrap().iter().all(|b| *b == 0.0));
+        assert!(
+            bias.into_data()
+                .try_to_vec::<f32>()
+                .unwrap()
+                .iter()
+                .all(|b| *b == 0.0)
+        );
     }
 
     #[test]
@@ -296,7 +305,11 @@ mod tests {
         let sut = config(true).init(&d);
         let mean = Tensor::<1>::from_data(TensorData::new(vec![0.0f32, 1.0], [2]), &d);
         let action = Tensor::<1>::from_data(TensorData::new(vec![0.3f32, 0.0], [2]), &d);
-        let got = sut.log_prob(mean, action).into_data().try_to_vec::<f32>().unwrap();
+        let got = sut
+            .log_prob(mean, action)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         for (g, (m, a)) in got.iter().zip([(0.0f32, 0.3f32), (1.0, 0.0)]) {
             let expected = shared::policy::log_prob(a, m, -0.5);
             assert!((g - expected).abs() < 1e-6, "{g} vs {expected}");
@@ -315,7 +328,10 @@ mod tests {
     fn tanh_network_outputs_bounded_hidden_activations() {
         let d = Device::flex();
         let x = Tensor::<2>::from_data(TensorData::new(vec![100.0f32, -100.0], [1, 2]), &d);
-        let y = activate(Activation::Tanh, x).into_data().try_to_vec::<f32>().unwrap();
+        let y = activate(Activation::Tanh, x)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         assert_eq!(y, vec![1.0, -1.0]);
     }
 }

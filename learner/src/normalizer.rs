@@ -167,7 +167,10 @@ mod tests {
     fn disabled_normaliser_is_the_identity_and_ignores_updates() {
         let mut sut = ObsNormalizer::new(2, false);
         sut.update(rows(&[5.0, 5.0, 7.0, 7.0], 2));
-        assert_eq!(sut.normalize_rows(rows(&[123.0, -456.0], 2)), vec![123.0, -456.0]);
+        assert_eq!(
+            sut.normalize_rows(rows(&[123.0, -456.0], 2)),
+            vec![123.0, -456.0]
+        );
         assert_eq!(sut.mean_f32(), vec![0.0, 0.0]);
         assert_eq!(sut.var_f32(), vec![1.0, 1.0]);
     }

@@ -108,7 +108,10 @@ impl PpoBatch {
                 &mut advantages[start..end],
                 &mut returns[start..end],
             );
-            return_sum += rewards[start..end].iter().map(|r| f64::from(*r)).sum::<f64>();
+            return_sum += rewards[start..end]
+                .iter()
+                .map(|r| f64::from(*r))
+                .sum::<f64>();
             start = end;
         }
 
@@ -493,9 +496,17 @@ mod tests {
         // Last step of each episode: A = r - V, so the value target R = A + V is the reward alone.
         for (end, episode) in [(49, 0), (99, 1)] {
             let reward = rollout.episodes()[episode][49].reward;
-            assert!((batch.returns_host[end] - reward).abs() < 1e-5, "episode {episode}");
+            assert!(
+                (batch.returns_host[end] - reward).abs() < 1e-5,
+                "episode {episode}"
+            );
         }
-        let adv = batch.advantages.clone().into_data().try_to_vec::<f32>().unwrap();
+        let adv = batch
+            .advantages
+            .clone()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
         assert!((adv[49] - (batch.returns_host[49] - batch.values_host[49])).abs() < 1e-5);
     }
 
@@ -509,7 +520,11 @@ mod tests {
         .1;
         let v_last = terminal.values_host[49];
         let diff = boot.returns_host[49] - terminal.returns_host[49];
-        assert!((diff - 0.99 * v_last).abs() < 1e-5, "{diff} vs {}", 0.99 * v_last);
+        assert!(
+            (diff - 0.99 * v_last).abs() < 1e-5,
+            "{diff} vs {}",
+            0.99 * v_last
+        );
     }
 
     #[test]
@@ -517,7 +532,13 @@ mod tests {
         let settings = settings();
         let (model, batch) = batch(&settings);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let (_, stats) = update(model, &mut trainer_adam(&settings), &batch, &settings, &mut rng);
+        let (_, stats) = update(
+            model,
+            &mut trainer_adam(&settings),
+            &batch,
+            &settings,
+            &mut rng,
+        );
         assert_eq!(stats.epochs, 10);
         assert_eq!(stats.optimizer_steps, 20);
         assert_eq!(stats.n_transitions, 100);
@@ -534,7 +555,13 @@ mod tests {
         };
         let (model, batch) = batch(&settings);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let (_, stats) = update(model, &mut trainer_adam(&settings), &batch, &settings, &mut rng);
+        let (_, stats) = update(
+            model,
+            &mut trainer_adam(&settings),
+            &batch,
+            &settings,
+            &mut rng,
+        );
         assert_eq!(stats.epochs, 1);
         assert_eq!(stats.optimizer_steps, 2);
     }

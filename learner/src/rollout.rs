@@ -309,17 +309,30 @@ mod tests {
         let mut sut = Rollout::new(2);
         let mut flagged = episode(0, 3, 1);
         flagged[0].flags = 1;
-        assert!(matches!(sut.push_episode(flagged), Err(EpisodeError::Flagged { .. })));
+        assert!(matches!(
+            sut.push_episode(flagged),
+            Err(EpisodeError::Flagged { .. })
+        ));
         let mut swapped = episode(0, 3, 1);
         swapped.swap(0, 1);
-        assert!(matches!(sut.push_episode(swapped), Err(EpisodeError::Incomplete { .. })));
+        assert!(matches!(
+            sut.push_episode(swapped),
+            Err(EpisodeError::Incomplete { .. })
+        ));
         let mut no_done = episode(0, 3, 1);
         no_done[2].done = 0;
-        assert!(matches!(sut.push_episode(no_done), Err(EpisodeError::Incomplete { .. })));
+        assert!(matches!(
+            sut.push_episode(no_done),
+            Err(EpisodeError::Incomplete { .. })
+        ));
         assert_eq!(sut.push_episode(Vec::new()), Err(EpisodeError::Empty));
         assert!(matches!(
             Rollout::from_episodes(3, [episode(0, 3, 1)]),
-            Err(EpisodeError::ObsLen { expected: 3, got: 2, .. })
+            Err(EpisodeError::ObsLen {
+                expected: 3,
+                got: 2,
+                ..
+            })
         ));
         assert!(sut.is_empty());
     }

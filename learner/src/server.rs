@@ -159,9 +159,7 @@ pub fn serve<S: Service>(
         ..Heartbeat::default()
     };
 
-    while !stop.load(Ordering::Relaxed)
-        && options.max_updates.is_none_or(|n| session_updates < n)
-    {
+    while !stop.load(Ordering::Relaxed) && options.max_updates.is_none_or(|n| session_updates < n) {
         ipc.wait(WAIT)?;
         let version = trainer.counters().policy_version;
         ipc.drain_transitions(|t| collector.push(t, version))?;
@@ -253,7 +251,8 @@ fn resolve_checkpoint(dir: &Path) -> Result<PathBuf, ServeError> {
 
 /// Writes the resolved settings as a `[ppo]` table.
 fn write_settings(settings: &PpoSettings, path: &Path) -> Result<(), ServeError> {
-    let text = checkpoint::settings_toml(settings).map_err(|e| ServeError::Settings(e.to_string()))?;
+    let text =
+        checkpoint::settings_toml(settings).map_err(|e| ServeError::Settings(e.to_string()))?;
     std::fs::write(path, text).map_err(|source| ServeError::Io {
         path: path.to_path_buf(),
         source,

@@ -83,7 +83,10 @@ mod tests {
         let ep = sut.play(3, 2, &mut |_| 0.5, -20.0, &mut rng);
         assert_eq!(ep.len(), 50);
         assert!(ep[49].is_done() && !ep[48].is_done());
-        assert!(ep.iter().all(|t| t.episode == 3 && t.policy_version == 2 && t.obs_len == 6));
+        assert!(
+            ep.iter()
+                .all(|t| t.episode == 3 && t.policy_version == 2 && t.obs_len == 6)
+        );
         assert!(ep.iter().all(|t| t.reward.abs() < 1e-12));
         assert_eq!(ep[10].obs[1], ep[9].action);
     }

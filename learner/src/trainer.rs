@@ -109,10 +109,7 @@ impl Trainer {
         let obs = self.normalizer.normalize_rows(std::iter::once(raw_obs));
         let inference = self.device.clone().without_autodiff();
         let obs = Tensor::<2>::from_data(TensorData::new(obs, [1, self.obs_dim()]), &inference);
-        self.model
-            .valid()
-            .action_mean(obs)
-            .into_scalar::<f32>()
+        self.model.valid().action_mean(obs).into_scalar::<f32>()
     }
 
     /// Current log standard deviation of the action.

@@ -17,7 +17,12 @@ const OBS_DIM: usize = 6;
 const EPISODES_PER_UPDATE: u32 = 10;
 
 /// Mean return of one rollout played by the trainer's exported policy.
-fn play_rollout(trainer: &Trainer, task: &TargetTask, first_episode: u32, rng: &mut ChaCha8Rng) -> (Rollout, f32) {
+fn play_rollout(
+    trainer: &Trainer,
+    task: &TargetTask,
+    first_episode: u32,
+    rng: &mut ChaCha8Rng,
+) -> (Rollout, f32) {
     let weights = export(trainer).unwrap();
     let mut scratch = PolicyScratch::new(weights.layout());
     let version = trainer.counters().policy_version;
@@ -55,7 +60,8 @@ fn ppo_raises_the_return_of_a_synthetic_target_task_within_a_few_updates() {
     let mut rng = ChaCha8Rng::seed_from_u64(2024);
     let mut returns = Vec::new();
     for update in 0..8 {
-        let (rollout, mean_return) = play_rollout(&trainer, &task, update * EPISODES_PER_UPDATE, &mut rng);
+        let (rollout, mean_return) =
+            play_rollout(&trainer, &task, update * EPISODES_PER_UPDATE, &mut rng);
         returns.push(mean_return);
         let stats = trainer.update(&rollout);
         assert!(stats.approx_kl.is_finite() && stats.value_loss.is_finite());

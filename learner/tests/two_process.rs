@@ -4,7 +4,9 @@
 //! `learner serve` with a unique service prefix, and plays synthetic episodes with whatever weights
 //! the learner publishes. It checks that the weights pass the controller's checks, load into
 //! `PolicyWeights`, and that the version grows by exactly one per update; and that Ctrl-C makes the
-//! learner save a checkpoint and exit 0.
+//! learner save a checkpoint and exit 0; and that a learner killed outright leaves no stale
+//! iceoryx2 resources that would stop the next one (iceoryx2 removes dead nodes' resources when a
+//! node is created).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
@@ -23,7 +25,8 @@ use shared::policy::{Activation, PolicyLayout, PolicyScratch, PolicyWeights, val
 /// How long the test waits for the learner before it fails.
 const TIMEOUT_NS: u64 = 120_000_000_000;
 /// PPO settings small enough for a quick update: 2 episodes of 50 steps per rollout.
-const CONFIG: &str = "[ppo]\nn_steps = 100\nminibatch_size = 50\nupdate_epochs = 2\nhidden = [32, 32]\n";
+const CONFIG: &str =
+    "[ppo]\nn_steps = 100\nminibatch_size = 50\nupdate_epochs = 2\nhidden = [32, 32]\n";
 /// The layout those settings give for the paper's 6-number observation.
 const LAYOUT: PolicyLayout = PolicyLayout {
     obs_dim: 6,
@@ -35,7 +38,8 @@ const LAYOUT: PolicyLayout = PolicyLayout {
 struct ChildGuard(Option<Child>);
 
 impl ChildGuard {
-    fn wait(&mut self) -> ExitStatus {
+    /// Waits for the learner to exit, pausing on the controller's node between checks.
+    fn wait(&mut self, node: &Node<ipc::Service>) -> ExitStatus {
         let child = self.0.as_mut().expect("the learner was started");
         let deadline = monotonic_ns() + TIMEOUT_NS;
         loop {
@@ -44,12 +48,15 @@ impl ChildGuard {
                 return status;
             }
             assert!(monotonic_ns() < deadline, "the learner did not exit");
-            std::thread::yield_now();
+            node.wait(Duration::from_millis(10)).unwrap();
         }
     }
 
-    fn pid(&self) -> i32 {
-        self.0.as_ref().map_or(0, |c| c.id() as i32)
+    fn signal(&self, signal: i32) {
+        let pid = self.0.as_ref().map_or(0, |c| c.id() as i32);
+        assert!(pid > 0, "the learner is not running");
+        // SAFETY: kill(2) with the pid of our own running child and a standard signal.
+        assert_eq!(unsafe { libc::kill(pid, signal) }, 0);
     }
 }
 
@@ -191,11 +198,15 @@ fn learner_process_trains_on_published_episodes_and_publishes_one_version_per_up
     let (v3, _) = controller.next_weights();
     assert_eq!(v3, 3);
 
-    let status = learner.wait();
+    let status = learner.wait(&controller.node);
     assert!(status.success(), "learner exited with {status}");
     assert_eq!(data_rows(&run_dir.join("updates.csv")), 2);
     assert_eq!(data_rows(&run_dir.join("episodes.csv")), 4);
-    assert!(run_dir.join("checkpoints/update-000002/manifest.json").is_file());
+    assert!(
+        run_dir
+            .join("checkpoints/update-000002/manifest.json")
+            .is_file()
+    );
     assert!(run_dir.join("policy.bin").is_file());
 }
 
@@ -209,9 +220,32 @@ fn ctrl_c_saves_a_checkpoint_and_exits_zero() {
 
     let (version, _) = controller.next_weights();
     assert_eq!(version, 1);
-    // SAFETY: kill(2) with a valid pid of our own child and a standard signal.
-    assert_eq!(unsafe { libc::kill(learner.pid(), libc::SIGINT) }, 0);
-    let status = learner.wait();
+    learner.signal(libc::SIGINT);
+    let status = learner.wait(&controller.node);
     assert!(status.success(), "learner exited with {status}");
-    assert!(run_dir.join("checkpoints/update-000000/manifest.json").is_file());
+    assert!(
+        run_dir
+            .join("checkpoints/update-000000/manifest.json")
+            .is_file()
+    );
+}
+
+#[test]
+fn a_killed_learner_leaves_nothing_that_stops_the_next_one() {
+    // The weights service admits one publisher. If the killed learner's publisher were not
+    // cleaned up, the second learner could not create its own and would exit with an error.
+    let prefix = format!("test-{}-killed", std::process::id());
+    let controller = Controller::open(&prefix);
+    let dir = tempfile::tempdir().unwrap();
+
+    let mut first = start_learner(&prefix, &dir.path().join("first"), &[]);
+    assert_eq!(controller.next_weights().0, 1);
+    first.signal(libc::SIGKILL);
+    assert!(!first.wait(&controller.node).success());
+
+    let mut second = start_learner(&prefix, &dir.path().join("second"), &[]);
+    assert_eq!(controller.next_weights().0, 1);
+    second.signal(libc::SIGINT);
+    let status = second.wait(&controller.node);
+    assert!(status.success(), "second learner exited with {status}");
 }

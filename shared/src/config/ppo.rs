@@ -174,8 +174,14 @@ mod tests {
         assert_eq!(sut.hidden, [128, 128]);
         assert_eq!(sut.clip_coef, 0.2);
         assert_eq!((sut.gamma, sut.gae_lambda), (0.99, 0.95));
-        assert_eq!((sut.vf_coef, sut.ent_coef, sut.max_grad_norm), (0.5, 0.01, 0.5));
-        assert_eq!((sut.n_steps, sut.minibatch_size, sut.update_epochs), (2000, 40, 10));
+        assert_eq!(
+            (sut.vf_coef, sut.ent_coef, sut.max_grad_norm),
+            (0.5, 0.01, 0.5)
+        );
+        assert_eq!(
+            (sut.n_steps, sut.minibatch_size, sut.update_epochs),
+            (2000, 40, 10)
+        );
         assert_eq!(sut.activation, Activation::Relu);
         assert_eq!(sut.log_std_init, 0.0);
     }
