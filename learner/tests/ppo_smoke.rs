@@ -42,21 +42,15 @@ fn play_rollout(
     (rollout, total / EPISODES_PER_UPDATE as f32)
 }
 
-#[test]
-fn ppo_raises_the_return_of_a_synthetic_target_task_within_a_few_updates() {
-    let settings = PpoSettings {
-        n_steps: 500,
-        minibatch_size: 50,
-        update_epochs: 10,
-        learning_rate: 3e-3,
-        ..PpoSettings::default()
-    };
+/// Trains for eight updates of ten episodes; returns the mean return before each update and after
+/// the last.
+fn train(settings: &PpoSettings) -> (Vec<f32>, Trainer) {
     let task = TargetTask {
         target: 0.5,
         n_steps: 50,
         obs_dim: OBS_DIM,
     };
-    let mut trainer = Trainer::new(&settings, OBS_DIM);
+    let mut trainer = Trainer::new(settings, OBS_DIM);
     let mut rng = ChaCha8Rng::seed_from_u64(2024);
     let mut returns = Vec::new();
     for update in 0..8 {
@@ -69,12 +63,40 @@ fn ppo_raises_the_return_of_a_synthetic_target_task_within_a_few_updates() {
     let (_, final_return) = play_rollout(&trainer, &task, 1000, &mut rng);
     returns.push(final_return);
     println!("mean episode return per update: {returns:?}");
-    // A zero-mean, unit-std start earns about 50 × -(0.25 + 1) = -62.5 per episode.
-    assert!(returns[0] < -40.0, "start {}", returns[0]);
+    (returns, trainer)
+}
+
+/// A zero-mean, unit-std start earns about 50 × -(0.25 + 1) = -62.5 per episode; the return must
+/// rise by at least 30 of that.
+fn assert_learned(returns: &[f32]) {
+    let (first, last) = (returns[0], returns[returns.len() - 1]);
+    assert!(first < -40.0, "start {first}");
     assert!(
-        final_return > returns[0] + 30.0,
-        "return rose only from {} to {final_return}",
-        returns[0]
+        last > first + 30.0,
+        "return rose only from {first} to {last}"
     );
+}
+
+#[test]
+fn ppo_raises_the_return_of_a_synthetic_target_task_within_a_few_updates() {
+    let (returns, trainer) = train(&PpoSettings {
+        n_steps: 500,
+        minibatch_size: 50,
+        learning_rate: 3e-3,
+        ..PpoSettings::default()
+    });
+    assert_learned(&returns);
     assert_eq!(trainer.counters().policy_version, 9);
+}
+
+#[test]
+fn paper_mode_also_learns_the_synthetic_task() {
+    // ReLU, PyTorch init, raw observations, bootstrapped episode ends, entropy bonus 0.01.
+    let (returns, _) = train(&PpoSettings {
+        n_steps: 500,
+        minibatch_size: 50,
+        learning_rate: 3e-3,
+        ..PpoSettings::paper()
+    });
+    assert_learned(&returns);
 }
