@@ -86,11 +86,6 @@ impl FusedAdam {
         }
     }
 
-    /// Its coefficients.
-    pub fn config(&self) -> AdamConfig {
-        self.config
-    }
-
     /// True when the state fits `module`: no state yet, or one slot per float parameter with the
     /// parameter's number of values (a check for restored checkpoints).
     pub fn fits<M: Module>(&self, module: &M) -> bool {

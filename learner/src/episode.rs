@@ -41,11 +41,6 @@ impl EpisodeAssembler {
         Self::default()
     }
 
-    /// Steps of the unfinished episode held so far.
-    pub fn pending_len(&self) -> usize {
-        self.current.len()
-    }
-
     /// Episodes dropped so far.
     pub fn dropped(&self) -> IncompleteCounts {
         self.dropped
@@ -153,7 +148,6 @@ pub(crate) mod tests {
         let mut sut = EpisodeAssembler::new();
         let ep = episode(0, 5, 1);
         assert_eq!(feed(&mut sut, &ep), vec![ep]);
-        assert_eq!(sut.pending_len(), 0);
         assert_eq!(sut.dropped(), gaps(0));
     }
 
@@ -193,7 +187,6 @@ pub(crate) mod tests {
         let ep = episode(0, 5, 1);
         assert!(feed(&mut sut, &ep[2..]).is_empty());
         assert_eq!(sut.dropped(), gaps(1));
-        assert_eq!(sut.pending_len(), 0);
     }
 
     #[test]

@@ -75,7 +75,8 @@ pub struct LearnerIpc<S: Service> {
     episodes: Subscriber<S, EpisodeSummary, ()>,
     weights: Publisher<S, [f32], WeightsHeader>,
     status: Publisher<S, Heartbeat, ()>,
-    node: Node<S>,
+    /// Kept for the ports' lifetime.
+    _node: Node<S>,
 }
 
 impl<S: Service> LearnerIpc<S> {
@@ -107,7 +108,7 @@ impl<S: Service> LearnerIpc<S> {
             episodes,
             weights,
             status,
-            node,
+            _node: node,
         })
     }
 
@@ -175,11 +176,6 @@ impl<S: Service> LearnerIpc<S> {
             .send_copy(heartbeat)
             .map(|_| ())
             .map_err(|e| transfer_error("sending a heartbeat")(&e))
-    }
-
-    /// The node all ports belong to.
-    pub fn node(&self) -> &Node<S> {
-        &self.node
     }
 }
 

@@ -15,7 +15,7 @@ use crate::ppo::UpdateStats;
 use crate::rollout::DropCounts;
 
 /// Columns of `updates.csv`, in order.
-pub const UPDATE_COLUMNS: [&str; 20] = [
+pub const UPDATE_COLUMNS: [&str; 21] = [
     "update",
     "policy_version",
     "global_step",
@@ -26,6 +26,7 @@ pub const UPDATE_COLUMNS: [&str; 20] = [
     "losses/approx_kl",
     "losses/clipfrac",
     "losses/explained_variance",
+    "losses/grad_norm",
     "charts/learning_rate",
     "charts/episodic_return",
     "rollout/episodes",
@@ -115,6 +116,7 @@ impl UpdateLog {
             approx_kl = s.approx_kl,
             clipfrac = s.clipfrac,
             explained_variance = s.explained_variance,
+            grad_norm = s.grad_norm,
             episodic_return = s.mean_episode_return,
             dropped_stale = d.stale,
             dropped_flagged = d.flagged,
@@ -122,7 +124,7 @@ impl UpdateLog {
         );
         writeln!(
             self.writer,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
             row.update,
             row.policy_version,
             row.global_step,
@@ -133,6 +135,7 @@ impl UpdateLog {
             s.approx_kl,
             s.clipfrac,
             s.explained_variance,
+            s.grad_norm,
             s.learning_rate,
             s.mean_episode_return,
             s.n_episodes,
@@ -220,15 +223,23 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap();
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 3);
-        assert!(lines[0].contains("losses/policy_loss,losses/value_loss,losses/entropy"));
-        assert!(
-            lines[0].contains("losses/clipfrac,losses/explained_variance,charts/learning_rate")
-        );
+        let header: Vec<&str> = lines[0].split(',').collect();
+        for name in [
+            "losses/policy_loss",
+            "losses/value_loss",
+            "losses/entropy",
+            "losses/approx_kl",
+            "losses/clipfrac",
+            "losses/explained_variance",
+            "charts/learning_rate",
+        ] {
+            assert!(header.contains(&name), "{name} missing from {header:?}");
+        }
         let cells: Vec<&str> = lines[2].split(',').collect();
         assert_eq!(cells.len(), UPDATE_COLUMNS.len());
         assert_eq!(cells[0], "2");
         assert_eq!(cells[7], "0.002");
-        assert_eq!(cells[15], "3");
+        assert_eq!(cells[16], "3");
     }
 
     #[test]

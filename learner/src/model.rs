@@ -114,11 +114,6 @@ impl ActorCritic {
     pub fn entropy(&self) -> Tensor<1> {
         self.log_std.val().add_scalar(0.5 + HALF_LN_2PI)
     }
-
-    /// Number of scalar parameters in the whole model.
-    pub fn n_params(&self) -> usize {
-        self.num_params()
-    }
 }
 
 /// Everything that fixes the shape and initial values of an [`ActorCritic`].
@@ -239,7 +234,7 @@ mod tests {
         assert_eq!(sut.actor.layers[1].weight.val().dims(), [128, 128]);
         assert_eq!(sut.critic.layers[2].weight.val().dims(), [128, 1]);
         // 2 × (6·128 + 128 + 128·128 + 128 + 128 + 1) + 1
-        assert_eq!(sut.n_params(), 35_075);
+        assert_eq!(sut.num_params(), 35_075);
     }
 
     #[test]

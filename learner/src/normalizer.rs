@@ -48,11 +48,6 @@ impl ObsNormalizer {
         self.enabled
     }
 
-    /// Observations seen so far (plus the initial pseudo-count).
-    pub fn count(&self) -> f64 {
-        self.count
-    }
-
     /// Merges a batch of raw observations, `rows` of length `obs_dim`, into the statistics.
     pub fn update<'a>(&mut self, rows: impl Iterator<Item = &'a [f32]> + Clone) {
         if !self.enabled {

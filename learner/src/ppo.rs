@@ -149,6 +149,8 @@ pub struct UpdateStats {
     pub clipfrac: f32,
     /// `losses/explained_variance`: `1 - Var(returns - values) / Var(returns)` before the update.
     pub explained_variance: f32,
+    /// `losses/grad_norm`: mean global gradient norm before clipping, over all minibatches.
+    pub grad_norm: f32,
     /// `charts/learning_rate`.
     pub learning_rate: f32,
     /// `charts/episodic_return`: mean undiscounted return of the rollout's episodes.
@@ -295,6 +297,7 @@ pub fn update(
     let mut order: Vec<i64> = (0..batch.len as i64).collect();
     let mut last: Option<MinibatchLosses> = None;
     let mut clipfrac_sum: Option<Tensor<1>> = None;
+    let mut grad_norm_sum = 0.0f64;
     let mut stats = UpdateStats {
         learning_rate: lr as f32,
         mean_episode_return: batch.mean_episode_return,
@@ -313,7 +316,9 @@ pub fn update(
             );
             let losses = minibatch_losses(&model, batch, indices, settings);
             let grads = GradientsParams::from_grads(losses.total.backward(), &model);
-            model = optimizer.step(model, &grads, lr, settings.max_grad_norm).0;
+            let (updated, step) = optimizer.step(model, &grads, lr, settings.max_grad_norm);
+            model = updated;
+            grad_norm_sum += f64::from(step.grad_norm);
             stats.optimizer_steps += 1;
             let clipfrac = losses.clipfrac.clone();
             clipfrac_sum = Some(match clipfrac_sum.take() {
@@ -340,6 +345,7 @@ pub fn update(
     if let Some(sum) = clipfrac_sum {
         stats.clipfrac = scalar(&sum) / stats.optimizer_steps.max(1) as f32;
     }
+    stats.grad_norm = (grad_norm_sum / stats.optimizer_steps.max(1) as f64) as f32;
     (model, stats)
 }
 
@@ -544,6 +550,7 @@ mod tests {
         assert_eq!(stats.n_transitions, 100);
         assert!(stats.policy_loss.is_finite() && stats.value_loss > 0.0);
         assert!((0.0..=1.0).contains(&stats.clipfrac));
+        assert!(stats.grad_norm > 0.0);
     }
 
     #[test]

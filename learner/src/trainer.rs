@@ -142,11 +142,6 @@ impl Trainer {
         self.normalizer.obs_dim()
     }
 
-    /// The device the model trains on.
-    pub fn device(&self) -> &Device {
-        &self.device
-    }
-
     pub(crate) fn optimizer(&self) -> &FusedAdam {
         &self.optimizer
     }
