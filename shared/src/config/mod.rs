@@ -21,6 +21,7 @@
 mod control;
 mod ipc;
 mod observation;
+pub mod ppo;
 mod reward;
 
 use std::path::Path;
@@ -35,7 +36,6 @@ pub use control::{
 pub use ipc::IpcSettings;
 pub use observation::{LOOKAHEAD_STEPS_MAX, ObservationMode, ObservationSettings};
 pub use reward::{PAPER_HIT_THRESHOLD_DBFS, RewardMode, RewardSettings};
-pub mod ppo;
 
 /// An invalid or unreadable settings file.
 #[derive(Debug, Error, PartialEq)]
