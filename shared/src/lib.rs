@@ -3,14 +3,18 @@
 //! - [`config`]: the one `Settings` tree (TOML, validated once), with the `default` and `paper` presets.
 //! - [`msg`]: the `#[repr(C)]` payloads that cross iceoryx2 (transitions, weights header, heartbeat) and the
 //!   service names with their QoS ([`msg::services`]).
+//! - [`features`]: librosa-matching sound features (onset strength, onsets, beats, RMS, DTW).
 //! - [`obs`]: the observation layout (paper or extended) and its allocation-free builder.
 //! - [`policy`]: the actor's flat weights (`PolicyWeights`), its allocation-free forward pass,
 //!   Gaussian sampling, the policy file and the checks on a weights message.
+//! - [`reference`]: a reference tap loaded from a WAV and precomputed for the rewards.
 //! - [`reward`]: the paper's reward, eq. 1-5, as pure functions (`RewardFunction`), in soundtap's and the
 //!   paper code's reading.
 
 pub mod config;
+pub mod features;
 pub mod msg;
 pub mod obs;
 pub mod policy;
+pub mod reference;
 pub mod reward;
