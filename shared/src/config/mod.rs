@@ -3,6 +3,8 @@
 //! One [`Settings`] value is read from TOML (unknown keys rejected), then validated once by
 //! [`Settings::validate`]; every error names the key, the bad value and the allowed range.
 
+pub mod sim;
+
 use thiserror::Error;
 
 /// An invalid or unreadable settings file.
