@@ -2,7 +2,7 @@
 //!
 //! The control loop sees three traits and nothing else: [`clock::Clock`] (time),
 //! [`hand::Hand`] (the finger) and [`audio::AudioSource`] (timestamped microphone blocks).
-//! Hardware and the simulator implement the same traits, so the loop cannot tell them apart.
+//! Hardware and the simulator ([`sim`]) implement the same traits, so the loop cannot tell them apart.
 #![cfg_attr(
     not(test),
     deny(
@@ -16,3 +16,4 @@
 pub mod audio;
 pub mod clock;
 pub mod hand;
+pub mod sim;

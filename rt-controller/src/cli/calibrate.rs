@@ -1,0 +1,54 @@
+//! `rt-controller calibrate --real FILE.wav... [--sim-speed RAD_S] [--seed N]`: simulated single
+//! and double taps in the nominal world against real recordings, figure by figure; simulated
+//! values outside the real range (widened by the documented tolerance) are marked `*`.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use rt_controller::sim::calibration::{CalibrationReport, FIGURE_NAMES, TOLERANCE, analyse};
+use rt_controller::sim::episode::calibration_clips;
+use rt_controller::sim::script::ScriptedTap;
+use rt_controller::sim::{SAMPLE_RATE_HZ, wav};
+
+/// Arguments of `calibrate`.
+#[derive(Debug, Args)]
+pub struct CalibrateArgs {
+    /// Real recordings of taps on the pad (WAV).
+    #[arg(long, num_args = 1.., required = true)]
+    real: Vec<PathBuf>,
+    /// Speed of the simulated strokes (rad/s).
+    #[arg(long, default_value_t = ScriptedTap::DEFAULT_SPEED_RAD_S)]
+    sim_speed: f64,
+    /// Seed of the simulated world.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// Runs `calibrate`.
+pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
+    let mut report = CalibrationReport::default();
+    for path in &args.real {
+        let (samples, rate) = wav::read_mono(path)?;
+        let figures = analyse(&samples, rate).with_context(|| format!("analysing {}", path.display()))?;
+        let label = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        report.real.push((label, figures));
+    }
+    for (label, samples) in calibration_clips(args.sim_speed, args.seed).context("simulating taps")? {
+        let figures = analyse(&samples, SAMPLE_RATE_HZ).with_context(|| format!("analysing {label}"))?;
+        report.sim.push((label, figures));
+    }
+    println!("{}", report.render(&TOLERANCE));
+    let deviations = report.deviations(&TOLERANCE);
+    if deviations.is_empty() {
+        println!("every simulated figure lies inside the real range (tolerance included)");
+    }
+    for d in deviations {
+        let name = FIGURE_NAMES.get(d.figure).copied().unwrap_or("?");
+        println!(
+            "* {}: {} = {:.1}, real {:.1}..{:.1}",
+            d.clip, name, d.value, d.range.0, d.range.1
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,55 @@
+//! `rt-controller simulate --script single|double [--seed N] [--speed RAD_S] --out FILE.wav`:
+//! one 1 s episode of the scripted tap through the whole simulated world (randomisation and
+//! noise on unless `--paper`), written as 16-bit mono WAV.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use rt_controller::sim::episode::{record_scripted, to_i16};
+use rt_controller::sim::script::{ScriptedTap, TapKind};
+use rt_controller::sim::{SAMPLE_RATE_HZ, wav};
+use shared::config::sim::SimSettings;
+
+/// Arguments of `simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// The scripted tap: single or double.
+    #[arg(long)]
+    script: TapKind,
+    /// Run seed (session and episode draws, noise).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Speed of the stroke towards the pad (rad/s).
+    #[arg(long, default_value_t = ScriptedTap::DEFAULT_SPEED_RAD_S)]
+    speed: f64,
+    /// Use the nominal world (randomisation, transients and faults off).
+    #[arg(long)]
+    paper: bool,
+    /// Output WAV file.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Runs `simulate`.
+pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
+    let settings = if args.paper { SimSettings::paper() } else { SimSettings::default() };
+    let (recording, rig) =
+        record_scripted(&settings, args.seed, args.script, args.speed).context("simulated episode failed")?;
+    let samples = to_i16(&recording.samples);
+    wav::write_mono_i16(&args.out, &samples, SAMPLE_RATE_HZ).context("writing the clip")?;
+    let peak = recording.samples.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    println!("wrote {} ({} samples, peak {:.1} dBFS)", args.out.display(), samples.len(), 20.0 * peak.log10());
+    println!(
+        "pad at {:.3} rad, input latency {:.1} ms",
+        rig.world.pad_angle_rad(),
+        rig.world.input_latency_ns() as f64 * 1e-6
+    );
+    for impact in rig.world.impacts() {
+        println!("impact at {:.4} s, tip speed {:.3} m/s", impact.t_ns as f64 * 1e-9, impact.tip_speed_m_s);
+    }
+    for fault in rig.world.fault_log() {
+        println!("fault {:?} at {:.4} s, {} samples", fault.kind, fault.t_ns as f64 * 1e-9, fault.len_samples);
+    }
+    Ok(())
+}

@@ -1,0 +1,134 @@
+//! A simple fixed-step episode runner over the controller traits: [`run_open_loop`] drives an
+//! [`OpenLoopPolicy`] through any [`Hand`], [`AudioSource`] and [`Clock`], and assembles the
+//! clip by capture time into an [`EpisodeRecording`]. [`record_scripted`] runs the scripted tap
+//! in a fresh simulated rig. (The real control loop lives elsewhere; this one only needs to be
+//! right, not real-time.)
+
+use shared::config::sim::SimSettings;
+use thiserror::Error;
+
+use crate::audio::{AudioError, AudioSource};
+use crate::clock::Clock;
+use crate::hand::{FingerState, Hand, HandError};
+
+use super::script::{OpenLoopPolicy, ScriptedTap, TapKind};
+use super::{SimError, SimRig};
+
+/// How long past the episode's end the runner keeps draining, to cover the input latency (s).
+pub const DRAIN_MARGIN_S: f64 = 0.2;
+
+/// A failure while running an episode.
+#[derive(Debug, Error, PartialEq)]
+pub enum EpisodeError {
+    /// The hand failed.
+    #[error("hand: {0}")]
+    Hand(#[from] HandError),
+    /// The microphone failed.
+    #[error("audio: {0}")]
+    Audio(#[from] AudioError),
+    /// The simulator could not be built.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+}
+
+/// What one episode produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeRecording {
+    /// The clip: sample `i` was captured `i / fs` after `t_start_ns`; never-delivered samples are 0.
+    pub samples: Vec<f32>,
+    /// Controller-clock time of the episode's start (ns).
+    pub t_start_ns: u64,
+    /// The finger state read at each control step.
+    pub states: Vec<FingerState>,
+}
+
+/// Runs `duration_s` of `policy` at `control_hz` from the clock's current time; the hand must
+/// be active and the microphone started.
+pub fn run_open_loop(
+    hand: &mut dyn Hand,
+    microphone: &mut dyn AudioSource,
+    clock: &mut dyn Clock,
+    policy: &dyn OpenLoopPolicy,
+    duration_s: f64,
+    control_hz: f64,
+) -> Result<EpisodeRecording, EpisodeError> {
+    let rate = f64::from(microphone.sample_rate_hz());
+    let len = (duration_s * rate).round() as usize;
+    let mut samples = vec![0.0f32; len];
+    let period_ns = (1e9 / control_hz).round() as u64;
+    let steps = (duration_s * control_hz).round() as u64;
+    let drain_steps = (DRAIN_MARGIN_S * control_hz).ceil() as u64;
+    let t_start_ns = clock.now_ns();
+    let mut states = Vec::with_capacity(steps as usize);
+    for k in 0..steps + drain_steps {
+        clock.sleep_until_ns(t_start_ns + k * period_ns);
+        let now = clock.now_ns();
+        let state = hand.read_state(now)?;
+        if k < steps {
+            states.push(state);
+        }
+        let t_s = (k * period_ns) as f64 * 1e-9;
+        hand.command(now, policy.target_rad(t_s) as f32)?;
+        microphone.drain(now, &mut |block| {
+            let Some(dt) = block.t_first_ns.checked_sub(t_start_ns) else {
+                return;
+            };
+            let first = (dt as f64 * rate * 1e-9).round() as usize;
+            for (i, x) in block.samples.iter().enumerate() {
+                if let Some(slot) = samples.get_mut(first + i) {
+                    *slot = *x;
+                }
+            }
+        })?;
+    }
+    Ok(EpisodeRecording {
+        samples,
+        t_start_ns,
+        states,
+    })
+}
+
+/// Builds a rig from `settings` and `seed`, connects it and records one 1 s episode of the
+/// scripted `kind` at `speed_rad_s` at 50 Hz.
+pub fn record_scripted(
+    settings: &SimSettings,
+    seed: u64,
+    kind: TapKind,
+    speed_rad_s: f64,
+) -> Result<(EpisodeRecording, SimRig), EpisodeError> {
+    let mut rig = SimRig::new(settings, seed)?;
+    rig.hand.connect(0)?;
+    rig.hand.activate(0)?;
+    rig.microphone.start(0)?;
+    let script = ScriptedTap::new(kind, speed_rad_s);
+    let recording = run_open_loop(
+        &mut rig.hand,
+        &mut rig.microphone,
+        &mut rig.clock,
+        &script,
+        1.0,
+        50.0,
+    )?;
+    Ok((recording, rig))
+}
+
+/// The clip as int16 samples (they are exact: the simulator delivers int16 / 32768).
+pub fn to_i16(samples: &[f32]) -> Vec<i16> {
+    samples
+        .iter()
+        .map(|x| (x * 32_768.0).round().clamp(-32_768.0, 32_767.0) as i16)
+        .collect()
+}
+
+/// The simulated clips `calibrate` compares with real ones: the scripted single and double
+/// tap at `speed_rad_s` in the nominal world (`SimSettings::paper()`), labelled.
+pub fn calibration_clips(speed_rad_s: f64, seed: u64) -> Result<Vec<(String, Vec<f32>)>, EpisodeError> {
+    let settings = SimSettings::paper();
+    [(TapKind::Single, "sim single"), (TapKind::Double, "sim double")]
+        .into_iter()
+        .map(|(kind, label)| {
+            let (recording, _) = record_scripted(&settings, seed, kind, speed_rad_s)?;
+            Ok((label.to_owned(), recording.samples))
+        })
+        .collect()
+}

@@ -1,0 +1,130 @@
+//! The project's own human reference taps: [`synthesize`] drives the simulator's acoustic
+//! chain the way a fingertip does (no finger, no motor), giving 1 s, 44.1 kHz int16 clips.
+//!
+//! A human tap here is a short, fast-rising pulse ([`HUMAN_CONTACT_MS`], rise share
+//! [`HUMAN_RISE_FRACTION`]) at [`HUMAN_SPEED_M_S`], the fingertip resting on the pad for
+//! [`HUMAN_DWELL_S`] (muting the ring) before lifting. The first tap sounds at
+//! [`FIRST_ONSET_S`]; a double's second, slightly softer tap follows [`DOUBLE_SPACING_S`]
+//! later. Room, microphone, floor and the low bump follow the nominal world
+//! (`SimSettings::paper()`); there are no faults. The bundled `references/*.wav` are
+//! `rt-controller synthesize-reference --kind single|double --seed 1`.
+
+use shared::config::sim::SimSettings;
+
+use super::acoustics::{AcousticSession, Acoustics, SubstepDrive};
+use super::fault::FaultLog;
+use super::recorder::{Recorder, RecorderParams};
+use super::script::TapKind;
+use super::stream::{Draw, Stream, stream_rng};
+use super::timebase::{FS, SAMPLE_RATE_HZ, SUBSTEP_SAMPLES};
+
+/// Contact time of a human fingertip tap (ms).
+pub const HUMAN_CONTACT_MS: f64 = 2.0;
+/// Share of the human pulse spent rising.
+pub const HUMAN_RISE_FRACTION: f64 = 0.3;
+/// Normal fingertip speed of a firm human tap (m/s).
+pub const HUMAN_SPEED_M_S: f64 = 0.8;
+/// How long the fingertip rests on the pad after a tap (s).
+pub const HUMAN_DWELL_S: f64 = 0.015;
+/// When the first tap sounds (s).
+pub const FIRST_ONSET_S: f64 = 0.25;
+/// Spacing of a double's taps (s).
+pub const DOUBLE_SPACING_S: f64 = 0.34;
+/// Speed of a double's second tap relative to the first.
+pub const SECOND_TAP_SPEED: f64 = 0.9;
+
+/// One second of a synthesised human `kind` tap for `seed`, as int16 samples at 44.1 kHz.
+pub fn synthesize(kind: TapKind, seed: u64) -> Vec<i16> {
+    let settings = SimSettings::paper();
+    let mut session = AcousticSession::draw(&settings, seed);
+    let mut contact = session.contact();
+    contact.contact_time_s = HUMAN_CONTACT_MS * 1e-3;
+    contact.rise_fraction = HUMAN_RISE_FRACTION;
+    session.set_contact(contact);
+    let mut acoustics = Acoustics::new(&settings, &session, seed, 0);
+    let mut rng = stream_rng(seed, Stream::SessionFaults, 0);
+    let mut params = RecorderParams::draw(&settings.mic, &settings.faults, &mut Draw::new(&mut rng, false));
+    params.latency_s = 0.0;
+    let mut recorder = Recorder::new(params, 0, stream_rng(seed, Stream::EpisodeFaults, 0));
+    let mut log = FaultLog::with_capacity(64);
+    let taps: Vec<(f64, f64)> = match kind {
+        TapKind::Single => vec![(FIRST_ONSET_S, HUMAN_SPEED_M_S)],
+        TapKind::Double => vec![
+            (FIRST_ONSET_S, HUMAN_SPEED_M_S),
+            (FIRST_ONSET_S + DOUBLE_SPACING_S, HUMAN_SPEED_M_S * SECOND_TAP_SPEED),
+        ],
+    };
+    let len = SAMPLE_RATE_HZ as usize;
+    let mut out = Vec::with_capacity(len + 1024);
+    let mut block = [0.0f32; SUBSTEP_SAMPLES];
+    let mut substep = 0u64;
+    while out.len() < len {
+        let first = substep * SUBSTEP_SAMPLES as u64;
+        let start = first as f64;
+        let end = start + SUBSTEP_SAMPLES as f64;
+        let impact = taps
+            .iter()
+            .map(|(t, v)| (t * FS, *v))
+            .find(|(at, _)| (start..end).contains(at))
+            .map(|(at, v)| (at - start, v));
+        let in_contact = taps.iter().any(|(t, _)| {
+            let at = t * FS;
+            at <= start && start < at + HUMAN_DWELL_S * FS
+        });
+        let drive = SubstepDrive {
+            impact,
+            in_contact,
+            ..SubstepDrive::default()
+        };
+        acoustics.render(first, &drive, &mut block);
+        recorder.push(first, &block, &mut log);
+        while recorder.ring().pop_available(u64::MAX, &mut |_, b| {
+            out.extend(b.iter().map(|x| (x * 32_768.0).round() as i16));
+        }) {}
+        substep += 1;
+    }
+    out.truncate(len);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn onsets(x: &[i16]) -> Vec<f64> {
+        // Frames of 10 ms whose energy jumps 20 dB over the previous frame.
+        let frame = 441;
+        let energy: Vec<f64> = x
+            .chunks(frame)
+            .map(|c| c.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() + 1.0)
+            .collect();
+        energy
+            .windows(2)
+            .enumerate()
+            .filter(|(_, w)| w[1] > 100.0 * w[0] && w[1] > 1e9)
+            .map(|(i, _)| (i + 1) as f64 * frame as f64 / FS)
+            .collect()
+    }
+
+    #[test]
+    fn a_single_reference_has_one_onset_in_the_human_window() {
+        let sut = synthesize(TapKind::Single, 1);
+        assert_eq!(sut.len(), 44_100);
+        let on = onsets(&sut);
+        assert_eq!(on.len(), 1, "{on:?}");
+        assert!((0.10..=0.35).contains(&on[0]));
+    }
+
+    #[test]
+    fn a_double_reference_has_two_onsets_spaced_like_the_human_ones() {
+        let on = onsets(&synthesize(TapKind::Double, 1));
+        assert_eq!(on.len(), 2, "{on:?}");
+        assert!((0.28..=0.40).contains(&(on[1] - on[0])), "{on:?}");
+    }
+
+    #[test]
+    fn synthesis_is_deterministic_per_seed() {
+        assert_eq!(synthesize(TapKind::Single, 3), synthesize(TapKind::Single, 3));
+        assert_ne!(synthesize(TapKind::Single, 3), synthesize(TapKind::Single, 4));
+    }
+}

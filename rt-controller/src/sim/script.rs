@@ -1,0 +1,130 @@
+//! The hand-written open-loop baseline: [`ScriptedTap`] moves the finger at a chosen speed
+//! towards the pad at fixed times, then back, through any [`OpenLoopPolicy`] consumer.
+//!
+//! A stroke starting at `t_k` ramps the target from rest at `speed_rad_s` up to `reach_rad`
+//! (beyond any pad angle, so the finger always meets the pad), holds it for `dwell_s`, then
+//! steps back to rest; the joint's own controller sets the return speed. The finger tracks the
+//! ramp with a lag of about `speed·τ_p`, so it meets the pad at roughly `speed`. Times are
+//! chosen so the first tap sounds near 0.25 s and a double's second one about 0.35 s later,
+//! like the human references.
+
+/// Something that maps episode time to a joint target: the open-loop shape of a policy.
+pub trait OpenLoopPolicy {
+    /// Joint target (rad) at `t_s` seconds into the episode.
+    fn target_rad(&self, t_s: f64) -> f64;
+}
+
+/// Single or double tap.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TapKind {
+    /// One tap.
+    Single,
+    /// Two taps.
+    Double,
+}
+
+impl std::str::FromStr for TapKind {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "single" => Ok(Self::Single),
+            "double" => Ok(Self::Double),
+            other => Err(format!("unknown tap kind `{other}` (single, double)")),
+        }
+    }
+}
+
+/// The scripted tap: stroke start times, speed and geometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScriptedTap {
+    /// Stroke start times (s); only the first `strokes` are used.
+    pub starts_s: [f64; 2],
+    /// Number of strokes (1 or 2).
+    pub strokes: usize,
+    /// Ramp speed of the target towards the pad (rad/s).
+    pub speed_rad_s: f64,
+    /// Rest angle (rad).
+    pub rest_rad: f64,
+    /// Where the ramp stops (rad).
+    pub reach_rad: f64,
+    /// How long the target holds at `reach_rad` before stepping back (s).
+    pub dwell_s: f64,
+}
+
+impl ScriptedTap {
+    /// Default start of the first stroke (s).
+    pub const FIRST_START_S: f64 = 0.17;
+    /// Default spacing of a double's strokes (s).
+    pub const DOUBLE_SPACING_S: f64 = 0.35;
+    /// Default speed (rad/s).
+    pub const DEFAULT_SPEED_RAD_S: f64 = 7.0;
+
+    /// The default script of `kind` at `speed_rad_s`.
+    pub fn new(kind: TapKind, speed_rad_s: f64) -> Self {
+        let first = Self::FIRST_START_S;
+        Self {
+            starts_s: [first, first + Self::DOUBLE_SPACING_S],
+            strokes: match kind {
+                TapKind::Single => 1,
+                TapKind::Double => 2,
+            },
+            speed_rad_s: speed_rad_s.max(0.1),
+            rest_rad: crate::sim::ANGLE_MIN_RAD,
+            reach_rad: 1.0,
+            dwell_s: 0.0,
+        }
+    }
+}
+
+impl OpenLoopPolicy for ScriptedTap {
+    fn target_rad(&self, t_s: f64) -> f64 {
+        let go_s = (self.reach_rad - self.rest_rad).max(0.0) / self.speed_rad_s;
+        let current = self
+            .starts_s
+            .iter()
+            .take(self.strokes)
+            .filter(|&&s| s <= t_s)
+            .fold(None, |_, &s| Some(s));
+        match current {
+            Some(s) if t_s - s < go_s => self.rest_rad + self.speed_rad_s * (t_s - s),
+            Some(s) if t_s - s < go_s + self.dwell_s => self.reach_rad,
+            _ => self.rest_rad,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stroke_ramps_at_its_speed_then_returns_to_rest() {
+        let sut = ScriptedTap::new(TapKind::Single, 4.0);
+        assert_eq!(sut.target_rad(0.0), sut.rest_rad);
+        let t = ScriptedTap::FIRST_START_S + 0.05;
+        assert!((sut.target_rad(t) - (sut.rest_rad + 0.2)).abs() < 1e-9);
+        assert_eq!(sut.target_rad(0.9), sut.rest_rad);
+    }
+
+    #[test]
+    fn a_double_strikes_twice_and_a_single_once() {
+        let count = |kind| {
+            let sut = ScriptedTap::new(kind, 7.0);
+            (0..1000)
+                .map(|i| sut.target_rad(i as f64 / 1000.0) > 0.6)
+                .collect::<Vec<_>>()
+                .windows(2)
+                .filter(|w| !w[0] && w[1])
+                .count()
+        };
+        assert_eq!(count(TapKind::Single), 1);
+        assert_eq!(count(TapKind::Double), 2);
+    }
+
+    #[test]
+    fn tap_kinds_parse_and_unknown_ones_are_rejected() {
+        assert_eq!("double".parse::<TapKind>(), Ok(TapKind::Double));
+        assert!("triple".parse::<TapKind>().is_err());
+    }
+}
