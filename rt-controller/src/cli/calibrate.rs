@@ -1,15 +1,16 @@
 //! `rt-controller calibrate --real FILE.wav... [--sim-speed RAD_S] [--seed N]`: simulated single
-//! and double taps in the nominal world against real recordings, figure by figure; simulated
+//! and double taps in the nominal world (at the reference session's recorder gain) against real recordings, figure by figure; simulated
 //! values outside the real range (widened by the documented tolerance) are marked `*`.
+//! `--sim-settings FILE` calibrates another world (a TOML of simulator settings).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
 use rt_controller::sim::calibration::{CalibrationReport, FIGURE_NAMES, TOLERANCE, analyse};
-use rt_controller::sim::episode::calibration_clips;
-use rt_controller::sim::script::ScriptedTap;
+use rt_controller::sim::episode::{CALIBRATION_SPEED_RAD_S, calibration_clips, calibration_world};
 use rt_controller::sim::{SAMPLE_RATE_HZ, wav};
+use shared::config::sim::SimSettings;
 
 /// Arguments of `calibrate`.
 #[derive(Debug, Args)]
@@ -18,11 +19,14 @@ pub struct CalibrateArgs {
     #[arg(long, num_args = 1.., required = true)]
     real: Vec<PathBuf>,
     /// Speed of the simulated strokes (rad/s).
-    #[arg(long, default_value_t = ScriptedTap::DEFAULT_SPEED_RAD_S)]
+    #[arg(long, default_value_t = CALIBRATION_SPEED_RAD_S)]
     sim_speed: f64,
     /// Seed of the simulated world.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// A TOML file of simulator settings (`sim` section contents) instead of the nominal world.
+    #[arg(long)]
+    sim_settings: Option<PathBuf>,
 }
 
 /// Runs `calibrate`.
@@ -34,7 +38,17 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         let label = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         report.real.push((label, figures));
     }
-    for (label, samples) in calibration_clips(args.sim_speed, args.seed).context("simulating taps")? {
+    let settings = match &args.sim_settings {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            let settings: SimSettings =
+                toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+            settings.validate()?;
+            settings
+        }
+        None => calibration_world(),
+    };
+    for (label, samples) in calibration_clips(&settings, args.sim_speed, args.seed).context("simulating taps")? {
         let figures = analyse(&samples, SAMPLE_RATE_HZ).with_context(|| format!("analysing {label}"))?;
         report.sim.push((label, figures));
     }

@@ -120,14 +120,32 @@ pub fn to_i16(samples: &[f32]) -> Vec<i16> {
         .collect()
 }
 
+/// Speed of the simulated strokes that `calibrate` compares with the human references: a firm
+/// tap at top speed (rad/s).
+pub const CALIBRATION_SPEED_RAD_S: f64 = 8.0;
+/// Recorder gain of the calibration world (dB over nominal): the reference session was recorded
+/// hot (its taps peak at 0 dBFS and three of eight clips clip), which lies inside the ±8 dB the
+/// randomisation draws from.
+pub const CALIBRATION_GAIN_DB: f64 = 3.0;
+
+/// The nominal world (`SimSettings::paper()`) at the reference session's recorder gain.
+pub fn calibration_world() -> SimSettings {
+    let mut settings = SimSettings::paper();
+    settings.mic.gain_db.nominal = CALIBRATION_GAIN_DB;
+    settings
+}
+
 /// The simulated clips `calibrate` compares with real ones: the scripted single and double
-/// tap at `speed_rad_s` in the nominal world (`SimSettings::paper()`), labelled.
-pub fn calibration_clips(speed_rad_s: f64, seed: u64) -> Result<Vec<(String, Vec<f32>)>, EpisodeError> {
-    let settings = SimSettings::paper();
+/// tap at `speed_rad_s` in the world of `settings` (normally [`calibration_world`]), labelled.
+pub fn calibration_clips(
+    settings: &SimSettings,
+    speed_rad_s: f64,
+    seed: u64,
+) -> Result<Vec<(String, Vec<f32>)>, EpisodeError> {
     [(TapKind::Single, "sim single"), (TapKind::Double, "sim double")]
         .into_iter()
         .map(|(kind, label)| {
-            let (recording, _) = record_scripted(&settings, seed, kind, speed_rad_s)?;
+            let (recording, _) = record_scripted(settings, seed, kind, speed_rad_s)?;
             Ok((label.to_owned(), recording.samples))
         })
         .collect()

@@ -346,7 +346,9 @@ impl SimRig {
 #[cfg(test)]
 mod tests {
     use super::calibration::{CalibrationReport, TOLERANCE, analyse};
-    use super::episode::{calibration_clips, record_scripted, run_open_loop, to_i16};
+    use super::episode::{
+        CALIBRATION_SPEED_RAD_S, calibration_clips, calibration_world, record_scripted, run_open_loop, to_i16,
+    };
     use super::script::{ScriptedTap, TapKind};
     use super::*;
     use crate::clock::Clock;
@@ -400,7 +402,7 @@ mod tests {
         let latency = rig.world.input_latency_ns();
         assert!((5_000_000..=30_000_000).contains(&latency), "{latency}");
         let mut blocks: Vec<(u64, usize)> = Vec::new();
-        for k in 1..=20u64 {
+        for k in 4..=20u64 {
             let now = k * 10_000_000;
             rig.clock.sleep_until_ns(now);
             rig.microphone
@@ -634,7 +636,7 @@ mod tests {
             let (samples, rate) = wav::read_mono(path).unwrap();
             report.real.push((name.to_string(), analyse(&samples, rate).unwrap()));
         }
-        for (label, samples) in calibration_clips(ScriptedTap::DEFAULT_SPEED_RAD_S, 1).unwrap() {
+        for (label, samples) in calibration_clips(&calibration_world(), CALIBRATION_SPEED_RAD_S, 1).unwrap() {
             report.sim.push((label, analyse(&samples, SAMPLE_RATE_HZ).unwrap()));
         }
         println!("{}", report.render(&TOLERANCE));

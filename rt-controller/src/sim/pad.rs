@@ -26,6 +26,8 @@ const MAX_PULSE_SAMPLES: f64 = 400.0;
 const LOW_MODE_HZ: f64 = 300.0;
 const REFERENCE_SPEED_M_S: f64 = 0.6;
 const IDLE_ENERGY: f32 = 1e-11;
+/// Peak-to-RMS ratio of the attack noise: its level is set by its peak.
+const NOISE_CREST: f64 = 3.0;
 const HUMAN_PULSE_S: f64 = 2.5e-3;
 const HUMAN_RISE_S: f64 = 0.7e-3;
 
@@ -131,18 +133,18 @@ fn pulse_shape(u: f64, rise: f64) -> f64 {
     }
 }
 
-/// Ring amplitude of a unit-gain acceleration-form resonator at `freq_hz` driven by a pulse.
+/// Ring amplitude of a unit-gain acceleration-form resonator at `freq_hz` driven by a pulse of
+/// `len_samples`, using the pulse spectrum's envelope (flat to 0.7/T, then −12 dB/oct) rather
+/// than its exact value, so a mode near a spectral null of the fitting pulse gets no huge gain.
 fn ring_amplitude(freq_hz: f64, len_samples: f64, rise: f64) -> f64 {
     let w = std::f64::consts::TAU * freq_hz / FS;
-    let (mut re, mut im) = (0.0, 0.0);
-    let n_max = len_samples.ceil() as usize + 1;
-    for n in 0..n_max {
-        let f = pulse_shape(n as f64 / len_samples, rise);
-        re += f * libm::cos(w * n as f64);
-        im -= f * libm::sin(w * n as f64);
-    }
+    let area: f64 = (0..=len_samples.ceil() as usize)
+        .map(|n| pulse_shape(n as f64 / len_samples, rise))
+        .sum();
+    let corner = 0.7 * FS / len_samples;
+    let envelope = area / (1.0 + (freq_hz / corner).powi(2));
     let half = libm::sin(w / 2.0);
-    4.0 * half * half * libm::sqrt(re * re + im * im) / libm::sin(w).max(1e-9)
+    4.0 * half * half * envelope / libm::sin(w).max(1e-9)
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -329,7 +331,7 @@ impl Pad {
             len,
             rise: c.rise_fraction,
             amp,
-            noise_amp: libm::pow(10.0, c.attack_noise_db / 20.0) * libm::pow(rel, 1.75),
+            noise_amp: libm::pow(10.0, c.attack_noise_db / 20.0) / NOISE_CREST * libm::pow(rel, 1.75),
             low_only: false,
         });
         if speed_m_s >= c.bump_min_speed_m_s && chance(rng, c.bump_probability) {

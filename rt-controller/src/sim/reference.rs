@@ -19,11 +19,11 @@ use super::stream::{Draw, Stream, stream_rng};
 use super::timebase::{FS, SAMPLE_RATE_HZ, SUBSTEP_SAMPLES};
 
 /// Contact time of a human fingertip tap (ms).
-pub const HUMAN_CONTACT_MS: f64 = 2.0;
+pub const HUMAN_CONTACT_MS: f64 = 2.5;
 /// Share of the human pulse spent rising.
-pub const HUMAN_RISE_FRACTION: f64 = 0.3;
+pub const HUMAN_RISE_FRACTION: f64 = 0.28;
 /// Normal fingertip speed of a firm human tap (m/s).
-pub const HUMAN_SPEED_M_S: f64 = 0.8;
+pub const HUMAN_SPEED_M_S: f64 = 0.75;
 /// How long the fingertip rests on the pad after a tap (s).
 pub const HUMAN_DWELL_S: f64 = 0.015;
 /// When the first tap sounds (s).

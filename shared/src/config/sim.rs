@@ -54,7 +54,9 @@ impl Span {
 pub struct ModeSim {
     /// Centre frequency (Hz).
     pub freq_hz: f64,
-    /// Ring amplitude relative to the 600-850 Hz modes for the nominal human pulse (dB).
+    /// Ring amplitude relative to the 768/830 Hz modes for the nominal human pulse (dB). The
+    /// defaults start from the spec's measured peak levels and are tuned so the scripted robot
+    /// tap's band energies match the human references (`rt-controller calibrate`).
     pub level_db: f64,
     /// Free decay time to -60 dB (ms).
     pub t60_ms: f64,
@@ -196,21 +198,21 @@ impl Default for PadSim {
         };
         Self {
             modes: vec![
-                mode(35.0, 6.0, 180.0),
+                mode(35.0, -4.0, 180.0),
                 mode(258.0, -2.0, 120.0),
                 mode(305.0, -6.0, 100.0),
-                mode(603.0, -3.0, 90.0),
-                mode(768.0, 0.0, 80.0),
-                mode(830.0, 0.0, 75.0),
-                mode(983.0, -5.0, 60.0),
-                mode(1077.0, -8.0, 55.0),
-                mode(1378.0, -10.0, 50.0),
-                mode(1570.0, -11.0, 45.0),
-                mode(2150.0, -20.0, 40.0),
-                mode(2500.0, -22.0, 35.0),
-                mode(3160.0, -24.0, 30.0),
-                mode(4000.0, -30.0, 28.0),
-                mode(4800.0, -34.0, 25.0),
+                mode(603.0, -3.0, 100.0),
+                mode(768.0, 0.0, 95.0),
+                mode(830.0, 0.0, 90.0),
+                mode(983.0, 2.0, 60.0),
+                mode(1077.0, 0.0, 55.0),
+                mode(1378.0, -1.0, 50.0),
+                mode(1570.0, -2.0, 45.0),
+                mode(2150.0, -11.0, 40.0),
+                mode(2500.0, -13.0, 35.0),
+                mode(3160.0, -15.0, 30.0),
+                mode(4000.0, -26.0, 28.0),
+                mode(4800.0, -30.0, 25.0),
             ],
             freq_scale: Span::new(1.0, 0.88, 1.12),
             freq_spread_frac: 0.03,
