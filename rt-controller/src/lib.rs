@@ -2,7 +2,7 @@
 //!
 //! The control loop sees three traits and nothing else: [`clock::Clock`] (time),
 //! [`hand::Hand`] (the finger) and [`audio::AudioSource`] (timestamped microphone blocks).
-//! Hardware and the simulator implement the same traits, so the loop cannot tell them apart.
+//! Hardware and the simulator ([`sim`]) implement the same traits, so the loop cannot tell them apart.
 //!
 //! - [`control`]: [`control::ControlLoop`], the fixed-rate loop and the episode lifecycle.
 //! - [`safety`]: [`safety::SafetyGuard`], the clamp, velocity limit and watchdogs.
@@ -11,6 +11,7 @@
 //! - [`episode_log`]: the run's append-only episode log.
 //! - [`shutdown`] and [`realtime`]: the stop flag on SIGINT/SIGTERM, optional SCHED_FIFO and
 //!   mlockall.
+//! - [`sim`]: the simulated finger, pad, room and microphone behind the same traits.
 #![cfg_attr(
     not(test),
     deny(
@@ -32,3 +33,4 @@ pub mod policy_slot;
 pub mod realtime;
 pub mod safety;
 pub mod shutdown;
+pub mod sim;

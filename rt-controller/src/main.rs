@@ -19,12 +19,21 @@ enum Command {
     Devices(cli::devices::DevicesArgs),
     /// Record a reference tap from the microphone into a WAV file.
     Record(cli::record::RecordArgs),
+    /// Runs one scripted episode in the simulated world and writes its clip.
+    Simulate(cli::simulate::SimulateArgs),
+    /// Compares simulated taps with real recordings.
+    Calibrate(cli::calibrate::CalibrateArgs),
+    /// Writes one of the project's synthesised human reference taps.
+    SynthesizeReference(cli::synthesize::SynthesizeArgs),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Devices(args) => cli::devices::run(&args, &mut std::io::stdout().lock()),
         Command::Record(args) => cli::record::run(&args).map(|_| ()),
+        Command::Simulate(args) => cli::simulate::run(&args),
+        Command::Calibrate(args) => cli::calibrate::run(&args),
+        Command::SynthesizeReference(args) => cli::synthesize::run(&args),
     }
 }
 

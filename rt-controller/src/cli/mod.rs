@@ -1,6 +1,15 @@
-//! The subcommands' logic behind `main.rs`: [`devices`] (what is plugged in), [`record`] (a
-//! reference tap from the microphone) and [`device_spec`] (the `--hand`/`--audio` values).
+//! The subcommands' arguments and their thin runners over the library.
+//!
+//! - [`devices`]: what is plugged in (audio inputs, serial ports).
+//! - [`record`]: a reference tap from the microphone.
+//! - [`device_spec`]: the `--hand`/`--audio` values.
+//! - [`simulate`]: one scripted episode in the simulated world, written to a WAV.
+//! - [`calibrate`]: simulated taps against real recordings, as a table.
+//! - [`synthesize`]: the project's bundled human reference taps.
 
+pub mod calibrate;
 pub mod device_spec;
 pub mod devices;
 pub mod record;
+pub mod simulate;
+pub mod synthesize;

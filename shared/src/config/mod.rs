@@ -22,6 +22,7 @@ mod control;
 mod ipc;
 mod observation;
 mod reward;
+pub mod sim;
 
 use std::path::Path;
 
