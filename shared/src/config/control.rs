@@ -73,6 +73,10 @@ pub struct ControlSettings {
     /// The watchdog trips, sending the finger to rest and flagging the episode, when no valid
     /// reply came from the hand for this long (ms); well inside the hand's own 300 ms.
     pub hand_link_timeout_ms: u32,
+    /// Largest disagreement between where an audio block's capture timestamp puts it and where
+    /// the previous block ended that still counts as one unbroken stream (ms). A larger jump is
+    /// a gap or an overlap and flags the episode. Raise it for inputs whose timestamps jitter.
+    pub audio_jitter_tolerance_ms: f64,
 }
 
 impl Default for ControlSettings {
@@ -92,6 +96,7 @@ impl Default for ControlSettings {
             settle_still_rad_s: 0.05,
             reset_timeout_s: 3.0,
             hand_link_timeout_ms: 100,
+            audio_jitter_tolerance_ms: 1.0,
         }
     }
 }
@@ -113,6 +118,11 @@ impl ControlSettings {
         self.sample_rate_hz
             .checked_div(self.control_hz)
             .unwrap_or(0)
+    }
+
+    /// [`Self::audio_jitter_tolerance_ms`] in whole samples at `sample_rate_hz` (rounded).
+    pub fn audio_jitter_tolerance_samples(&self) -> u32 {
+        (self.audio_jitter_tolerance_ms * f64::from(self.sample_rate_hz) / 1000.0).round() as u32
     }
 
     /// Largest change of the joint target in one step (rad).
@@ -173,6 +183,12 @@ impl ControlSettings {
             self.hand_link_timeout_ms,
             10,
             HAND_LINK_TIMEOUT_MAX_MS,
+        )?;
+        check_range(
+            "control.audio_jitter_tolerance_ms",
+            self.audio_jitter_tolerance_ms,
+            0.0,
+            10.0,
         )?;
         self.validate_consistency()
     }
@@ -243,6 +259,7 @@ mod tests {
         let sut = ControlSettings::default();
         assert_eq!(sut.steps_per_episode(), 50);
         assert_eq!(sut.samples_per_step(), 882);
+        assert_eq!(sut.audio_jitter_tolerance_samples(), 44);
         assert!((sut.period_s() - 0.02).abs() < 1e-15);
         assert!((sut.max_step_change_rad() - 0.16).abs() < 1e-12);
     }
@@ -292,6 +309,18 @@ mod tests {
         assert!(
             message.contains("control.rest_angle_rad` = 0.1"),
             "{message}"
+        );
+    }
+
+    #[test]
+    fn audio_jitter_tolerance_beyond_ten_ms_is_out_of_range() {
+        let sut = ControlSettings {
+            audio_jitter_tolerance_ms: 12.0,
+            ..ControlSettings::default()
+        };
+        assert_eq!(
+            sut.validate().unwrap_err().to_string(),
+            "`control.audio_jitter_tolerance_ms` = 12 is out of range: allowed [0, 10]"
         );
     }
 

@@ -10,6 +10,7 @@
 //! - [`ObservationSettings`] (`[observation]`): [`ObservationMode`] and the reference lookahead.
 //! - [`RewardSettings`] (`[reward]`): [`RewardMode`], the weights and scales of eq. 1-5.
 //! - [`IpcSettings`] (`[ipc]`): service prefix, transitions buffer, heartbeat.
+//! - [`sim::SimSettings`] (`[sim]`): the simulated world and its domain randomisation.
 //! - [`ConfigError`] and [`check_range`], the one range check every section uses.
 //!
 //! # Files
@@ -116,12 +117,14 @@ pub struct Settings {
     pub reward: RewardSettings,
     /// `[ipc]`: the iceoryx2 transport between the two processes.
     pub ipc: IpcSettings,
+    /// `[sim]`: the simulated finger, pad, room and microphone.
+    pub sim: sim::SimSettings,
 }
 
 impl Settings {
     /// The paper's setup as its text and its public code fix it: 50 Hz, 1 s episodes, 44.1 kHz,
     /// the Table I joint and velocity limits, the paper's 6-number observation and the paper
-    /// code's reward (weights 1/100/100/100).
+    /// code's reward (weights 1/100/100/100), in the nominal, fault-free simulated world.
     pub fn paper() -> Self {
         Self {
             // The control defaults already are the paper's values.
@@ -129,6 +132,7 @@ impl Settings {
             observation: ObservationSettings::paper(),
             reward: RewardSettings::paper(),
             ipc: IpcSettings::default(),
+            sim: sim::SimSettings::paper(),
         }
     }
 
@@ -165,7 +169,8 @@ impl Settings {
         self.observation.validate()?;
         self.reward.validate()?;
         self.ipc.validate()?;
-        self.ipc.validate_against(&self.control)
+        self.ipc.validate_against(&self.control)?;
+        self.sim.validate()
     }
 }
 
@@ -221,18 +226,19 @@ mod tests {
     fn preset_files_write_out_every_key() {
         // A key missing from a preset file falls back to the default and can still compare
         // equal, so the key sets are compared as well.
+        fn collect(prefix: &str, table: &toml::Table, out: &mut Vec<String>) {
+            for (key, value) in table {
+                let path = format!("{prefix}{key}");
+                match value.as_table() {
+                    Some(inner) => collect(&format!("{path}."), inner, out),
+                    None => out.push(path),
+                }
+            }
+        }
         fn keys(text: &str) -> Vec<String> {
             let table: toml::Table = toml::from_str(text).unwrap();
-            let mut keys: Vec<String> = table
-                .iter()
-                .flat_map(|(section, value)| {
-                    value
-                        .as_table()
-                        .unwrap()
-                        .keys()
-                        .map(move |key| format!("{section}.{key}"))
-                })
-                .collect();
+            let mut keys = Vec::new();
+            collect("", &table, &mut keys);
             keys.sort();
             keys
         }
@@ -247,6 +253,17 @@ mod tests {
         assert_ne!(sut, Settings::default());
         assert_eq!(sut.observation.mode, ObservationMode::Paper);
         assert_eq!(sut.reward.mode, RewardMode::Paper);
+        assert!(!sut.sim.randomize);
+        assert!(Settings::default().sim.randomize);
+    }
+
+    #[test]
+    fn invalid_sim_value_names_its_dotted_key() {
+        let err = Settings::from_toml_str(
+            "[sim.finger]\ntau_m_ms = { nominal = -1.0, min = -1.0, max = 15.0 }\n",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("sim.finger.tau_m_ms"), "{err}");
     }
 
     #[test]
@@ -284,7 +301,7 @@ mod tests {
 
     #[test]
     fn unknown_nested_key_is_rejected_in_every_section() {
-        for section in ["control", "observation", "reward", "ipc"] {
+        for section in ["control", "observation", "reward", "ipc", "sim", "sim.finger"] {
             let message = parse_error(&format!("[{section}]\nbogus_key = 1\n"));
             assert!(message.contains("bogus_key"), "{section}: {message}");
         }

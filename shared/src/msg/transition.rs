@@ -54,7 +54,7 @@ pub struct Transition {
     pub t_step_ns: u64,
     /// Controller-clock time when the publisher thread handed the sample to iceoryx2 (ns).
     pub t_send_ns: u64,
-    /// Identifies the controller run (its start time on the controller clock, ns).
+    /// Identifies the controller run (the host's `CLOCK_MONOTONIC` at its start, ns).
     pub run_id: u64,
     /// Version of the policy weights that chose the action (0 = the initial policy).
     pub policy_version: u64,
