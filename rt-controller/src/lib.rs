@@ -6,6 +6,8 @@
 //!
 //! - [`control`]: [`control::ControlLoop`], the fixed-rate loop and the episode lifecycle.
 //! - [`safety`]: [`safety::SafetyGuard`], the clamp, velocity limit and watchdogs.
+//! - [`score`]: the scoring hooks built on `shared` ([`score::AmplitudeScorer`],
+//!   [`score::ClipScorer`]).
 //! - [`policy_slot`]: [`policy_slot::PolicySlot`], the policy double buffer.
 //! - [`ipc`]: the publisher thread and the weights subscriber (iceoryx2).
 //! - [`episode_log`]: the run's append-only episode log.
@@ -32,5 +34,6 @@ pub mod ipc;
 pub mod policy_slot;
 pub mod realtime;
 pub mod safety;
+pub mod score;
 pub mod shutdown;
 pub mod sim;
