@@ -2,6 +2,7 @@
 //!
 //! All times are nanoseconds on the controller's clock. The simulated clock never sleeps: asked
 //! to wait for a deadline, it jumps there, so a simulated second costs no wall time.
+//! [`unix_time_s`] reads the calendar clock, for naming run directories only.
 #![allow(clippy::disallowed_methods)]
 
 use std::sync::Arc;
@@ -86,6 +87,14 @@ impl Clock for SimClock {
     }
 }
 
+/// Seconds since the Unix epoch (UTC) on the host's calendar clock; 0 if it reads before the
+/// epoch. For names and records only: it may jump, so the loop never uses it.
+pub fn unix_time_s() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -105,6 +114,11 @@ mod tests {
         let other = sut.clone();
         other.advance_ns(42);
         assert_eq!(sut.now_ns(), 42);
+    }
+
+    #[test]
+    fn the_calendar_clock_reads_after_2024() {
+        assert!(unix_time_s() > 1_704_067_200);
     }
 
     #[test]

@@ -15,6 +15,10 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Play training episodes (the simulator by default) and publish them for the learner.
+    Train(cli::train::TrainArgs),
+    /// Play a trained policy against a reference and report how well it matches.
+    Tap(cli::tap::TapArgs),
     /// List audio inputs (rates, channels) and serial ports (USB ids).
     Devices(cli::devices::DevicesArgs),
     /// Record a reference tap from the microphone into a WAV file.
@@ -29,6 +33,8 @@ enum Command {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Train(args) => cli::train::run(&args).map(|_| ()),
+        Command::Tap(args) => cli::tap::run(&args).map(|_| ()),
         Command::Devices(args) => cli::devices::run(&args, &mut std::io::stdout().lock()),
         Command::Record(args) => cli::record::run(&args).map(|_| ()),
         Command::Simulate(args) => cli::simulate::run(&args),

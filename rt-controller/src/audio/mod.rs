@@ -58,3 +58,30 @@ pub trait AudioSource {
     /// Capture counters so far.
     fn stats(&self) -> AudioStats;
 }
+
+/// A boxed microphone is a microphone, so a command can choose the input at run time.
+impl<A: AudioSource + ?Sized> AudioSource for Box<A> {
+    fn sample_rate_hz(&self) -> u32 {
+        (**self).sample_rate_hz()
+    }
+
+    fn start(&mut self, now_ns: u64) -> Result<(), AudioError> {
+        (**self).start(now_ns)
+    }
+
+    fn drain(
+        &mut self,
+        now_ns: u64,
+        sink: &mut dyn FnMut(TimedBlock<'_>),
+    ) -> Result<usize, AudioError> {
+        (**self).drain(now_ns, sink)
+    }
+
+    fn stop(&mut self) {
+        (**self).stop();
+    }
+
+    fn stats(&self) -> AudioStats {
+        (**self).stats()
+    }
+}

@@ -6,6 +6,7 @@
 //!   [`scoring::EpisodeScorer`], [`scoring::WeightsSource`]).
 //! - [`episode`]: the episode lifecycle around the steps (reset, score, publish, swap,
 //!   shutdown).
+//! - [`settings`]: [`LoopConfig::from_settings`], the loop's configuration from `Settings`.
 //!
 //! # One step, in data-flow order ([`ControlLoop::step`])
 //! 1. wait for the step's absolute deadline (missed deadlines are skipped and reported to the
@@ -14,7 +15,8 @@
 //! 3. drain the microphone into the episode clip, placing samples by capture time;
 //! 4. build the observation (`shared::obs`) with the amplitude of the newest complete window;
 //! 5. run the policy (`shared::policy`): sampled when training, the mean when deploying;
-//! 6. pass the action through the [`SafetyGuard`] (and check the hand-link watchdog);
+//! 6. turn the action into a target (itself, or the last target plus it in `delta` mode) and
+//!    pass it through the [`SafetyGuard`] (and check the hand-link watchdog);
 //! 7. command the hand;
 //! 8. record the transition in the episode's preallocated buffer.
 //!
@@ -24,11 +26,13 @@
 
 pub mod episode;
 pub mod schedule;
+pub mod settings;
 pub mod scoring;
 pub mod window;
 
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
+use shared::config::ActionMode as ActionMeaning;
 use shared::msg::{EpisodeFlags, OBS_MAX, Phase, Transition};
 use shared::obs::{ObsError, ObsInput, ObservationBuilder, ObservationLayout};
 use shared::policy::{ActionMode, PolicyScratch};
@@ -45,6 +49,7 @@ use scoring::StepScorer;
 use window::{ClipError, ClipSpec, EpisodeClip};
 
 pub use episode::{EpisodeReport, Hooks, ResetFailure, ResetReport, ResetSpec, SwapReport};
+pub use settings::SettingsError;
 
 /// The reference's per-step targets the extended observation looks ahead into.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -58,7 +63,7 @@ pub struct ReferenceTracks {
 /// Everything the loop needs besides its devices, policy and outbox.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LoopConfig {
-    /// Identifies the run in every transition (its start time on the controller clock, ns).
+    /// Identifies the run in every transition (the host's `CLOCK_MONOTONIC` at its start, ns).
     pub run_id: u64,
     /// Control period (ns); config `control.control_hz`.
     pub period_ns: u64,
@@ -81,6 +86,9 @@ pub struct LoopConfig {
     pub observation: ObservationLayout,
     /// Sample when training, take the mean when deploying.
     pub action_mode: ActionMode,
+    /// What the action means: the joint target, or its change over the step (config
+    /// `control.action_mode`).
+    pub action_meaning: ActionMeaning,
     /// Seed of the action-sampling stream.
     pub seed: u64,
     /// Reference tracks for the extended observation (ignored in paper mode).
@@ -316,7 +324,11 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         // A failed forward pass becomes a NaN action: the guard holds the last target and
         // counts it, and the episode is flagged.
         let (action, log_prob) = sample.map_or((f32::NAN, 0.0), |s| (s.action, s.log_prob));
-        let commanded_rad = self.guard.filter(action);
+        let target_rad = match self.config.action_meaning {
+            ActionMeaning::Absolute => action,
+            ActionMeaning::Delta => self.guard.last_target_rad() + action,
+        };
+        let commanded_rad = self.guard.filter(target_rad);
         self.guard.check_hand_link(now_ns);
         self.command(now_ns, commanded_rad);
 

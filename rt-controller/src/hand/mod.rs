@@ -78,3 +78,26 @@ pub trait Hand {
     /// Moves the finger to rest and disables commands (leaves API mode on the real hand).
     fn deactivate(&mut self, now_ns: u64) -> Result<(), HandError>;
 }
+
+/// A boxed hand is a hand, so a command can choose the hardware at run time.
+impl<H: Hand + ?Sized> Hand for Box<H> {
+    fn connect(&mut self, now_ns: u64) -> Result<(), HandError> {
+        (**self).connect(now_ns)
+    }
+
+    fn activate(&mut self, now_ns: u64) -> Result<(), HandError> {
+        (**self).activate(now_ns)
+    }
+
+    fn read_state(&mut self, now_ns: u64) -> Result<FingerState, HandError> {
+        (**self).read_state(now_ns)
+    }
+
+    fn command(&mut self, now_ns: u64, target_rad: f32) -> Result<(), HandError> {
+        (**self).command(now_ns, target_rad)
+    }
+
+    fn deactivate(&mut self, now_ns: u64) -> Result<(), HandError> {
+        (**self).deactivate(now_ns)
+    }
+}

@@ -1,0 +1,145 @@
+//! The controller's files in a run directory: [`RunDir`].
+//!
+//! | file | content |
+//! | --- | --- |
+//! | `controller.toml` | the resolved settings the controller ran with, every key written out |
+//! | `reference.wav` | the reference tap as given (or the bundled one) |
+//! | `episodes.log` | the episode log (`crate::episode_log`): every transition and summary |
+//!
+//! The learner may share the directory: these names are the controller's own. A directory
+//! that already holds an episode log gets `episodes-2.log`, `episodes-3.log`, ... so a
+//! restarted controller never overwrites one. The default directory is
+//! `runs/<UTC date>-<UTC time>-<name>`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use shared::config::Settings;
+
+/// File of the resolved settings.
+pub const SETTINGS_FILE: &str = "controller.toml";
+/// File of the reference tap.
+pub const REFERENCE_FILE: &str = "reference.wav";
+
+/// A run directory the controller writes into.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunDir {
+    path: PathBuf,
+}
+
+impl RunDir {
+    /// Creates `path` (and its parents) if needed.
+    pub fn create(path: &Path) -> anyhow::Result<Self> {
+        std::fs::create_dir_all(path)
+            .with_context(|| format!("creating the run directory {}", path.display()))?;
+        Ok(Self {
+            path: path.to_owned(),
+        })
+    }
+
+    /// `runs/<UTC yyyymmdd>-<hhmmss>-<name>` for the calendar time `unix_s`.
+    pub fn default_path(unix_s: u64, name: &str) -> PathBuf {
+        Path::new("runs").join(format!("{}-{name}", utc_stamp(unix_s)))
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes the settings as TOML to [`SETTINGS_FILE`].
+    pub fn write_settings(&self, settings: &Settings) -> anyhow::Result<PathBuf> {
+        let path = self.path.join(SETTINGS_FILE);
+        let text = settings.to_toml_string()?;
+        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
+        Ok(path)
+    }
+
+    /// Writes the reference's bytes to [`REFERENCE_FILE`].
+    pub fn write_reference(&self, wav_bytes: &[u8]) -> anyhow::Result<PathBuf> {
+        let path = self.path.join(REFERENCE_FILE);
+        std::fs::write(&path, wav_bytes).with_context(|| format!("writing {}", path.display()))?;
+        Ok(path)
+    }
+
+    /// The first episode-log name not taken yet: `episodes.log`, then `episodes-2.log`, ...
+    pub fn fresh_episode_log(&self) -> PathBuf {
+        std::iter::once(self.path.join("episodes.log"))
+            .chain((2u32..).map(|n| self.path.join(format!("episodes-{n}.log"))))
+            .find(|p| !p.exists())
+            .unwrap_or_else(|| self.path.join("episodes.log"))
+    }
+}
+
+/// `yyyymmdd-hhmmss` (UTC) of `unix_s` seconds since the epoch, in the proleptic Gregorian
+/// calendar (Howard Hinnant's `civil_from_days`).
+pub fn utc_stamp(unix_s: u64) -> String {
+    let days = (unix_s / 86_400) as i64;
+    let secs = unix_s % 86_400;
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
+        secs / 3_600,
+        secs % 3_600 / 60,
+        secs % 60
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_stamps_match_known_dates() {
+        assert_eq!(utc_stamp(0), "19700101-000000");
+        assert_eq!(utc_stamp(951_782_400), "20000229-000000");
+        assert_eq!(utc_stamp(1_767_225_599), "20251231-235959");
+        assert_eq!(utc_stamp(1_772_323_200 + 3_723), "20260301-010203");
+    }
+
+    #[test]
+    fn the_default_path_lies_under_runs_and_names_the_command() {
+        assert_eq!(
+            RunDir::default_path(0, "train"),
+            Path::new("runs/19700101-000000-train")
+        );
+    }
+
+    #[test]
+    fn an_existing_episode_log_is_never_reused() {
+        let dir = tempfile::tempdir().unwrap();
+        let sut = RunDir::create(&dir.path().join("a/b")).unwrap();
+        let first = sut.fresh_episode_log();
+        assert_eq!(first.file_name().unwrap(), "episodes.log");
+        std::fs::write(&first, b"x").unwrap();
+        let second = sut.fresh_episode_log();
+        assert_eq!(second.file_name().unwrap(), "episodes-2.log");
+    }
+
+    #[test]
+    fn settings_and_reference_are_written_into_the_directory() {
+        let dir = tempfile::tempdir().unwrap();
+        let sut = RunDir::create(dir.path()).unwrap();
+        let settings = sut.write_settings(&Settings::paper()).unwrap();
+        assert_eq!(Settings::load(&settings).unwrap(), Settings::paper());
+        let reference = sut.write_reference(b"RIFF").unwrap();
+        assert_eq!(std::fs::read(reference).unwrap(), b"RIFF");
+    }
+
+    #[test]
+    fn a_run_directory_under_a_file_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("file");
+        std::fs::write(&file, b"x").unwrap();
+        let err = RunDir::create(&file.join("run")).unwrap_err();
+        assert!(err.to_string().contains("file/run"), "{err}");
+    }
+}

@@ -1,0 +1,255 @@
+//! What `train` and `tap` share: the options [`SettingsArgs`] (`--config`, `--preset`) and
+//! [`DeviceArgs`] (`--hand`, `--audio`), [`load_reference`], and [`Session`], a started
+//! control loop on a [`Rig`] with the scorers for one reference, which plays episodes one at a
+//! time ([`Session::play`]) and shuts the hand down ([`Session::shutdown`]).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use shared::config::Settings;
+use shared::reference::ReferenceTap;
+
+use super::device_spec::{AudioSpec, HandSpec};
+use super::rig::{Rig, RigClock};
+use crate::audio::AudioSource;
+use crate::control::scoring::WeightsSource;
+use crate::control::{ControlLoop, EpisodeReport, Hooks, LoopConfig, ResetFailure};
+use crate::hand::Hand;
+use crate::ipc::publisher::Outbox;
+use crate::policy_slot::PolicySlot;
+use crate::score::{AmplitudeScorer, ClipScorer, tap_scorers};
+use crate::shutdown::StopFlag;
+use crate::sim::SimWorld;
+
+/// Resets that may fail in a row before the command gives up.
+pub const MAX_RESET_FAILURES: u32 = 3;
+
+/// A built-in settings preset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// soundtap's defaults (`shared/config/default.toml`).
+    Default,
+    /// The paper's setup (`shared/config/paper.toml`).
+    Paper,
+}
+
+/// Where the settings come from.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct SettingsArgs {
+    /// Settings file (TOML); keys it leaves out take the default preset's values.
+    #[arg(long, value_name = "FILE", conflicts_with = "preset")]
+    pub config: Option<PathBuf>,
+    /// A built-in preset instead of a file [default: default].
+    #[arg(long, value_enum)]
+    pub preset: Option<Preset>,
+}
+
+impl SettingsArgs {
+    /// The settings file, the preset, or the default preset; validated.
+    pub fn load(&self) -> anyhow::Result<Settings> {
+        match (&self.config, self.preset) {
+            (Some(path), _) => Ok(Settings::load(path)?),
+            (None, Some(Preset::Paper)) => Ok(Settings::paper()),
+            (None, Some(Preset::Default) | None) => Ok(Settings::default()),
+        }
+    }
+}
+
+/// Which hand and microphone to drive.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DeviceArgs {
+    /// The hand: `sim`, or `serial:PORT` for the Ability Hand.
+    #[arg(long, default_value = "sim", value_name = "sim|serial:PORT")]
+    pub hand: HandSpec,
+    /// The microphone: `sim`, or `cpal` / `cpal:DEVICE` for an audio input. With a serial hand
+    /// and `sim`, the simulated room hears no tap.
+    #[arg(long, default_value = "sim", value_name = "sim|cpal[:DEVICE]")]
+    pub audio: AudioSpec,
+}
+
+/// Loads the reference WAV at `path`, cut for `settings`' episode; says on stderr what the
+/// loader changed (downmix, resampling, length).
+pub fn load_reference(path: &Path, settings: &Settings) -> anyhow::Result<ReferenceTap> {
+    if !path.exists() {
+        bail!("the reference WAV {} does not exist", path.display());
+    }
+    let control = &settings.control;
+    let (tap, notes) =
+        ReferenceTap::load(path, control.control_hz, control.episode_duration_s)
+            .with_context(|| format!("loading the reference {}", path.display()))?;
+    for note in notes {
+        eprintln!("reference {}: {note}", path.display());
+    }
+    Ok(tap)
+}
+
+/// The control loop of a command, on any rig.
+pub type RigLoop = ControlLoop<Box<dyn Hand>, Box<dyn AudioSource>, RigClock>;
+
+/// What one call of [`Session::play`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Played {
+    /// An episode ran (possibly cut short by a stop request: see `report.stopped`).
+    Episode(EpisodeReport),
+    /// The reset failed (reported, not retried here); the count in a row is below the limit.
+    ResetFailed(ResetFailure),
+    /// A stop was requested before the episode began.
+    Stopped,
+}
+
+/// A started loop, its scorers and the simulated world, if any.
+pub struct Session {
+    /// The loop.
+    pub control: RigLoop,
+    /// The simulated world, when part of the rig is simulated.
+    pub world: Option<SimWorld>,
+    step_scorer: AmplitudeScorer,
+    clip_scorer: ClipScorer,
+    stop: StopFlag,
+    reset_failures: u32,
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session")
+            .field("episode", &self.control.episode_number())
+            .field("world", &self.world)
+            .field("reset_failures", &self.reset_failures)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Session {
+    /// Builds the scorers for `reference`, the loop on `rig` with `config` and `policy`, and
+    /// starts it (hand connected and active, microphone running).
+    pub fn start(
+        rig: Rig,
+        settings: &Settings,
+        reference: &ReferenceTap,
+        config: LoopConfig,
+        policy: PolicySlot,
+        outbox: Outbox,
+        stop: StopFlag,
+    ) -> anyhow::Result<Self> {
+        let n_steps = config.n_steps as usize;
+        let (step_scorer, clip_scorer) = tap_scorers(
+            &settings.reward,
+            reference,
+            rig.audio.sample_rate_hz(),
+            n_steps,
+        )
+        .context("scoring against the reference")?;
+        let audio_hz = rig.audio.sample_rate_hz();
+        if audio_hz != settings.control.sample_rate_hz {
+            bail!(
+                "the audio input delivers {audio_hz} Hz but `control.sample_rate_hz` = {}",
+                settings.control.sample_rate_hz
+            );
+        }
+        let mut control = ControlLoop::new(rig.hand, rig.audio, rig.clock, config, policy, outbox)
+            .context("building the control loop")?;
+        control.start().context("starting the hand and the microphone")?;
+        Ok(Self {
+            control,
+            world: rig.world,
+            step_scorer,
+            clip_scorer,
+            stop,
+            reset_failures: 0,
+        })
+    }
+
+    /// Plays one episode: begins it in the simulated world, resets, runs the steps, scores and
+    /// publishes, then polls `weights` and swaps. Fails after [`MAX_RESET_FAILURES`] failed
+    /// resets in a row.
+    pub fn play(&mut self, weights: Option<&mut dyn WeightsSource>) -> anyhow::Result<Played> {
+        if self.stop.is_stop_requested() {
+            return Ok(Played::Stopped);
+        }
+        if let Some(world) = &self.world {
+            world.begin_episode();
+        }
+        let mut hooks = Hooks {
+            step_scorer: &mut self.step_scorer,
+            episode_scorer: &mut self.clip_scorer,
+            weights: match weights {
+                Some(source) => Some(&mut *source),
+                None => None,
+            },
+        };
+        match self.control.run_episode(&mut hooks, &self.stop) {
+            Ok(report) => {
+                self.reset_failures = 0;
+                Ok(Played::Episode(report))
+            }
+            Err(ResetFailure::Stopped) => Ok(Played::Stopped),
+            Err(failure) => {
+                self.reset_failures += 1;
+                if self.reset_failures >= MAX_RESET_FAILURES {
+                    bail!("the reset failed {} times in a row: {failure}", self.reset_failures);
+                }
+                Ok(Played::ResetFailed(failure))
+            }
+        }
+    }
+
+    /// Walks the finger to rest, deactivates the hand (leaves API mode) and stops the
+    /// microphone.
+    pub fn shutdown(&mut self) -> anyhow::Result<()> {
+        self.control
+            .shutdown()
+            .context("deactivating the hand at shutdown")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn no_settings_option_gives_the_default_preset() {
+        let sut = SettingsArgs::default();
+        assert_eq!(sut.load().unwrap(), Settings::default());
+    }
+
+    #[test]
+    fn the_paper_preset_gives_the_paper_settings() {
+        let sut = SettingsArgs {
+            config: None,
+            preset: Some(Preset::Paper),
+        };
+        assert_eq!(sut.load().unwrap(), Settings::paper());
+    }
+
+    #[test]
+    fn a_missing_settings_file_is_an_error_naming_it() {
+        let sut = SettingsArgs {
+            config: Some(PathBuf::from("/nonexistent/soundtap.toml")),
+            preset: None,
+        };
+        let message = format!("{:#}", sut.load().unwrap_err());
+        assert!(message.contains("/nonexistent/soundtap.toml"), "{message}");
+    }
+
+    #[test]
+    fn a_missing_reference_is_an_error_naming_it() {
+        let err = load_reference(Path::new("/nonexistent/tap.wav"), &Settings::default())
+            .unwrap_err();
+        assert!(
+            err.to_string().contains("/nonexistent/tap.wav does not exist"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_file_that_is_not_a_wav_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("notes.wav");
+        std::fs::write(&path, "not audio").unwrap();
+        let message = format!(
+            "{:#}",
+            load_reference(&path, &Settings::default()).unwrap_err()
+        );
+        assert!(message.contains("notes.wav"), "{message}");
+    }
+}

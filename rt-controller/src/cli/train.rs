@@ -1,0 +1,397 @@
+//! `rt-controller train`: plays training episodes and publishes them for the learner.
+//! [`TrainArgs`] are the options, [`run`] the command.
+//!
+//! # What happens
+//! 1. The settings are resolved (`--config` or `--preset`, then `--prefix`) and written to the
+//!    run directory with the reference WAV (`--reference`, or the bundled single tap); see
+//!    [`super::run_dir`].
+//! 2. The rig is opened (`--hand`, `--audio`; the simulator by default, seeded by `--seed`),
+//!    the publisher thread starts (iceoryx2 services under the prefix, episode log in the run
+//!    directory) and the weights subscriber opens.
+//! 3. Episodes run one after the other, forever or `--episodes` times, each with a reset, its
+//!    steps, scoring and publication. Between episodes the newest valid weights from the
+//!    learner are swapped in. Without a learner the controller keeps playing the policy it
+//!    has and says so once.
+//! 4. Ctrl-C or SIGTERM ends the episode after the current step (published, flagged
+//!    truncated), walks the finger to rest, leaves API mode, publishes what is queued and
+//!    exits 0.
+//!
+//! Progress: a bar on a terminal, else one line per episode on stdout.
+//!
+//! # The initial policy
+//! `--policy FILE` starts from a policy file (its layout is kept, so the learner's weights
+//! must follow it). Otherwise the controller plays `PolicyWeights::initial` for the seed with
+//! [`initial_layout`]: the observation the settings build, 2 x 128 hidden units, tanh.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use iceoryx2::prelude::{LogLevel, ipc, set_log_level};
+use indicatif::{ProgressBar, ProgressStyle};
+use shared::config::Settings;
+use shared::msg::EpisodeFlags;
+use shared::policy::{ActionMode, Activation, PolicyFile, PolicyLayout, PolicyWeights};
+
+use super::rig::Rig;
+use super::run_dir::RunDir;
+use super::session::{DeviceArgs, Played, Session, SettingsArgs, load_reference};
+use crate::clock::{MonotonicClock, unix_time_s};
+use crate::control::{EpisodeReport, LoopConfig};
+use crate::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
+use crate::ipc::weights::WeightsSubscriber;
+use crate::policy_slot::PolicySlot;
+use crate::realtime::{lock_memory, set_fifo_priority};
+use crate::shutdown::{StopFlag, install_signal_handler};
+
+/// The reference played when `--reference` is not given: the project's synthesised human
+/// single tap (`references/single_tap.wav`).
+pub const BUNDLED_REFERENCE: &[u8] = include_bytes!("../../../references/single_tap.wav");
+
+/// `SCHED_FIFO` priority of the loop thread with `--realtime`.
+pub const REALTIME_PRIORITY: i32 = 80;
+
+/// Options of `train`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TrainArgs {
+    /// Episodes to play [default: until Ctrl-C].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: Option<u64>,
+    /// The reference tap to imitate (WAV) [default: the bundled single tap].
+    #[arg(long, value_name = "WAV")]
+    pub reference: Option<PathBuf>,
+    /// Where the settings come from.
+    #[command(flatten)]
+    pub settings: SettingsArgs,
+    /// Seed of the simulated world, the initial policy and the action sampling.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Run directory for the settings, the reference and the episode log
+    /// [default: runs/<UTC date-time>-train].
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+    /// iceoryx2 service prefix, overriding `ipc.service_prefix`.
+    #[arg(long, value_name = "P")]
+    pub prefix: Option<String>,
+    /// The hand and the microphone.
+    #[command(flatten)]
+    pub devices: DeviceArgs,
+    /// Start from this policy file instead of fresh weights.
+    #[arg(long, value_name = "FILE")]
+    pub policy: Option<PathBuf>,
+    /// Run the loop under SCHED_FIFO with locked memory (warns and goes on when refused).
+    #[arg(long)]
+    pub realtime: bool,
+}
+
+/// What a training run did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct TrainSummary {
+    /// Episodes played (published or dropped by a full queue).
+    pub episodes: u64,
+    /// Episodes flagged as corrupted.
+    pub flagged: u64,
+    /// Resets that failed.
+    pub reset_failures: u64,
+    /// Policy version in use at the end.
+    pub policy_version: u64,
+    /// Transitions the publisher handed to iceoryx2.
+    pub transitions_sent: u64,
+    /// Episodes the outbound queue dropped whole.
+    pub episodes_dropped: u64,
+    /// True when a stop request ended the run.
+    pub stopped: bool,
+}
+
+/// The policy layout of fresh weights: the settings' observation, 2 x 128 tanh (the learner's
+/// default actor).
+pub fn initial_layout(settings: &Settings) -> PolicyLayout {
+    PolicyLayout::new(settings.observation.layout().dim(), Activation::Tanh)
+}
+
+/// The settings of a run: the file or preset, with `--prefix` applied, validated.
+pub fn resolve_settings(args: &TrainArgs) -> anyhow::Result<Settings> {
+    let mut settings = args.settings.load()?;
+    if let Some(prefix) = &args.prefix {
+        settings.ipc.service_prefix = prefix.clone();
+    }
+    settings.validate().context("checking the settings")?;
+    Ok(settings)
+}
+
+/// The policy to start from, with its version.
+fn initial_policy(args: &TrainArgs, settings: &Settings) -> anyhow::Result<PolicySlot> {
+    match &args.policy {
+        Some(path) => {
+            let file = PolicyFile::load(path)
+                .with_context(|| format!("loading the policy {}", path.display()))?;
+            Ok(PolicySlot::new(file.weights, file.weights_version))
+        }
+        None => Ok(PolicySlot::new(
+            PolicyWeights::initial(initial_layout(settings), args.seed)?,
+            0,
+        )),
+    }
+}
+
+/// Runs `train`; returns once the episodes are done or a stop was requested.
+pub fn run(args: &TrainArgs) -> anyhow::Result<TrainSummary> {
+    let stop = StopFlag::new();
+    install_signal_handler(&stop).context("installing the Ctrl-C handler")?;
+    run_until(args, stop)
+}
+
+/// [`run`] with a caller's stop flag and no signal handler.
+pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummary> {
+    let settings = resolve_settings(args)?;
+    let run_dir = RunDir::create(
+        &args
+            .run_dir
+            .clone()
+            .unwrap_or_else(|| RunDir::default_path(unix_time_s(), "train")),
+    )?;
+    run_dir.write_settings(&settings)?;
+    let (reference, reference_path) = match &args.reference {
+        Some(path) => {
+            let tap = load_reference(path, &settings)?;
+            let bytes =
+                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+            run_dir.write_reference(&bytes)?;
+            (tap, path.clone())
+        }
+        None => {
+            let path = run_dir.write_reference(BUNDLED_REFERENCE)?;
+            (load_reference(&path, &settings)?, path)
+        }
+    };
+    let policy = initial_policy(args, &settings)?;
+    let rig = Rig::build(&args.devices.hand, &args.devices.audio, &settings, args.seed)?;
+    // iceoryx2 warns on stdout when it runs without a config file, which is the normal case.
+    set_log_level(LogLevel::Error);
+    let ipc_settings = &settings.ipc;
+    let prefix = ipc_settings.service_prefix.clone();
+    let n_steps = settings.control.steps_per_episode() as usize;
+    let buffer = ipc_settings.transitions_buffer_len as usize;
+    let episode_log = run_dir.fresh_episode_log();
+    let publisher = TransitionPublisher::spawn::<ipc::Service, _>(
+        PublisherConfig {
+            prefix: prefix.clone(),
+            node_name: "rt-controller".to_owned(),
+            queue_capacity: 2 * (buffer + buffer / n_steps.max(1) + 2),
+            transitions_buffer: buffer,
+            heartbeat_period_ns: u64::from(ipc_settings.heartbeat_period_ms) * 1_000_000,
+            episode_log: Some(episode_log.clone()),
+        },
+        rig.clock.clone(),
+    )
+    .with_context(|| format!("publishing under the service prefix {prefix:?}"))?;
+    let mut weights = WeightsSubscriber::<ipc::Service>::open(
+        "rt-controller-weights",
+        &prefix,
+        u64::from(ipc_settings.peer_timeout_ms) * 1_000_000,
+    )
+    .with_context(|| format!("subscribing to {prefix}/weights"))?;
+    let config = LoopConfig::from_settings(
+        &settings,
+        &reference,
+        MonotonicClock::read_ns(),
+        args.seed,
+        ActionMode::Stochastic,
+    )?;
+    println!(
+        "training on the {}: reference {}, run directory {}, services {prefix}/*, episode log {}",
+        rig.description,
+        reference_path.display(),
+        run_dir.path().display(),
+        episode_log.display()
+    );
+    if args.realtime {
+        enter_realtime();
+    }
+    let outbox = publisher.outbox();
+    let session = Session::start(
+        rig,
+        &settings,
+        &reference,
+        config,
+        policy,
+        outbox.clone(),
+        stop,
+    );
+    let mut session = match session {
+        Ok(session) => session,
+        Err(e) => {
+            let _ = publisher.finish();
+            return Err(e);
+        }
+    };
+    let mut progress = Progress::new(args.episodes, &prefix);
+    let played = play_episodes(&mut session, &mut weights, &outbox, args.episodes, &mut progress);
+    let shutdown = session.shutdown();
+    let stats = publisher.finish().context("stopping the publisher")?;
+    let mut summary = played?;
+    shutdown?;
+    summary.policy_version = session.control.policy().version();
+    summary.transitions_sent = stats.transitions_sent;
+    summary.episodes_dropped = stats.dropped.episodes;
+    progress.finish(&summary);
+    Ok(summary)
+}
+
+/// Asks for SCHED_FIFO and locked memory; says what the system refused.
+fn enter_realtime() {
+    if let Err(warning) = set_fifo_priority(REALTIME_PRIORITY) {
+        eprintln!("warning: {warning}");
+    }
+    if let Err(warning) = lock_memory() {
+        eprintln!("warning: {warning}");
+    }
+}
+
+/// Plays episodes until `episodes` are done or a stop is requested.
+fn play_episodes(
+    session: &mut Session,
+    weights: &mut WeightsSubscriber<ipc::Service>,
+    outbox: &Outbox,
+    episodes: Option<u64>,
+    progress: &mut Progress,
+) -> anyhow::Result<TrainSummary> {
+    let mut summary = TrainSummary::default();
+    while episodes.is_none_or(|n| summary.episodes < n) {
+        let version_before = session.control.policy().version();
+        match session.play(Some(&mut *weights))? {
+            Played::Episode(report) => {
+                summary.episodes += 1;
+                if !EpisodeFlags(report.summary.flags).is_clean() {
+                    summary.flagged += 1;
+                }
+                progress.episode(&report);
+                if report.stopped {
+                    summary.stopped = true;
+                    break;
+                }
+            }
+            Played::ResetFailed(failure) => {
+                summary.reset_failures += 1;
+                progress.note(&format!("reset failed: {failure}; trying again"));
+            }
+            Played::Stopped => {
+                summary.stopped = true;
+                break;
+            }
+        }
+        let version = session.control.policy().version();
+        if version != version_before {
+            progress.note(&format!("policy version {version} swapped in"));
+        }
+        progress.listeners(outbox, session.control.policy().version());
+    }
+    Ok(summary)
+}
+
+/// Progress output: a bar on a terminal, else plain lines on stdout.
+struct Progress {
+    bar: Option<ProgressBar>,
+    prefix: String,
+    told_no_listener: bool,
+}
+
+impl Progress {
+    fn new(episodes: Option<u64>, prefix: &str) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let (bar, template) = match episodes {
+                Some(n) => (ProgressBar::new(n), "[{elapsed}] {pos}/{len} episodes {msg}"),
+                None => (ProgressBar::no_length(), "[{elapsed}] {pos} episodes {msg}"),
+            };
+            if let Ok(style) = ProgressStyle::with_template(template) {
+                bar.set_style(style);
+            }
+            bar
+        });
+        Self {
+            bar,
+            prefix: prefix.to_owned(),
+            told_no_listener: false,
+        }
+    }
+
+    fn note(&self, line: &str) {
+        match &self.bar {
+            Some(bar) => bar.println(line),
+            None => println!("{line}"),
+        }
+    }
+
+    fn episode(&self, report: &EpisodeReport) {
+        let line = describe(report);
+        match &self.bar {
+            Some(bar) => {
+                bar.inc(1);
+                bar.set_message(line);
+            }
+            None => println!("{line}"),
+        }
+    }
+
+    /// Says once when transitions reach nobody, and again when a learner comes back.
+    fn listeners(&mut self, outbox: &Outbox, version: u64) {
+        let sent = outbox.stats().transitions_sent > 0;
+        let listening = outbox.listeners() > 0;
+        if sent && !listening && !self.told_no_listener {
+            self.note(&format!(
+                "no learner is listening on {}/transitions: playing policy version {version} \
+                 until one is",
+                self.prefix
+            ));
+            self.told_no_listener = true;
+        } else if listening && self.told_no_listener {
+            self.note(&format!("a learner listens on {}/transitions", self.prefix));
+            self.told_no_listener = false;
+        }
+    }
+
+    fn finish(&self, summary: &TrainSummary) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+        println!(
+            "played {} episodes ({} flagged, {} failed resets){}; policy version {}; {} \
+             transitions sent, {} episodes dropped",
+            summary.episodes,
+            summary.flagged,
+            summary.reset_failures,
+            if summary.stopped { ", stopped" } else { "" },
+            summary.policy_version,
+            summary.transitions_sent,
+            summary.episodes_dropped
+        );
+    }
+}
+
+/// One episode in a line: return, beat count, onset and peak errors, DTW, policy, flags.
+pub fn describe(report: &EpisodeReport) -> String {
+    let s = &report.summary;
+    let beats_ok = if s.beat_count == s.reference_beat_count {
+        "ok"
+    } else {
+        "wrong"
+    };
+    let flags = EpisodeFlags(s.flags);
+    format!(
+        "episode {}: return {:.3}, beats {}/{} ({beats_ok}), onset error {:.1} ms, peak error \
+         {:+.1} dB, dtw {:.3}, policy v{}{}",
+        s.episode,
+        s.episode_return,
+        s.beat_count,
+        s.reference_beat_count,
+        s.onset_error_ms,
+        s.peak_error_db,
+        s.dtw_norm,
+        s.policy_version,
+        if flags.is_clean() {
+            String::new()
+        } else {
+            format!(", flags {:#04x}", flags.0)
+        }
+    )
+}
