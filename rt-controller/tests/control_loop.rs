@@ -1,116 +1,72 @@
-//! The control loop end to end on test doubles (a first-order finger, a late microphone):
-//! deadlines, windowing by capture time, safety, resets, weights, stop and publication.
+//! The control loop end to end on the simulator (`SimRig`, on `SimClock`) with the real scorers
+//! and the bundled single-tap reference: deadlines, stalls, windowing by capture time, safety,
+//! resets, weights, a learner that disappears, stop and publication. A wrapper in front of the
+//! simulated hand injects the two faults the simulator cannot produce (a NaN measurement, a
+//! dead link).
 
 mod support;
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
-
-use rt_controller::clock::{Clock, SimClock};
+use iceoryx2::prelude::*;
+use rt_controller::clock::Clock;
+use rt_controller::control::scoring::{EpisodeScorer, StepScorer, WeightsSource};
 use rt_controller::control::{
-    ControlLoop, Hooks, LoopConfig, LoopError, ReferenceTracks, ResetFailure, ResetSpec,
+    ControlLoop, EpisodeReport, Hooks, LoopError, ReferenceTracks, ResetFailure,
 };
-use rt_controller::ipc::publisher::Outbox;
-use rt_controller::ipc::queue::Outgoing;
+use rt_controller::hand::Hand;
+use rt_controller::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
+use rt_controller::ipc::weights::{WeightsPoll, WeightsSubscriber};
 use rt_controller::policy_slot::PolicySlot;
 use rt_controller::safety::{SafetyLimits, TripReason, WatchdogLimits};
+use rt_controller::score::{AmplitudeScorer, ClipScorer};
 use rt_controller::shutdown::StopFlag;
-use shared::msg::{EpisodeFlags, EpisodeSummary, Transition};
-use shared::obs::{AMP_DBFS, ObservationLayout};
-use shared::policy::{ActionMode, Activation, ParamBlock, PolicyLayout, PolicyWeights};
+use rt_controller::audio::AudioSource;
+use rt_controller::sim::{SimMicrophone, sample_at_or_after_ns};
+use shared::config::ObservationSettings;
+use shared::config::sim::Span;
+use shared::msg::{EpisodeFlags, Heartbeat, ProcessRole, Transition, services};
+use shared::obs::{LOOKAHEAD_START, ObservationLayout};
+use shared::policy::{ActionMode, PolicyWeights};
 use support::*;
 
-const N_STEPS: u32 = 50;
-const START_NS: u64 = 1_000_000_000;
-const REST_RAD: f32 = 0.087;
-
-type TestLoop = ControlLoop<TestHand, TestMic, SimClock>;
-
-fn layout() -> PolicyLayout {
-    PolicyLayout::new(6, Activation::Tanh)
-}
-
-fn weights_with_bias(bias: f32) -> Vec<f32> {
-    let mut params = PolicyWeights::initial(layout(), 7).unwrap().into_params();
-    params[layout().range(ParamBlock::L3Bias)].fill(bias);
-    params
-}
-
-fn slot() -> PolicySlot {
-    PolicySlot::new(
-        PolicyWeights::new(layout(), weights_with_bias(0.5)).unwrap(),
-        0,
-    )
-}
-
-fn config() -> LoopConfig {
-    LoopConfig {
-        run_id: 42,
-        period_ns: PERIOD_NS,
-        n_steps: N_STEPS,
-        safety: SafetyLimits::paper(0.02),
-        watchdog: WatchdogLimits::derived(100 * MS, N_STEPS),
-        reset: ResetSpec {
-            still_velocity_rad_s: 0.05,
-            still_angle_tol_rad: 0.01,
-            quiet_level_dbfs: -60.0,
-            settle_ns: 100 * MS,
-            still_timeout_ns: 2_000 * MS,
-            quiet_timeout_ns: 2_000 * MS,
+/// Runs one whole episode (reset, steps, scoring, publication, weights poll).
+fn run_episode<H: Hand>(
+    sut: &mut SimLoop<H>,
+    scorers: &mut (AmplitudeScorer, ClipScorer),
+    weights: Option<&mut dyn WeightsSource>,
+) -> EpisodeReport {
+    let mut hooks = Hooks {
+        step_scorer: &mut scorers.0,
+        episode_scorer: &mut scorers.1,
+        weights: match weights {
+            Some(source) => Some(&mut *source),
+            None => None,
         },
-        clip_margin_ns: 0,
-        jitter_tolerance_samples: 2,
-        tail_timeout_ns: 100 * MS,
-        observation: ObservationLayout::paper(),
-        action_mode: ActionMode::Stochastic,
-        seed: 3,
-        reference: ReferenceTracks::default(),
-    }
+    };
+    sut.run_episode(&mut hooks, &StopFlag::new()).unwrap()
 }
 
-fn build(hand: TestHand, mic: TestMic, clock: SimClock) -> (TestLoop, Outbox) {
-    let outbox = Outbox::detached(4 * 64);
-    let mut sut = ControlLoop::new(hand, mic, clock, config(), slot(), outbox.clone()).unwrap();
-    sut.start().unwrap();
-    (sut, outbox)
-}
-
-fn quiet_loop(start_angle_rad: f32) -> (TestLoop, Outbox) {
-    let clock = SimClock::new(START_NS);
-    let hand = TestHand::new(clock.clone(), start_angle_rad);
-    build(hand, TestMic::silent(3_141_593), clock)
-}
-
-fn published(outbox: &Outbox) -> (Vec<Transition>, Vec<EpisodeSummary>) {
-    let (mut transitions, mut summaries) = (Vec::new(), Vec::new());
-    while let Some(message) = outbox.queue().pop() {
-        match message {
-            Outgoing::Transition(t) => transitions.push(t),
-            Outgoing::Summary(s) => summaries.push(s),
-        }
-    }
-    (transitions, summaries)
-}
-
-/// Runs the steps of one episode without a reset phase and finishes it.
-fn run_steps(sut: &mut TestLoop, scorer: &mut TestScorer) -> u64 {
+/// Runs the steps of one episode without a reset and finishes it; returns `t0`.
+fn run_steps<H: Hand>(sut: &mut SimLoop<H>, scorers: &mut (AmplitudeScorer, ClipScorer)) -> u64 {
     let t0_ns = sut.begin_episode();
-    while sut.step(scorer).is_some() {}
-    let mut episode_scorer = TestScorer::default();
-    sut.finish_episode(scorer, &mut episode_scorer, false);
+    while sut.step(&mut scorers.0).is_some() {}
+    sut.finish_episode(&mut scorers.0, &mut scorers.1, false);
     t0_ns
 }
 
+fn deterministic() -> Fixture {
+    Fixture {
+        action_mode: ActionMode::Deterministic,
+        ..Fixture::new()
+    }
+}
+
 #[test]
-fn an_episode_runs_t_steps_on_absolute_deadlines_then_publishes_them_and_its_summary() {
-    let (mut sut, outbox) = quiet_loop(0.3);
-    let (mut scorer, mut episode_scorer) = (TestScorer::default(), TestScorer::default());
-    let mut hooks = Hooks {
-        step_scorer: &mut scorer,
-        episode_scorer: &mut episode_scorer,
-        weights: None,
-    };
-    let report = sut.run_episode(&mut hooks, &StopFlag::new()).unwrap();
+fn an_episode_runs_t_steps_on_absolute_deadlines_then_publishes_them_scored_and_its_summary() {
+    let fixture = Fixture::new();
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, _world) = fixture.started(fixture.initial_policy(), outbox.clone());
+    let mut scorers = fixture.scorers();
+    let report = run_episode(&mut sut, &mut scorers, None);
     assert!(report.published);
     assert_eq!(report.recorded_steps, N_STEPS);
     assert_eq!(report.trip, None);
@@ -124,14 +80,19 @@ fn an_episode_runs_t_steps_on_absolute_deadlines_then_publishes_them_and_its_sum
         (summary.episode, summary.n_steps, summary.run_id),
         (0, N_STEPS, 42)
     );
+    assert_eq!(
+        summary.reference_beat_count as usize,
+        fixture.reference.beat_count()
+    );
+    assert!(summary.peak_error_db.is_finite() && summary.dtw_norm >= 0.0);
     let limits = SafetyLimits::paper(0.02);
     let mut previous_rad = None;
     for (k, t) in transitions.iter().enumerate() {
         assert_eq!(t.step as usize, k);
         assert_eq!(t.t_step_ns, summary.t_start_ns + k as u64 * PERIOD_NS);
         assert_eq!(
-            (t.episode, t.n_steps, t.obs_len, t.policy_version),
-            (0, N_STEPS, 6, 0)
+            (t.episode, t.n_steps, t.obs_len as usize, t.policy_version),
+            (0, N_STEPS, fixture.obs_dim(), 0)
         );
         assert_eq!(t.is_done(), k + 1 == N_STEPS as usize);
         assert!(t.log_prob.is_finite() && t.action.is_finite());
@@ -141,93 +102,103 @@ fn an_episode_runs_t_steps_on_absolute_deadlines_then_publishes_them_and_its_sum
             assert!(change.abs() <= limits.max_step_rad() + 1e-6);
         }
         previous_rad = Some(t.commanded_rad);
-        assert_eq!(t.reward_amp, FLOOR_DBFS);
+        assert!((0.0..=1.0).contains(&t.reward_amp), "step {k}: {}", t.reward_amp);
+        if !t.is_done() {
+            assert_eq!((t.reward_onset, t.reward_timing, t.reward_hit), (0.0, 0.0, 0.0));
+            assert_eq!(t.reward, t.reward_amp);
+        }
     }
     let last = transitions.last().unwrap();
     assert_eq!(
         (last.reward_onset, last.reward_timing, last.reward_hit),
         (
-            END_SCORE.reward_onset,
-            END_SCORE.reward_timing,
-            END_SCORE.reward_hit
+            summary.reward_onset,
+            summary.reward_timing,
+            summary.reward_hit
         )
     );
-    assert!((last.reward - (FLOOR_DBFS - 0.5 + 0.25 + 1.0)).abs() < 1e-4);
+    let weighted = last.reward_amp + last.reward_onset + last.reward_timing + last.reward_hit;
+    assert!((last.reward - weighted).abs() < 1e-5);
     let total: f32 = transitions.iter().map(|t| t.reward).sum();
     assert!((summary.episode_return - total).abs() < 1e-3);
-    assert_eq!(summary.dtw_norm, END_SCORE.dtw_norm);
+    let amp: f32 = transitions.iter().map(|t| t.reward_amp).sum();
+    assert!((summary.reward_amp - amp).abs() < 1e-3);
 }
 
 #[test]
-fn each_step_is_scored_on_the_window_captured_while_its_command_was_in_force() {
-    let burst_start_ns = Arc::new(AtomicU64::new(u64::MAX));
-    let burst = Arc::clone(&burst_start_ns);
-    let signal = Box::new(move |t_ns: u64| {
-        let start = burst.load(Ordering::Relaxed);
-        if t_ns >= start && t_ns < start.saturating_add(PERIOD_NS) {
-            0.5
-        } else {
-            0.0
-        }
-    });
-    let clock = SimClock::new(START_NS);
-    let hand = TestHand::new(clock.clone(), REST_RAD);
-    let mic = TestMic::new(3_141_593, 25 * MS, 256, signal);
-    let (mut sut, outbox) = build(hand, mic, clock);
-    let mut scorer = TestScorer::default();
-
-    let t0_ns = sut.begin_episode();
-    burst_start_ns.store(t0_ns + 10 * PERIOD_NS, Ordering::Relaxed);
-    while sut.step(&mut scorer).is_some() {}
-    let mut episode_scorer = TestScorer::default();
-    sut.finish_episode(&mut scorer, &mut episode_scorer, false);
+fn each_steps_amplitude_reward_is_eq_1_of_its_own_window_against_the_reference() {
+    let fixture = deterministic();
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, world) = fixture.started(fixture.constant_policy(0.9), outbox.clone());
+    let mut scorers = fixture.scorers();
+    run_steps(&mut sut, &mut scorers);
+    assert!(!world.impacts().is_empty(), "the finger never reached the pad");
     let (transitions, _) = published(&outbox);
-
-    // Eq. 1 uses step 10's own window: loud (-6 dBFS); its neighbours hold at most a sample
-    // of the burst through rounding, every other window is silent.
-    let loud_dbfs = 20.0 * 0.5f32.log10();
-    assert!((transitions[10].reward_amp - loud_dbfs).abs() < 0.1);
-    for (k, t) in transitions.iter().enumerate() {
-        match k {
-            10 => {}
-            9 | 11 => assert!(t.reward_amp < -25.0, "step {k}: {}", t.reward_amp),
-            _ => assert_eq!(t.reward_amp, FLOOR_DBFS, "step {k}"),
-        }
+    let (mut check, _) = fixture.scorers();
+    for t in &transitions {
+        let window = sut.clip().window(t.step).unwrap();
+        assert_eq!(t.reward_amp, check.amplitude_reward(t.step, window));
     }
-    // The observation sees window 10 only once it has fully arrived: 25 ms latency plus up to
-    // one 5.8 ms block after its end at 220 ms, so first at step 13 (260 ms).
-    assert!(transitions[12].obs[AMP_DBFS] < -25.0);
-    assert!((transitions[13].obs[AMP_DBFS] - loud_dbfs).abs() < 0.1);
-    assert!(transitions[14].obs[AMP_DBFS] < -25.0);
+    // The tap lands where the reference is silent or not: the rewards differ across steps.
+    assert!(transitions.windows(2).any(|p| p[0].reward_amp != p[1].reward_amp));
 }
 
 #[test]
-fn a_nan_measurement_holds_the_last_target_and_flags_the_episode() {
-    let clock = SimClock::new(START_NS);
-    let mut hand = TestHand::new(clock.clone(), REST_RAD);
-    hand.nan_state_at = Some(5);
-    let (mut sut, outbox) = build(hand, TestMic::silent(0), clock);
-    run_steps(&mut sut, &mut TestScorer::default());
-    let (transitions, summaries) = published(&outbox);
-    assert!(transitions[5].action.is_nan());
-    assert_eq!(transitions[5].commanded_rad, transitions[4].commanded_rad);
-    assert!(transitions[20].action.is_finite());
-    assert!(EpisodeFlags(summaries[0].flags).contains(EpisodeFlags::SAFETY_TRIP));
-    assert!(transitions.iter().all(|t| t.flags == summaries[0].flags));
-    assert!(sut.guard().counters().non_finite_actions >= 1);
+fn the_loop_keeps_its_period_exactly_over_ten_thousand_steps() {
+    let mut settings = Fixture::new().settings;
+    settings.observation = ObservationSettings::paper();
+    let fixture = Fixture::with_settings(settings);
+    let mut config = fixture.config();
+    config.n_steps = 10_000;
+    config.watchdog = WatchdogLimits::derived(100 * MS, config.n_steps);
+    let (mut sut, world) = fixture.started_with(
+        fixture.initial_policy(),
+        Outbox::detached(16),
+        config,
+        |hand| hand,
+    );
+    let (mut scorer, _) = fixture.scorers();
+    let t0_ns = sut.begin_episode();
+    let mut steps = 0u64;
+    while let Some(report) = sut.step(&mut scorer) {
+        assert_eq!(u64::from(report.step), steps);
+        assert_eq!(report.skipped, 0);
+        assert_eq!(report.deadline_ns, t0_ns + steps * PERIOD_NS);
+        assert_eq!(sut.clock().now_ns(), report.deadline_ns);
+        steps += 1;
+    }
+    assert_eq!(steps, 10_000);
+    assert_eq!(sut.guard().counters().missed_deadlines, 0);
+    let last_ns = t0_ns + 9_999 * PERIOD_NS;
+    assert!((last_ns - MS..=last_ns).contains(&world.time_ns()));
+    let recorded = sut.transitions();
+    assert_eq!(recorded.len(), 10_000);
+    assert!(
+        recorded
+            .iter()
+            .enumerate()
+            .all(|(k, t)| t.t_step_ns == t0_ns + k as u64 * PERIOD_NS)
+    );
 }
 
 #[test]
-fn a_stall_skips_the_missed_deadlines_and_flags_the_episode() {
-    let clock = SimClock::new(START_NS);
-    let hand = TestHand::new(clock.clone(), REST_RAD).with_script(Box::new(|count, clock| {
-        if count == 10 {
+fn an_injected_three_period_stall_is_counted_and_skipped() {
+    let fixture = Fixture::new();
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, _world) = fixture.started(fixture.initial_policy(), outbox.clone());
+    let (mut step_scorer, mut clip_scorer) = fixture.scorers();
+    let clock = sut.clock().clone();
+    let t0_ns = sut.begin_episode();
+    let mut skipped = Vec::new();
+    while let Some(report) = sut.step(&mut step_scorer) {
+        skipped.push((report.step, report.skipped));
+        if report.step == 10 {
             clock.advance_ns(3 * PERIOD_NS + PERIOD_NS / 2);
         }
-        None
-    }));
-    let (mut sut, outbox) = build(hand, TestMic::silent(0), clock);
-    let t0_ns = run_steps(&mut sut, &mut TestScorer::default());
+    }
+    assert!(skipped.contains(&(14, 3)));
+    assert!(skipped.iter().all(|&(step, n)| n == 0 || step == 14));
+    sut.finish_episode(&mut step_scorer, &mut clip_scorer, false);
     let (transitions, summaries) = published(&outbox);
     let steps: Vec<u32> = transitions.iter().map(|t| t.step).collect();
     let expected: Vec<u32> = (0..=10).chain(14..N_STEPS).collect();
@@ -242,22 +213,114 @@ fn a_stall_skips_the_missed_deadlines_and_flags_the_episode() {
     assert_eq!(sut.guard().counters().missed_deadlines, 3);
 }
 
+/// Plays one deterministic episode that taps the pad, with the microphone's input latency
+/// fixed at `latency_ms`; returns the episode clip and every sample the same world captured,
+/// recorded by replaying the loop's calls on a second rig and placed by the sample index its
+/// capture stamp gives, with `t0`.
+fn clip_and_capture(latency_ms: f64) -> (Vec<f32>, Vec<f32>, u64) {
+    let mut fixture = deterministic();
+    fixture.settings.sim.mic.latency_ms = Span::fixed(latency_ms);
+    fixture.settings.sim.mic.latency_episode_ms = 0.0;
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, world) = fixture.started(fixture.constant_policy(0.9), outbox.clone());
+    assert_eq!(world.input_latency_ns(), (latency_ms * 1e6) as u64);
+    let mut scorers = fixture.scorers();
+    let t0_ns = run_steps(&mut sut, &mut scorers);
+    assert!(!world.impacts().is_empty(), "the finger never reached the pad");
+    let clip = sut.clip().episode_samples().to_vec();
+    let (transitions, _) = published(&outbox);
+
+    let (mut hand, mut microphone, _, _) = fixture.rig().into_parts();
+    let mut capture = vec![0.0f32; 4 * 44_100];
+    hand.connect(0).unwrap();
+    hand.activate(0).unwrap();
+    microphone.start(0).unwrap();
+    hand.read_state(0).unwrap();
+    for t in &transitions {
+        hand.read_state(t.t_step_ns).unwrap();
+        drain_by_stamp(&mut microphone, t.t_step_ns, &mut capture);
+        hand.command(t.t_step_ns, t.commanded_rad).unwrap();
+    }
+    drain_by_stamp(&mut microphone, t0_ns + 2_000 * MS, &mut capture);
+    (clip, capture, t0_ns)
+}
+
+/// Places every block available at `now_ns` at the sample index its capture stamp gives.
+fn drain_by_stamp(microphone: &mut SimMicrophone, now_ns: u64, capture: &mut [f32]) {
+    microphone
+        .drain(now_ns, &mut |block| {
+            let first = sample_at_or_after_ns(block.t_first_ns) as usize;
+            capture[first..first + block.samples.len()].copy_from_slice(block.samples);
+        })
+        .unwrap();
+}
+
+#[test]
+fn each_window_starts_with_the_sample_captured_at_its_command_time_at_5_to_30_ms_latency() {
+    let mut clips = Vec::new();
+    for latency_ms in [5.0, 17.5, 30.0] {
+        let (clip, capture, t0_ns) = clip_and_capture(latency_ms);
+        let first = sample_at_or_after_ns(t0_ns) as usize;
+        assert_eq!(clip.len(), N_STEPS as usize * 882);
+        let mismatch = clip
+            .iter()
+            .zip(&capture[first..])
+            .position(|(a, b)| a != b);
+        assert_eq!(mismatch, None, "at {latency_ms} ms latency");
+        // Window k begins with the sample captured at step k's deadline.
+        for k in [0usize, 17, 49] {
+            let deadline_ns = t0_ns + k as u64 * PERIOD_NS;
+            assert_eq!(
+                sample_at_or_after_ns(deadline_ns) as usize - first,
+                k * 882
+            );
+        }
+        clips.push(clip);
+    }
+    assert!(clips.windows(2).all(|p| p[0] == p[1]));
+    assert!(clips[0].iter().any(|x| x.abs() > 0.05), "no tap in the clip");
+}
+
+#[test]
+fn a_nan_measurement_holds_the_last_target_and_flags_the_episode() {
+    let fixture = Fixture::new();
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, _world) = fixture.started_with(
+        fixture.initial_policy(),
+        outbox.clone(),
+        fixture.config(),
+        |hand| WatchedHand::new(hand, Some(Fault::NanAngleAt(5))),
+    );
+    run_steps(&mut sut, &mut fixture.scorers());
+    let (transitions, summaries) = published(&outbox);
+    assert!(transitions[5].action.is_nan());
+    assert_eq!(transitions[5].commanded_rad, transitions[4].commanded_rad);
+    assert!(transitions[20].action.is_finite());
+    assert!(EpisodeFlags(summaries[0].flags).contains(EpisodeFlags::SAFETY_TRIP));
+    assert!(transitions.iter().all(|t| t.flags == summaries[0].flags));
+    assert!(sut.guard().counters().non_finite_actions >= 1);
+}
+
 #[test]
 fn a_dead_hand_link_walks_the_finger_to_rest_and_flags_the_episode() {
-    let clock = SimClock::new(START_NS);
-    let hand = TestHand::new(clock.clone(), REST_RAD).with_script(Box::new(|count, _| {
-        (count == 15).then_some(rt_controller::hand::HandError::LinkLost)
-    }));
-    let (mut sut, outbox) = build(hand, TestMic::silent(0), clock);
-    let (mut scorer, mut episode_scorer) = (TestScorer::default(), TestScorer::default());
+    let fixture = deterministic();
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, _world) = fixture.started_with(
+        fixture.constant_policy(0.9),
+        outbox.clone(),
+        fixture.config(),
+        |hand| WatchedHand::new(hand, Some(Fault::LinkLostFrom(15))),
+    );
+    let mut scorers = fixture.scorers();
     sut.begin_episode();
-    while sut.step(&mut scorer).is_some() {}
-    let report = sut.finish_episode(&mut scorer, &mut episode_scorer, false);
+    while sut.step(&mut scorers.0).is_some() {}
+    let report = sut.finish_episode(&mut scorers.0, &mut scorers.1, false);
     assert_eq!(report.trip, Some(TripReason::HandLinkTimeout));
     let (transitions, _) = published(&outbox);
     let flags = EpisodeFlags(report.summary.flags);
     assert!(flags.contains(EpisodeFlags::HAND_FAULT));
     assert!(flags.contains(EpisodeFlags::SAFETY_TRIP));
+    assert!(transitions[14].commanded_rad > 0.8);
     // The link went silent at step 15; 100 ms later the guard trips and walks to rest.
     assert!(
         transitions[40..]
@@ -267,149 +330,284 @@ fn a_dead_hand_link_walks_the_finger_to_rest_and_flags_the_episode() {
 }
 
 #[test]
-fn reset_brings_the_finger_to_rest_and_waits_for_a_quiet_room() {
-    let (mut sut, _) = quiet_loop(0.6);
+fn reset_brings_the_finger_back_from_the_pad_and_waits_for_a_quiet_room() {
+    let fixture = deterministic();
+    let (mut sut, world) = fixture.started(fixture.constant_policy(0.9), Outbox::detached(256));
+    let mut scorers = fixture.scorers();
+    run_steps(&mut sut, &mut scorers);
+    assert!(world.true_angle_rad() > 0.3, "{}", world.true_angle_rad());
     let start_ns = sut.clock().now_ns();
-    let report = sut
-        .reset(&mut TestScorer::default(), &StopFlag::new())
-        .unwrap();
-    assert!((sut.hand().angle_rad() - REST_RAD).abs() <= 0.01);
-    assert!(report.duration_ns >= 200 * MS);
-    assert_eq!(report.level_dbfs, FLOOR_DBFS);
+    let report = sut.reset(&mut scorers.0, &StopFlag::new()).unwrap();
+    assert!((world.true_angle_rad() as f32 - REST_RAD).abs() <= 0.02);
+    // Still for the settle time, then quiet for the settle time.
+    assert!(report.duration_ns >= 400 * MS, "{}", report.duration_ns);
+    assert!(report.level_dbfs < -45.0);
     assert_eq!(sut.clock().now_ns() - start_ns, report.duration_ns);
 }
 
 #[test]
-fn reset_reports_a_room_that_stays_loud_within_its_timeouts() {
-    let clock = SimClock::new(START_NS);
-    let hand = TestHand::new(clock.clone(), REST_RAD);
-    let mic = TestMic::new(0, 20 * MS, 256, Box::new(|_| 0.1));
-    let (mut sut, _) = build(hand, mic, clock);
+fn reset_reports_a_room_that_stays_louder_than_the_quiet_level() {
+    let mut settings = Fixture::new().settings;
+    // The simulated room's floor lies near -59 dBFS: it never gets quieter than -90.
+    settings.control.settle_quiet_dbfs = -90.0;
+    let fixture = Fixture::with_settings(settings);
+    let (mut sut, _world) = fixture.started(fixture.initial_policy(), Outbox::detached(256));
     let start_ns = sut.clock().now_ns();
     let err = sut
-        .reset(&mut TestScorer::default(), &StopFlag::new())
+        .reset(&mut fixture.scorers().0, &StopFlag::new())
         .unwrap_err();
     assert_eq!(err, ResetFailure::RoomNotQuiet);
     let spent_ns = sut.clock().now_ns() - start_ns;
-    assert!(spent_ns <= 200 * MS + 2_000 * MS + 2 * PERIOD_NS);
+    assert!(spent_ns <= 3_000 * MS + 3_000 * MS + 2 * PERIOD_NS, "{spent_ns}");
 }
 
 #[test]
-fn reset_reports_a_finger_that_never_settles() {
-    let clock = SimClock::new(START_NS);
-    // A jammed joint: it follows its target with a 100 s lag, so it stays far from rest.
-    let hand = TestHand::new(clock.clone(), 0.9).with_time_constant(100.0);
-    let (mut sut, _) = build(hand, TestMic::silent(0), clock);
+fn reset_reports_a_finger_whose_measured_speed_never_settles() {
+    let mut settings = Fixture::new().settings;
+    // The simulated velocity sensor's noise (0.02 rad/s) never stays under 0.001 rad/s.
+    settings.control.settle_still_rad_s = 0.001;
+    let fixture = Fixture::with_settings(settings);
+    let (mut sut, _world) = fixture.started(fixture.initial_policy(), Outbox::detached(256));
     let start_ns = sut.clock().now_ns();
     let err = sut
-        .reset(&mut TestScorer::default(), &StopFlag::new())
+        .reset(&mut fixture.scorers().0, &StopFlag::new())
         .unwrap_err();
     assert_eq!(err, ResetFailure::FingerNotStill);
-    assert!(sut.clock().now_ns() - start_ns <= 2_000 * MS + 2 * PERIOD_NS);
+    assert!(sut.clock().now_ns() - start_ns <= 3_000 * MS + 2 * PERIOD_NS);
 }
 
 #[test]
 fn a_stop_during_the_reset_is_reported() {
-    let (mut sut, _) = quiet_loop(0.6);
+    let fixture = Fixture::new();
+    let (mut sut, _world) = fixture.started(fixture.initial_policy(), Outbox::detached(256));
     let stop = StopFlag::new();
     stop.request_stop();
     assert_eq!(
-        sut.reset(&mut TestScorer::default(), &stop),
+        sut.reset(&mut fixture.scorers().0, &stop),
         Err(ResetFailure::Stopped)
     );
 }
 
-#[test]
-fn weights_are_polled_only_between_episodes_and_played_from_the_next_one() {
-    let (mut sut, outbox) = quiet_loop(REST_RAD);
-    let mut weights = QueuedWeights::new(vec![(0, 1, weights_with_bias(-0.5))]);
-    let (mut scorer, mut episode_scorer) = (TestScorer::default(), TestScorer::default());
-    let mut reports = Vec::new();
-    for _ in 0..2 {
-        let mut hooks = Hooks {
-            step_scorer: &mut scorer,
-            episode_scorer: &mut episode_scorer,
-            weights: Some(&mut weights),
-        };
-        reports.push(sut.run_episode(&mut hooks, &StopFlag::new()).unwrap());
+/// A learner on the `local` transport: weights and heartbeat publishers and a transitions
+/// subscriber, on a node of its own.
+struct Learner {
+    weights: iceoryx2::port::publisher::Publisher<local::Service, [f32], shared::msg::WeightsHeader>,
+    status: iceoryx2::port::publisher::Publisher<local::Service, Heartbeat, ()>,
+    _transitions: iceoryx2::port::subscriber::Subscriber<local::Service, Transition, ()>,
+    _node: Node<local::Service>,
+}
+
+impl Learner {
+    fn open(prefix: &str, n_params: usize) -> Self {
+        let node = services::node::<local::Service>("loop-test-learner").unwrap();
+        let weights = services::weights(&node, prefix).unwrap();
+        Self {
+            weights: services::weights_publisher(&weights, n_params).unwrap(),
+            status: services::status(&node, prefix)
+                .unwrap()
+                .publisher_builder()
+                .create()
+                .unwrap(),
+            _transitions: services::transitions(&node, prefix, 4096)
+                .unwrap()
+                .subscriber_builder()
+                .create()
+                .unwrap(),
+            _node: node,
+        }
     }
-    let (transitions, _) = published(&outbox);
+
+    fn publish(&self, weights: &PolicyWeights, version: u64) {
+        let sample = self
+            .weights
+            .loan_slice_uninit(weights.params().len())
+            .unwrap();
+        let mut sample = sample.write_from_slice(weights.params());
+        *sample.user_header_mut() = weights.weights_header(version, 0);
+        sample.send().unwrap();
+        self.status
+            .send_copy(Heartbeat {
+                role: ProcessRole::Learner as u8,
+                policy_version: version,
+                ..Heartbeat::default()
+            })
+            .unwrap();
+    }
+}
+
+fn test_prefix(name: &str) -> String {
+    format!("test-{}-loop-{name}", std::process::id())
+}
+
+#[test]
+fn weights_arriving_mid_episode_are_played_from_the_next_episode_and_not_before() {
+    let fixture = deterministic();
+    let prefix = test_prefix("mid-episode-weights");
+    let learner = Learner::open(&prefix, fixture.constant_policy(0.0).layout().n_params());
+    let mut subscriber =
+        WeightsSubscriber::<local::Service>::open("loop-test-weights", &prefix, 1_000 * MS)
+            .unwrap();
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, _world) = fixture.started(fixture.constant_policy(0.3), outbox.clone());
+    let mut scorers = fixture.scorers();
+    sut.reset(&mut scorers.0, &StopFlag::new()).unwrap();
+    sut.begin_episode();
+    while let Some(report) = sut.step(&mut scorers.0) {
+        if report.step == 25 {
+            learner.publish(&constant_weights(fixture.obs_dim(), 0.6), 1);
+        }
+    }
+    assert_eq!(sut.policy().version(), 0);
+    assert_eq!(sut.policy().pending_version(), None);
+    sut.finish_episode(&mut scorers.0, &mut scorers.1, false);
+    let swap = sut.swap_weights(Some(&mut subscriber));
+    assert_eq!(swap.poll, WeightsPoll::Accepted(1));
+    assert_eq!(swap.swapped, Some(1));
+    run_episode(&mut sut, &mut scorers, Some(&mut subscriber));
+
+    let (transitions, summaries) = published(&outbox);
     let (first, second) = transitions.split_at(N_STEPS as usize);
     assert!(
         first
             .iter()
-            .all(|t| t.policy_version == 0 && t.episode == 0)
+            .all(|t| (t.episode, t.policy_version, t.action) == (0, 0, 0.3))
     );
     assert!(
         second
             .iter()
-            .all(|t| t.policy_version == 1 && t.episode == 1)
+            .all(|t| (t.episode, t.policy_version, t.action) == (1, 1, 0.6))
     );
-    assert_eq!(reports[1].summary.policy_version, 1);
-    // Every poll happened after an episode's last step and before the next one's first.
-    assert_eq!(weights.poll_times_ns.len(), 2);
-    let first_poll_ns = weights.poll_times_ns[0];
-    assert!(first_poll_ns > first.last().unwrap().t_step_ns);
-    assert!(first_poll_ns < second[0].t_step_ns);
+    assert_eq!(summaries[1].policy_version, 1);
+    assert_eq!(subscriber.rejections().total(), 0);
+}
+
+#[test]
+fn a_learner_that_disappears_does_not_stop_the_loop() {
+    let fixture = deterministic();
+    let prefix = test_prefix("learner-gone");
+    let publisher = TransitionPublisher::spawn::<local::Service, _>(
+        PublisherConfig {
+            prefix: prefix.clone(),
+            node_name: "loop-test-publisher".to_owned(),
+            queue_capacity: 4 * 64,
+            transitions_buffer: 4096,
+            heartbeat_period_ns: 100 * MS,
+            episode_log: None,
+        },
+        rt_controller::clock::SimClock::new(0),
+    )
+    .unwrap();
+    let learner = Learner::open(&prefix, fixture.constant_policy(0.0).layout().n_params());
+    let mut subscriber =
+        WeightsSubscriber::<local::Service>::open("loop-test-weights", &prefix, 1_000 * MS)
+            .unwrap();
+    let (mut sut, _world) = fixture.started(fixture.constant_policy(0.3), publisher.outbox());
+    let mut scorers = fixture.scorers();
+    learner.publish(&constant_weights(fixture.obs_dim(), 0.6), 1);
+    let first = run_episode(&mut sut, &mut scorers, Some(&mut subscriber));
+    assert!(first.published);
     assert_eq!(sut.policy().version(), 1);
+    assert!(subscriber.learner_alive(sut.clock().now_ns()));
+    drop(learner);
+
+    for _ in 0..3 {
+        let report = run_episode(&mut sut, &mut scorers, Some(&mut subscriber));
+        assert!(report.published);
+        assert_eq!(report.summary.policy_version, 1);
+    }
+    assert_eq!(
+        sut.swap_weights(Some(&mut subscriber)).poll,
+        WeightsPoll::Nothing
+    );
+    assert!(!subscriber.learner_alive(sut.clock().now_ns()));
+    let stats = publisher.finish().unwrap();
+    assert_eq!(stats.transitions_sent, 4 * u64::from(N_STEPS));
+    assert_eq!(stats.summaries_sent, 4);
 }
 
 #[test]
 fn a_stop_request_truncates_the_episode_and_shutdown_rests_the_finger() {
+    let fixture = deterministic();
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, world) = fixture.started_with(
+        fixture.constant_policy(0.9),
+        outbox.clone(),
+        fixture.config(),
+        |hand| WatchedHand::new(hand, None),
+    );
+    let mut scorers = fixture.scorers();
     let stop = StopFlag::new();
-    let stopper = stop.clone();
-    let clock = SimClock::new(START_NS);
-    let commands_at_start = Arc::new(AtomicU64::new(u64::MAX));
-    let armed = Arc::clone(&commands_at_start);
-    let hand = TestHand::new(clock.clone(), REST_RAD).with_script(Box::new(move |count, _| {
-        if count >= armed.load(Ordering::Relaxed).saturating_add(10) {
-            stopper.request_stop();
-        }
-        None
-    }));
-    let (mut sut, outbox) = build(hand, TestMic::silent(0), clock);
-    let (mut scorer, mut episode_scorer) = (TestScorer::default(), TestScorer::default());
-    sut.reset(&mut scorer, &StopFlag::new()).unwrap();
-    commands_at_start.store(sut.hand().commands(), Ordering::Relaxed);
+    sut.reset(&mut scorers.0, &stop).unwrap();
     sut.begin_episode();
     let mut stopped = false;
-    while sut.step(&mut scorer).is_some() {
+    while let Some(report) = sut.step(&mut scorers.0) {
+        if report.step == 10 {
+            stop.request_stop();
+        }
         if stop.is_stop_requested() {
             stopped = true;
             break;
         }
     }
     assert!(stopped);
-    let report = sut.finish_episode(&mut scorer, &mut episode_scorer, true);
+    let report = sut.finish_episode(&mut scorers.0, &mut scorers.1, true);
     assert!(report.stopped);
     assert_eq!(report.recorded_steps, 11);
     assert!(EpisodeFlags(report.summary.flags).contains(EpisodeFlags::TRUNCATED));
     let (transitions, _) = published(&outbox);
     assert!(transitions.last().unwrap().is_done());
+    assert!(world.true_angle_rad() > 0.5);
     sut.shutdown().unwrap();
-    assert!(!sut.hand().active);
-    assert_eq!(sut.hand().last_command_rad, REST_RAD);
+    assert!(sut.guard().is_at_rest());
+    // The last commands reach the joint after the command latency.
+    world.advance_to(sut.clock().now_ns() + 10 * MS);
+    assert_eq!(world.applied_target_rad() as f32, REST_RAD);
+    assert!(sut.hand().deactivated);
+}
+
+#[test]
+fn delta_actions_move_the_target_by_the_action_each_step() {
+    let mut fixture = deterministic();
+    fixture.settings.control.action_mode = shared::config::ActionMode::Delta;
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, _world) = fixture.started(fixture.constant_policy(0.01), outbox.clone());
+    run_steps(&mut sut, &mut fixture.scorers());
+    let (transitions, _) = published(&outbox);
+    for (k, t) in transitions.iter().enumerate().take(40) {
+        let expected = REST_RAD + 0.01 * (k + 1) as f32;
+        assert!((t.commanded_rad - expected).abs() < 1e-5, "step {k}");
+    }
+}
+
+#[test]
+fn the_extended_observation_looks_ahead_into_the_references_tracks() {
+    let fixture = deterministic();
+    let tracks = ReferenceTracks::from_reference(&fixture.reference);
+    let lookahead = fixture.settings.observation.lookahead_steps as usize;
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, _world) = fixture.started(fixture.constant_policy(0.3), outbox.clone());
+    run_steps(&mut sut, &mut fixture.scorers());
+    let (transitions, _) = published(&outbox);
+    let layout = ObservationLayout::extended(lookahead);
+    assert!(layout.amp_lookahead().start >= LOOKAHEAD_START);
+    for t in &transitions[..N_STEPS as usize - lookahead] {
+        let k = t.step as usize;
+        let amp = &t.obs[layout.amp_lookahead()];
+        let onset = &t.obs[layout.onset_lookahead()];
+        assert_eq!(amp, &tracks.amp_dbfs[k + 1..k + 1 + lookahead], "step {k}");
+        assert_eq!(onset, &tracks.onset[k + 1..k + 1 + lookahead], "step {k}");
+    }
 }
 
 #[test]
 fn a_full_outbox_drops_the_episode_whole_and_says_so() {
-    let clock = SimClock::new(START_NS);
-    let hand = TestHand::new(clock.clone(), REST_RAD);
+    let fixture = Fixture::new();
     let outbox = Outbox::detached(10);
-    let mut sut = ControlLoop::new(
-        hand,
-        TestMic::silent(0),
-        clock,
-        config(),
-        slot(),
-        outbox.clone(),
-    )
-    .unwrap();
-    sut.start().unwrap();
-    let (mut scorer, mut episode_scorer) = (TestScorer::default(), TestScorer::default());
+    let (mut sut, _world) = fixture.started(fixture.initial_policy(), outbox.clone());
+    let mut scorers = fixture.scorers();
     sut.begin_episode();
-    while sut.step(&mut scorer).is_some() {}
-    let report = sut.finish_episode(&mut scorer, &mut episode_scorer, false);
+    while sut.step(&mut scorers.0).is_some() {}
+    let report = sut.finish_episode(&mut scorers.0, &mut scorers.1, false);
     assert!(!report.published);
     assert_eq!(outbox.queue().dropped().episodes, 1);
     assert!(outbox.queue().is_empty());
@@ -418,14 +616,14 @@ fn a_full_outbox_drops_the_episode_whole_and_says_so() {
 
 #[test]
 fn a_policy_for_another_observation_size_is_refused() {
-    let clock = SimClock::new(START_NS);
-    let other = PolicyLayout::new(8, Activation::Tanh);
-    let slot = PolicySlot::new(PolicyWeights::initial(other, 1).unwrap(), 0);
+    let fixture = Fixture::new();
+    let (hand, microphone, clock, _) = fixture.rig().into_parts();
+    let slot = PolicySlot::new(PolicyWeights::initial(layout(8), 1).unwrap(), 0);
     let Err(err) = ControlLoop::new(
-        TestHand::new(clock.clone(), REST_RAD),
-        TestMic::silent(0),
+        hand,
+        microphone,
         clock,
-        config(),
+        fixture.config(),
         slot,
         Outbox::detached(8),
     ) else {
@@ -435,31 +633,23 @@ fn a_policy_for_another_observation_size_is_refused() {
         err,
         LoopError::ObsDimMismatch {
             policy: 8,
-            observation: 6
+            observation: fixture.obs_dim()
         }
     );
 }
 
 #[test]
 fn the_extended_observation_needs_one_reference_value_per_step() {
-    let clock = SimClock::new(START_NS);
-    let mut config = config();
-    config.observation = ObservationLayout::extended(4);
-    let dim = config.observation.dim();
-    let slot = PolicySlot::new(
-        PolicyWeights::initial(PolicyLayout::new(dim, Activation::Tanh), 1).unwrap(),
-        0,
-    );
-    config.reference = ReferenceTracks {
-        amp_dbfs: vec![0.0; 3],
-        onset: vec![0.0; N_STEPS as usize],
-    };
+    let fixture = Fixture::new();
+    let mut config = fixture.config();
+    config.reference.amp_dbfs.truncate(3);
+    let (hand, microphone, clock, _) = fixture.rig().into_parts();
     let Err(err) = ControlLoop::new(
-        TestHand::new(clock.clone(), REST_RAD),
-        TestMic::silent(0),
+        hand,
+        microphone,
         clock,
         config,
-        slot,
+        fixture.initial_policy(),
         Outbox::detached(8),
     ) else {
         panic!("the loop was built");
@@ -470,17 +660,31 @@ fn the_extended_observation_needs_one_reference_value_per_step() {
 #[test]
 fn two_loops_with_the_same_seed_play_identical_episodes() {
     let run = || {
-        let (mut sut, outbox) = quiet_loop(0.3);
-        let (mut scorer, mut episode_scorer) = (TestScorer::default(), TestScorer::default());
-        let mut hooks = Hooks {
-            step_scorer: &mut scorer,
-            episode_scorer: &mut episode_scorer,
-            weights: None,
-        };
-        sut.run_episode(&mut hooks, &StopFlag::new()).unwrap();
+        let fixture = Fixture::new();
+        let outbox = Outbox::detached(4 * 64);
+        let (mut sut, _world) = fixture.started(fixture.initial_policy(), outbox.clone());
+        run_episode(&mut sut, &mut fixture.scorers(), None);
         published(&outbox).0
     };
     let (a, b) = (run(), run());
     assert_eq!(a, b);
     assert!(a.windows(2).any(|p| p[0].action != p[1].action));
+}
+
+#[test]
+fn the_clip_scorer_scores_the_episode_clip_the_loop_recorded() {
+    let fixture = deterministic();
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, _world) = fixture.started(fixture.constant_policy(0.9), outbox.clone());
+    let mut scorers = fixture.scorers();
+    run_steps(&mut sut, &mut scorers);
+    let (_, summaries) = published(&outbox);
+    let (_, mut check) = fixture.scorers();
+    let score = check.score_episode(sut.clip().episode_samples());
+    let summary = summaries[0];
+    assert_eq!(summary.beat_count, score.beat_count);
+    assert!(summary.beat_count >= 1);
+    assert_eq!(summary.peak_error_db, score.peak_error_db);
+    assert_eq!(summary.dtw_norm, score.dtw_norm);
+    assert_eq!(summary.reward_hit, score.reward_hit);
 }

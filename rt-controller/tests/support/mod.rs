@@ -1,294 +1,237 @@
-//! Small deterministic doubles of the loop's devices and hooks, for the loop's tests until
-//! they run against the simulator: [`TestHand`] (a first-order finger), [`TestMic`] (a
-//! microphone delivering samples late, stamped with their true capture time),
-//! [`TestScorer`] and [`QueuedWeights`]. None of them allocates after construction.
+//! What the loop's tests and benchmarks share: a [`Fixture`] (settings with the nominal
+//! simulated world, the bundled single-tap reference, the loop configuration and scorers built
+//! from them, loops on a `SimRig`), policies with a known action, and [`WatchedHand`], which
+//! injects into the simulated hand the faults the simulator cannot produce (a NaN measurement,
+//! a dead link) and records its deactivation.
 #![allow(dead_code)]
 
-use rt_controller::audio::{AudioError, AudioSource, AudioStats, TimedBlock};
-use rt_controller::clock::{Clock, SimClock};
-use rt_controller::control::scoring::{
-    EpisodeScore, EpisodeScorer, RewardParts, StepScorer, WeightsSource,
-};
-use rt_controller::hand::{FingerState, Hand, HandError, HandStatus};
-use rt_controller::ipc::weights::WeightsPoll;
+use std::path::Path;
+
+use rt_controller::clock::SimClock;
+use rt_controller::control::{ControlLoop, LoopConfig};
+use rt_controller::hand::{FingerState, Hand, HandError};
+use rt_controller::ipc::publisher::Outbox;
+use rt_controller::ipc::queue::Outgoing;
 use rt_controller::policy_slot::PolicySlot;
+use rt_controller::score::{AmplitudeScorer, ClipScorer, tap_scorers};
+use rt_controller::sim::{SimHand, SimMicrophone, SimRig, SimWorld};
+use shared::config::Settings;
+use shared::config::sim::SimSettings;
+use shared::msg::{EpisodeSummary, Transition};
+use shared::policy::{ActionMode, Activation, ParamBlock, PolicyLayout, PolicyWeights};
+use shared::reference::ReferenceTap;
 
-pub const RATE_HZ: u32 = 44_100;
-pub const PERIOD_NS: u64 = 20_000_000;
 pub const MS: u64 = 1_000_000;
+pub const PERIOD_NS: u64 = 20 * MS;
+pub const N_STEPS: u32 = 50;
+pub const REST_RAD: f32 = 0.087;
 
-/// What the hand does at a given command (counted from 0 over its whole life).
-pub type CommandScript = Box<dyn FnMut(u64, &SimClock) -> Option<HandError>>;
+/// The loop on the simulator, with any hand in front of the simulated one.
+pub type SimLoop<H = SimHand> = ControlLoop<H, SimMicrophone, SimClock>;
 
-/// A finger that follows its target with a first-order lag; a script can fail commands or
-/// stall the clock at chosen commands.
-pub struct TestHand {
-    clock: SimClock,
-    angle_rad: f32,
-    velocity_rad_s: f32,
-    target_rad: f32,
-    time_constant_s: f32,
-    last_t_ns: u64,
-    commands: u64,
-    failing: bool,
-    script: Option<CommandScript>,
-    /// Replace the measured angle by NaN at this command count.
-    pub nan_state_at: Option<u64>,
-    pub active: bool,
-    pub last_command_rad: f32,
+/// Settings, reference and the seed of the simulated world.
+#[derive(Debug, Clone)]
+pub struct Fixture {
+    pub settings: Settings,
+    pub reference: ReferenceTap,
+    pub seed: u64,
+    pub action_mode: ActionMode,
 }
 
-impl TestHand {
-    pub fn new(clock: SimClock, angle_rad: f32) -> Self {
+/// The bundled single tap, cut for `settings`.
+pub fn bundled_reference(settings: &Settings) -> ReferenceTap {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../references/single_tap.wav");
+    let control = &settings.control;
+    ReferenceTap::load(&path, control.control_hz, control.episode_duration_s)
+        .unwrap()
+        .0
+}
+
+impl Fixture {
+    /// The default settings in the nominal, fault-free simulated world.
+    pub fn new() -> Self {
+        let mut settings = Settings::default();
+        settings.sim = SimSettings::paper();
+        Self::with_settings(settings)
+    }
+
+    /// `settings` against the bundled single tap.
+    pub fn with_settings(settings: Settings) -> Self {
+        let reference = bundled_reference(&settings);
         Self {
-            last_t_ns: clock.now_ns(),
-            clock,
-            angle_rad,
-            velocity_rad_s: 0.0,
-            target_rad: angle_rad,
-            time_constant_s: 0.03,
-            commands: 0,
-            failing: false,
-            script: None,
-            nan_state_at: None,
-            active: false,
-            last_command_rad: angle_rad,
+            settings,
+            reference,
+            seed: 3,
+            action_mode: ActionMode::Stochastic,
         }
     }
 
-    pub fn with_script(mut self, script: CommandScript) -> Self {
-        self.script = Some(script);
-        self
+    /// The loop configuration the settings give (run 42).
+    pub fn config(&self) -> LoopConfig {
+        LoopConfig::from_settings(
+            &self.settings,
+            &self.reference,
+            42,
+            self.seed,
+            self.action_mode,
+        )
+        .unwrap()
     }
 
-    pub fn with_time_constant(mut self, time_constant_s: f32) -> Self {
-        self.time_constant_s = time_constant_s;
-        self
+    /// The observation length the settings build.
+    pub fn obs_dim(&self) -> usize {
+        self.settings.observation.layout().dim()
     }
 
-    pub fn commands(&self) -> u64 {
-        self.commands
+    /// The step and episode scorers for the reference.
+    pub fn scorers(&self) -> (AmplitudeScorer, ClipScorer) {
+        tap_scorers(
+            &self.settings.reward,
+            &self.reference,
+            44_100,
+            N_STEPS as usize,
+        )
+        .unwrap()
     }
 
-    pub fn angle_rad(&self) -> f32 {
-        self.angle_rad
+    /// A simulated rig of the fixture's world.
+    pub fn rig(&self) -> SimRig {
+        SimRig::new(&self.settings.sim, self.seed).unwrap()
     }
 
-    fn advance(&mut self, now_ns: u64) {
-        let dt_s = now_ns.saturating_sub(self.last_t_ns) as f32 * 1e-9;
-        if dt_s > 0.0 {
-            let before = self.angle_rad;
-            let alpha = 1.0 - (-dt_s / self.time_constant_s).exp();
-            self.angle_rad += (self.target_rad - self.angle_rad) * alpha;
-            self.velocity_rad_s = (self.angle_rad - before) / dt_s;
-            self.last_t_ns = now_ns;
-        }
+    /// A started loop on the simulator whose hand is `wrap(SimHand)`, playing `policy`.
+    pub fn started_with<H: Hand>(
+        &self,
+        policy: PolicySlot,
+        outbox: Outbox,
+        config: LoopConfig,
+        wrap: impl FnOnce(SimHand) -> H,
+    ) -> (SimLoop<H>, SimWorld) {
+        let (hand, microphone, clock, world) = self.rig().into_parts();
+        let mut sut = ControlLoop::new(wrap(hand), microphone, clock, config, policy, outbox)
+            .unwrap();
+        sut.start().unwrap();
+        (sut, world)
+    }
+
+    /// A started loop on the simulator playing `policy`.
+    pub fn started(&self, policy: PolicySlot, outbox: Outbox) -> (SimLoop, SimWorld) {
+        self.started_with(policy, outbox, self.config(), |hand| hand)
+    }
+
+    /// Fresh weights of version 0 for the fixture's observation.
+    pub fn initial_policy(&self) -> PolicySlot {
+        PolicySlot::new(
+            PolicyWeights::initial(layout(self.obs_dim()), 5).unwrap(),
+            0,
+        )
+    }
+
+    /// A policy whose mean action is `action_rad` whatever it observes.
+    pub fn constant_policy(&self, action_rad: f32) -> PolicySlot {
+        PolicySlot::new(constant_weights(self.obs_dim(), action_rad), 0)
     }
 }
 
-impl Hand for TestHand {
-    fn connect(&mut self, _now_ns: u64) -> Result<(), HandError> {
-        Ok(())
+impl Default for Fixture {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The actor layout for `obs_dim` observation entries.
+pub fn layout(obs_dim: usize) -> PolicyLayout {
+    PolicyLayout::new(obs_dim, Activation::Tanh)
+}
+
+/// Weights whose mean action is exactly `action_rad`: the output layer's weights are zero and
+/// its bias is the action.
+pub fn constant_weights(obs_dim: usize, action_rad: f32) -> PolicyWeights {
+    let layout = layout(obs_dim);
+    let mut params = PolicyWeights::initial(layout, 7).unwrap().into_params();
+    params[layout.range(ParamBlock::L3Weight)].fill(0.0);
+    params[layout.range(ParamBlock::L3Bias)].fill(action_rad);
+    PolicyWeights::new(layout, params).unwrap()
+}
+
+/// Everything queued in `outbox`, transitions and summaries apart.
+pub fn published(outbox: &Outbox) -> (Vec<Transition>, Vec<EpisodeSummary>) {
+    let (mut transitions, mut summaries) = (Vec::new(), Vec::new());
+    while let Some(message) = outbox.queue().pop() {
+        match message {
+            Outgoing::Transition(t) => transitions.push(t),
+            Outgoing::Summary(s) => summaries.push(s),
+        }
+    }
+    (transitions, summaries)
+}
+
+/// A fault the simulator cannot produce, injected in front of a hand.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// The measured angle reads NaN at this command (counted from 0 over the hand's life).
+    NanAngleAt(u64),
+    /// From this command on, every command and read fails: the link is lost.
+    LinkLostFrom(u64),
+}
+
+/// `inner` with an optional injected [`Fault`], recording whether it was deactivated.
+#[derive(Debug)]
+pub struct WatchedHand<H> {
+    pub inner: H,
+    fault: Option<Fault>,
+    commands: u64,
+    pub deactivated: bool,
+}
+
+impl<H> WatchedHand<H> {
+    pub fn new(inner: H, fault: Option<Fault>) -> Self {
+        Self {
+            inner,
+            fault,
+            commands: 0,
+            deactivated: false,
+        }
     }
 
-    fn activate(&mut self, _now_ns: u64) -> Result<(), HandError> {
-        self.active = true;
-        Ok(())
+    fn link_lost(&self) -> bool {
+        matches!(self.fault, Some(Fault::LinkLostFrom(n)) if self.commands >= n)
+    }
+}
+
+impl<H: Hand> Hand for WatchedHand<H> {
+    fn connect(&mut self, now_ns: u64) -> Result<(), HandError> {
+        self.inner.connect(now_ns)
+    }
+
+    fn activate(&mut self, now_ns: u64) -> Result<(), HandError> {
+        self.inner.activate(now_ns)
     }
 
     fn read_state(&mut self, now_ns: u64) -> Result<FingerState, HandError> {
-        if self.failing {
-            return Err(HandError::Timeout);
+        if self.link_lost() {
+            return Err(HandError::LinkLost);
         }
-        self.advance(now_ns);
-        let nan = self.nan_state_at == Some(self.commands);
-        Ok(FingerState {
-            t_ns: now_ns,
-            angle_rad: if nan { f32::NAN } else { self.angle_rad },
-            velocity_rad_s: self.velocity_rad_s,
-            current_a: 0.0,
-            status: HandStatus::default(),
-        })
+        let state = self.inner.read_state(now_ns)?;
+        if self.fault == Some(Fault::NanAngleAt(self.commands)) {
+            return Ok(FingerState {
+                angle_rad: f32::NAN,
+                ..state
+            });
+        }
+        Ok(state)
     }
 
     fn command(&mut self, now_ns: u64, target_rad: f32) -> Result<(), HandError> {
-        let count = self.commands;
         self.commands += 1;
-        if let Some(script) = self.script.as_mut()
-            && let Some(err) = script(count, &self.clock)
-        {
-            self.failing = true;
-            return Err(err);
+        if self.link_lost() {
+            return Err(HandError::LinkLost);
         }
-        if self.failing {
-            return Err(HandError::Timeout);
-        }
-        self.advance(now_ns);
-        self.target_rad = target_rad;
-        self.last_command_rad = target_rad;
-        Ok(())
+        self.inner.command(now_ns, target_rad)
     }
 
-    fn deactivate(&mut self, _now_ns: u64) -> Result<(), HandError> {
-        self.active = false;
-        Ok(())
-    }
-}
-
-/// The sound at a capture time (ns).
-pub type Signal = Box<dyn FnMut(u64) -> f32>;
-
-/// A microphone whose samples arrive `latency_ns` after capture, in fixed blocks, stamped
-/// with their true capture time.
-pub struct TestMic {
-    origin_ns: u64,
-    latency_ns: u64,
-    next_n: u64,
-    block: Vec<f32>,
-    signal: Signal,
-    started: bool,
-}
-
-impl TestMic {
-    pub fn new(origin_ns: u64, latency_ns: u64, block_len: usize, signal: Signal) -> Self {
-        Self {
-            origin_ns,
-            latency_ns,
-            next_n: 0,
-            block: vec![0.0; block_len],
-            signal,
-            started: false,
-        }
-    }
-
-    /// A silent microphone with 20 ms latency.
-    pub fn silent(origin_ns: u64) -> Self {
-        Self::new(origin_ns, 20 * MS, 256, Box::new(|_| 0.0))
-    }
-
-    pub fn capture_ns(&self, n: u64) -> u64 {
-        self.origin_ns + (n as f64 * 1e9 / f64::from(RATE_HZ)).round() as u64
-    }
-}
-
-impl AudioSource for TestMic {
-    fn sample_rate_hz(&self) -> u32 {
-        RATE_HZ
-    }
-
-    fn start(&mut self, _now_ns: u64) -> Result<(), AudioError> {
-        self.started = true;
-        Ok(())
-    }
-
-    fn drain(
-        &mut self,
-        now_ns: u64,
-        sink: &mut dyn FnMut(TimedBlock<'_>),
-    ) -> Result<usize, AudioError> {
-        if !self.started {
-            return Err(AudioError::NotStarted);
-        }
-        let len = self.block.len() as u64;
-        let mut delivered = 0;
-        while self.capture_ns(self.next_n + len - 1) + self.latency_ns <= now_ns {
-            let first = self.next_n;
-            for i in 0..len {
-                let t_ns = self.capture_ns(first + i);
-                self.block[i as usize] = (self.signal)(t_ns);
-            }
-            sink(TimedBlock {
-                t_first_ns: self.capture_ns(first),
-                samples: &self.block,
-            });
-            self.next_n += len;
-            delivered += self.block.len();
-        }
-        Ok(delivered)
-    }
-
-    fn stop(&mut self) {
-        self.started = false;
-    }
-
-    fn stats(&self) -> AudioStats {
-        AudioStats::default()
-    }
-}
-
-/// Level = RMS in dBFS floored at -100; the amplitude reward is the window's level itself, so
-/// tests can read which window a step was scored on; fixed episode-end terms.
-#[derive(Debug, Default)]
-pub struct TestScorer {
-    pub episodes_scored: u32,
-}
-
-pub const FLOOR_DBFS: f32 = -100.0;
-pub const END_SCORE: EpisodeScore = EpisodeScore {
-    reward_onset: -0.5,
-    reward_timing: 0.25,
-    reward_hit: 1.0,
-    beat_count: 1,
-    reference_beat_count: 1,
-    onset_error_ms: 3.0,
-    peak_error_db: -1.0,
-    dtw_norm: 0.5,
-    flags: shared::msg::EpisodeFlags::CLEAN,
-};
-
-impl StepScorer for TestScorer {
-    fn level_dbfs(&mut self, window: &[f32]) -> f32 {
-        if window.is_empty() {
-            return FLOOR_DBFS;
-        }
-        let mean_sq = window.iter().map(|s| s * s).sum::<f32>() / window.len() as f32;
-        (10.0 * mean_sq.log10()).max(FLOOR_DBFS)
-    }
-
-    fn amplitude_reward(&mut self, _step: u32, window: &[f32]) -> f32 {
-        self.level_dbfs(window)
-    }
-}
-
-impl EpisodeScorer for TestScorer {
-    fn score_episode(&mut self, _clip: &[f32]) -> EpisodeScore {
-        self.episodes_scored += 1;
-        END_SCORE
-    }
-
-    fn total_reward(&self, parts: RewardParts) -> f32 {
-        parts.amp + parts.onset + parts.timing + parts.hit
-    }
-}
-
-/// Weights that become available at a given poll (counted from 0), recording every poll time.
-pub struct QueuedWeights {
-    pub offers: Vec<(u32, u64, Vec<f32>)>,
-    pub poll_times_ns: Vec<u64>,
-    polls: u32,
-}
-
-impl QueuedWeights {
-    pub fn new(offers: Vec<(u32, u64, Vec<f32>)>) -> Self {
-        Self {
-            offers,
-            poll_times_ns: Vec::with_capacity(1024),
-            polls: 0,
-        }
-    }
-}
-
-impl WeightsSource for QueuedWeights {
-    fn poll(&mut self, now_ns: u64, slot: &mut PolicySlot) -> WeightsPoll {
-        self.poll_times_ns.push(now_ns);
-        let poll = self.polls;
-        self.polls += 1;
-        let Some((_, version, params)) = self.offers.iter().find(|(at, ..)| *at == poll) else {
-            return WeightsPoll::Nothing;
-        };
-        match slot.offer(*version, params) {
-            Ok(()) => WeightsPoll::Accepted(*version),
-            Err(e) => WeightsPoll::SlotRefused(e),
-        }
+    fn deactivate(&mut self, now_ns: u64) -> Result<(), HandError> {
+        self.deactivated = true;
+        self.inner.deactivate(now_ns)
     }
 }
