@@ -1,8 +1,13 @@
-//! The control step allocates nothing: a counting global allocator watches the loop thread
-//! through 1000 steps after a warm-up episode, and through whole episodes (reset, steps,
-//! scoring, publication into the outbox, weights poll) with the test doubles' hooks, and
-//! with the real publisher thread and weights subscriber (iceoryx2 `local` transport; only
-//! the loop thread is counted, the publisher thread allocates once per sample it sends).
+//! The control loop allocates nothing on its thread: a counting global allocator watches the
+//! loop thread while it runs on the simulator (`SimRig`) with the real scorers
+//! (`AmplitudeScorer`, `ClipScorer`) against the bundled reference:
+//!
+//! - 1000 control steps after a warm-up episode, counted one step at a time;
+//! - whole episodes (reset, steps, the tail wait, episode scoring with the clip analysis, DTW
+//!   and onset matching, publication into the outbox, weights poll), in both reward modes;
+//! - whole episodes with the real publisher thread and weights subscriber (iceoryx2 `local`
+//!   transport) while new weights arrive. Only the loop thread is counted: the publisher
+//!   thread allocates once per sample it sends (iceoryx2 wraps each loan's state in an `Arc`).
 
 mod support;
 
@@ -12,15 +17,15 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use iceoryx2::prelude::*;
 use rt_controller::clock::SimClock;
-use rt_controller::control::{ControlLoop, Hooks, LoopConfig, ReferenceTracks, ResetSpec};
+use rt_controller::control::Hooks;
+use rt_controller::control::scoring::WeightsSource;
 use rt_controller::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
 use rt_controller::ipc::weights::{WeightsPoll, WeightsSubscriber};
-use rt_controller::policy_slot::PolicySlot;
-use rt_controller::safety::{SafetyLimits, WatchdogLimits};
+use rt_controller::score::{AmplitudeScorer, ClipScorer};
 use rt_controller::shutdown::StopFlag;
+use shared::config::Settings;
+use shared::config::sim::SimSettings;
 use shared::msg::services;
-use shared::obs::ObservationLayout;
-use shared::policy::{ActionMode, Activation, PolicyLayout, PolicyWeights};
 use support::*;
 
 struct CountingAllocator;
@@ -71,89 +76,81 @@ fn allocations_in<T>(f: impl FnOnce() -> T) -> (T, u64) {
     (out, ALLOCATIONS.load(Ordering::Relaxed) - before)
 }
 
-const N_STEPS: u32 = 50;
-
-fn config() -> LoopConfig {
-    LoopConfig {
-        run_id: 1,
-        period_ns: PERIOD_NS,
-        n_steps: N_STEPS,
-        safety: SafetyLimits::paper(0.02),
-        watchdog: WatchdogLimits::derived(100 * MS, N_STEPS),
-        reset: ResetSpec {
-            still_velocity_rad_s: 0.05,
-            still_angle_tol_rad: 0.01,
-            quiet_level_dbfs: -60.0,
-            settle_ns: 100 * MS,
-            still_timeout_ns: 2_000 * MS,
-            quiet_timeout_ns: 2_000 * MS,
+/// One whole episode through `run_episode`.
+fn episode(
+    sut: &mut SimLoop,
+    scorers: &mut (AmplitudeScorer, ClipScorer),
+    weights: Option<&mut dyn WeightsSource>,
+    stop: &StopFlag,
+) -> rt_controller::control::EpisodeReport {
+    let mut hooks = Hooks {
+        step_scorer: &mut scorers.0,
+        episode_scorer: &mut scorers.1,
+        weights: match weights {
+            Some(source) => Some(&mut *source),
+            None => None,
         },
-        clip_margin_ns: 100 * MS,
-        jitter_tolerance_samples: 2,
-        tail_timeout_ns: 100 * MS,
-        observation: ObservationLayout::paper(),
-        action_mode: ActionMode::Stochastic,
-        seed: 9,
-        reference: ReferenceTracks::default(),
-    }
+    };
+    sut.run_episode(&mut hooks, stop).unwrap()
+}
+
+/// The default world (randomised, with its noise and faults) in `settings`.
+fn fixture(settings: Settings) -> Fixture {
+    let mut settings = settings;
+    settings.sim = SimSettings::default();
+    Fixture::with_settings(settings)
 }
 
 #[test]
-fn a_thousand_steps_and_whole_episodes_allocate_nothing_on_the_loop_thread() {
-    let clock = SimClock::new(1_000_000_000);
-    let hand = TestHand::new(clock.clone(), 0.5);
-    let mic = TestMic::new(
-        12_345,
-        20 * MS,
-        441,
-        Box::new(|t_ns| ((t_ns / 1_000) % 7) as f32 * 1e-4),
-    );
-    let layout = PolicyLayout::new(6, Activation::Tanh);
-    let slot = PolicySlot::new(PolicyWeights::initial(layout, 5).unwrap(), 0);
+fn a_thousand_steps_on_the_simulator_allocate_nothing_on_the_loop_thread() {
+    let fixture = fixture(Settings::default());
     let outbox = Outbox::detached(2 * 64);
-    let mut sut = ControlLoop::new(hand, mic, clock, config(), slot, outbox.clone()).unwrap();
-    sut.start().unwrap();
-    let (mut scorer, mut episode_scorer) = (TestScorer::default(), TestScorer::default());
-    let mut weights = QueuedWeights::new(Vec::new());
+    let (mut sut, world) = fixture.started(fixture.initial_policy(), outbox.clone());
+    let mut scorers = fixture.scorers();
     let stop = StopFlag::new();
-    let mut run_episode = |sut: &mut ControlLoop<_, _, _>| {
-        let mut hooks = Hooks {
-            step_scorer: &mut scorer,
-            episode_scorer: &mut episode_scorer,
-            weights: Some(&mut weights),
-        };
-        sut.run_episode(&mut hooks, &stop).unwrap()
-    };
 
     // Warm-up: one whole episode.
-    run_episode(&mut sut);
+    episode(&mut sut, &mut scorers, None, &stop);
     while outbox.queue().pop().is_some() {}
 
     let mut step_allocations = 0;
     let mut steps = 0;
-    let mut scorer = TestScorer::default();
-    let mut episode_scorer = TestScorer::default();
     while steps < 1000 {
-        sut.reset(&mut scorer, &stop).unwrap();
+        world.begin_episode();
+        sut.reset(&mut scorers.0, &stop).unwrap();
         sut.begin_episode();
         loop {
-            let (report, allocations) = allocations_in(|| sut.step(&mut scorer));
+            let (report, allocations) = allocations_in(|| sut.step(&mut scorers.0));
             if report.is_none() {
                 break;
             }
             step_allocations += allocations;
             steps += 1;
         }
-        sut.finish_episode(&mut scorer, &mut episode_scorer, false);
+        sut.finish_episode(&mut scorers.0, &mut scorers.1, false);
         while outbox.queue().pop().is_some() {}
     }
     assert_eq!(step_allocations, 0, "allocations in {steps} steps");
+}
 
-    for _ in 0..5 {
-        let (report, allocations) = allocations_in(|| run_episode(&mut sut));
-        assert!(report.published);
-        assert_eq!(allocations, 0, "allocations in a whole episode");
+#[test]
+fn whole_episodes_with_episode_scoring_allocate_nothing_in_either_reward_mode() {
+    for settings in [Settings::default(), Settings::paper()] {
+        let fixture = fixture(settings);
+        let outbox = Outbox::detached(2 * 64);
+        let (mut sut, world) = fixture.started(fixture.constant_policy(0.9), outbox.clone());
+        let mut scorers = fixture.scorers();
+        let stop = StopFlag::new();
+        episode(&mut sut, &mut scorers, None, &stop);
         while outbox.queue().pop().is_some() {}
+        for _ in 0..5 {
+            world.begin_episode();
+            let (report, allocations) = allocations_in(|| episode(&mut sut, &mut scorers, None, &stop));
+            assert!(report.published);
+            assert!(report.summary.beat_count >= 1, "the finger never tapped");
+            assert_eq!(allocations, 0, "allocations in a whole episode");
+            while outbox.queue().pop().is_some() {}
+        }
     }
 }
 
@@ -175,44 +172,28 @@ fn whole_episodes_with_the_real_publisher_and_weights_subscriber_allocate_nothin
     .unwrap();
     let mut subscriber =
         WeightsSubscriber::<local::Service>::open("no-alloc-weights", &prefix, 1_000 * MS).unwrap();
+    let fixture = fixture(Settings::default());
     let learner = services::node::<local::Service>("no-alloc-learner").unwrap();
-    let layout = PolicyLayout::new(6, Activation::Tanh);
+    let layout = layout(fixture.obs_dim());
     let weights_service = services::weights(&learner, &prefix).unwrap();
     let weights_publisher =
         services::weights_publisher(&weights_service, layout.n_params()).unwrap();
 
-    let clock = SimClock::new(1_000_000_000);
-    let hand = TestHand::new(clock.clone(), 0.5);
-    let mic = TestMic::new(
-        12_345,
-        20 * MS,
-        441,
-        Box::new(|t_ns| ((t_ns / 1_000) % 7) as f32 * 1e-4),
-    );
-    let slot = PolicySlot::new(PolicyWeights::initial(layout, 5).unwrap(), 0);
-    let mut sut = ControlLoop::new(hand, mic, clock, config(), slot, publisher.outbox()).unwrap();
-    sut.start().unwrap();
-    let (mut scorer, mut episode_scorer) = (TestScorer::default(), TestScorer::default());
+    let (mut sut, world) = fixture.started(fixture.initial_policy(), publisher.outbox());
+    let mut scorers = fixture.scorers();
     let stop = StopFlag::new();
-    let mut run_episode = |sut: &mut ControlLoop<_, _, _>,
-                           subscriber: &mut WeightsSubscriber<_>| {
-        let mut hooks = Hooks {
-            step_scorer: &mut scorer,
-            episode_scorer: &mut episode_scorer,
-            weights: Some(subscriber),
-        };
-        sut.run_episode(&mut hooks, &stop).unwrap()
-    };
-    run_episode(&mut sut, &mut subscriber);
+    episode(&mut sut, &mut scorers, Some(&mut subscriber), &stop);
 
     for version in 1..=4u64 {
-        let weights = PolicyWeights::initial(layout, version).unwrap();
+        let weights = shared::policy::PolicyWeights::initial(layout, version).unwrap();
         let mut sample = weights_publisher
             .loan_slice_uninit(layout.n_params())
             .unwrap();
         *sample.user_header_mut() = weights.weights_header(version, 0);
         sample.write_from_slice(weights.params()).send().unwrap();
-        let (report, allocations) = allocations_in(|| run_episode(&mut sut, &mut subscriber));
+        world.begin_episode();
+        let (report, allocations) =
+            allocations_in(|| episode(&mut sut, &mut scorers, Some(&mut subscriber), &stop));
         assert!(report.published);
         assert_eq!(allocations, 0, "allocations in episode {version}");
         assert_eq!(sut.policy().version(), version);
