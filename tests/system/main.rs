@@ -4,6 +4,8 @@ mod cpal_capture;
 mod hand_conformance;
 mod hand_faults;
 mod no_alloc;
+mod train_ipc;
+mod train_serial;
 
 #[test]
 fn unique_prefixes_differ_by_name() {
