@@ -1,5 +1,6 @@
 //! soundtap's whole-system tests, compiled into one binary.
 
+mod commands;
 mod cpal_capture;
 mod hand_conformance;
 mod hand_faults;

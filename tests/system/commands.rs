@@ -1,0 +1,192 @@
+//! The `tap` and `train` command lines of the real binary: `tap --json` ends with the summary
+//! object, `--save-wav` writes the clips, and missing files and bad flags are clear errors.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use integration_tests::{controller_binary, unique_prefix};
+use rt_controller::cli::train::initial_layout;
+use shared::config::Settings;
+use shared::policy::{PolicyFile, PolicyWeights};
+
+const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../references/single_tap.wav");
+
+fn run(args: &[&str]) -> Output {
+    Command::new(controller_binary())
+        .args(args)
+        .output()
+        .expect("running rt-controller")
+}
+
+fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+/// A policy file of fresh weights for the default settings.
+fn policy_file(dir: &Path) -> String {
+    let path = dir.join("policy.bin");
+    PolicyFile {
+        weights_version: 3,
+        weights: PolicyWeights::initial(initial_layout(&Settings::default()), 4).unwrap(),
+    }
+    .save(&path)
+    .unwrap();
+    path.display().to_string()
+}
+
+#[test]
+fn tap_with_json_prints_the_five_means_as_its_last_line_and_saves_the_clips() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = policy_file(dir.path());
+    let wavs = dir.path().join("clips");
+    let wavs_arg = wavs.display().to_string();
+    let output = run(&[
+        "tap",
+        "--policy",
+        &policy,
+        "--reference",
+        REFERENCE,
+        "--episodes",
+        "2",
+        "--json",
+        "--save-wav",
+        &wavs_arg,
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let last = stdout.lines().last().expect("a last line");
+    let value: serde_json::Value = serde_json::from_str(last).unwrap();
+    let mut keys: Vec<&str> = value
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    keys.sort_unstable();
+    assert_eq!(
+        keys,
+        [
+            "beat_count_accuracy",
+            "dtw_norm",
+            "onset_error_ms",
+            "peak_error_db",
+            "success_rate"
+        ]
+    );
+    for key in ["success_rate", "beat_count_accuracy"] {
+        let share = value[key].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&share), "{key} = {share}");
+    }
+    assert!(value["dtw_norm"].as_f64().unwrap() >= 0.0);
+    // The episode lines went to stderr, one per episode.
+    assert_eq!(
+        stderr(&output)
+            .lines()
+            .filter(|l| l.starts_with("episode "))
+            .count(),
+        2
+    );
+    for episode in ["episode-000.wav", "episode-001.wav"] {
+        let reader = hound::WavReader::open(wavs.join(episode)).unwrap();
+        assert_eq!(reader.spec().sample_rate, 44_100);
+        assert_eq!(reader.len(), 44_100);
+    }
+}
+
+#[test]
+fn tap_without_a_policy_file_says_which_file_is_missing() {
+    let output = run(&[
+        "tap",
+        "--policy",
+        "/nonexistent/policy.bin",
+        "--reference",
+        REFERENCE,
+    ]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("/nonexistent/policy.bin does not exist"),
+        "{}",
+        stderr(&output)
+    );
+}
+
+#[test]
+fn tap_with_a_policy_for_other_settings_names_the_observation_settings() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = policy_file(dir.path());
+    let output = run(&[
+        "tap",
+        "--policy",
+        &policy,
+        "--reference",
+        REFERENCE,
+        "--preset",
+        "paper",
+    ]);
+    assert_eq!(output.status.code(), Some(1));
+    let message = stderr(&output);
+    assert!(message.contains("takes 17 observation entries"), "{message}");
+    assert!(message.contains("observation.mode"), "{message}");
+}
+
+#[test]
+fn train_with_a_missing_reference_says_which_file_is_missing() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().display().to_string();
+    let prefix = unique_prefix("train-missing-reference");
+    let output = run(&[
+        "train",
+        "--episodes",
+        "1",
+        "--reference",
+        "/nonexistent/tap.wav",
+        "--run-dir",
+        &run_dir,
+        "--prefix",
+        &prefix,
+    ]);
+    assert_eq!(output.status.code(), Some(1));
+    assert!(
+        stderr(&output).contains("/nonexistent/tap.wav does not exist"),
+        "{}",
+        stderr(&output)
+    );
+}
+
+#[test]
+fn bad_flags_are_refused_with_usage_errors() {
+    let cases: [&[&str]; 5] = [
+        &["train", "--episodes", "0"],
+        &["train", "--hand", "usb:/dev/ttyUSB0"],
+        &["train", "--audio", "cpal:"],
+        &["train", "--preset", "paper", "--config", "x.toml"],
+        &["tap", "--reference", REFERENCE],
+    ];
+    for args in cases {
+        let output = run(args);
+        assert_eq!(output.status.code(), Some(2), "{args:?}: {}", stderr(&output));
+        assert!(stderr(&output).contains("error:"), "{args:?}");
+    }
+}
+
+#[test]
+fn a_settings_file_with_a_bad_value_names_the_file_and_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("bad.toml");
+    std::fs::write(&config, "[control]\ncontrol_hz = 0\n").unwrap();
+    let config_arg = config.display().to_string();
+    let run_dir = dir.path().join("run").display().to_string();
+    let output = run(&[
+        "train",
+        "--config",
+        &config_arg,
+        "--run-dir",
+        &run_dir,
+        "--episodes",
+        "1",
+    ]);
+    assert_eq!(output.status.code(), Some(1));
+    let message = stderr(&output);
+    assert!(message.contains("bad.toml"), "{message}");
+    assert!(message.contains("control.control_hz"), "{message}");
+}
