@@ -96,9 +96,10 @@ fn episode(
 
 /// The default world (randomised, with its noise and faults) in `settings`.
 fn fixture(settings: Settings) -> Fixture {
-    let mut settings = settings;
-    settings.sim = SimSettings::default();
-    Fixture::with_settings(settings)
+    Fixture::with_settings(Settings {
+        sim: SimSettings::default(),
+        ..settings
+    })
 }
 
 #[test]

@@ -50,9 +50,10 @@ pub fn bundled_reference(settings: &Settings) -> ReferenceTap {
 impl Fixture {
     /// The default settings in the nominal, fault-free simulated world.
     pub fn new() -> Self {
-        let mut settings = Settings::default();
-        settings.sim = SimSettings::paper();
-        Self::with_settings(settings)
+        Self::with_settings(Settings {
+            sim: SimSettings::paper(),
+            ..Settings::default()
+        })
     }
 
     /// `settings` against the bundled single tap.
