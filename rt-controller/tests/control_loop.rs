@@ -7,6 +7,7 @@
 mod support;
 
 use iceoryx2::prelude::*;
+use rt_controller::audio::AudioSource;
 use rt_controller::clock::Clock;
 use rt_controller::control::scoring::{EpisodeScorer, StepScorer, WeightsSource};
 use rt_controller::control::{
@@ -19,7 +20,6 @@ use rt_controller::policy_slot::PolicySlot;
 use rt_controller::safety::{SafetyLimits, TripReason, WatchdogLimits};
 use rt_controller::score::{AmplitudeScorer, ClipScorer};
 use rt_controller::shutdown::StopFlag;
-use rt_controller::audio::AudioSource;
 use rt_controller::sim::{SimMicrophone, sample_at_or_after_ns};
 use shared::config::ObservationSettings;
 use shared::config::sim::Span;
@@ -102,9 +102,16 @@ fn an_episode_runs_t_steps_on_absolute_deadlines_then_publishes_them_scored_and_
             assert!(change.abs() <= limits.max_step_rad() + 1e-6);
         }
         previous_rad = Some(t.commanded_rad);
-        assert!((0.0..=1.0).contains(&t.reward_amp), "step {k}: {}", t.reward_amp);
+        assert!(
+            (0.0..=1.0).contains(&t.reward_amp),
+            "step {k}: {}",
+            t.reward_amp
+        );
         if !t.is_done() {
-            assert_eq!((t.reward_onset, t.reward_timing, t.reward_hit), (0.0, 0.0, 0.0));
+            assert_eq!(
+                (t.reward_onset, t.reward_timing, t.reward_hit),
+                (0.0, 0.0, 0.0)
+            );
             assert_eq!(t.reward, t.reward_amp);
         }
     }
@@ -132,7 +139,10 @@ fn each_steps_amplitude_reward_is_eq_1_of_its_own_window_against_the_reference()
     let (mut sut, world) = fixture.started(fixture.constant_policy(0.9), outbox.clone());
     let mut scorers = fixture.scorers();
     run_steps(&mut sut, &mut scorers);
-    assert!(!world.impacts().is_empty(), "the finger never reached the pad");
+    assert!(
+        !world.impacts().is_empty(),
+        "the finger never reached the pad"
+    );
     let (transitions, _) = published(&outbox);
     let (mut check, _) = fixture.scorers();
     for t in &transitions {
@@ -140,7 +150,11 @@ fn each_steps_amplitude_reward_is_eq_1_of_its_own_window_against_the_reference()
         assert_eq!(t.reward_amp, check.amplitude_reward(t.step, window));
     }
     // The tap lands where the reference is silent or not: the rewards differ across steps.
-    assert!(transitions.windows(2).any(|p| p[0].reward_amp != p[1].reward_amp));
+    assert!(
+        transitions
+            .windows(2)
+            .any(|p| p[0].reward_amp != p[1].reward_amp)
+    );
 }
 
 #[test]
@@ -226,7 +240,10 @@ fn clip_and_capture(latency_ms: f64) -> (Vec<f32>, Vec<f32>, u64) {
     assert_eq!(world.input_latency_ns(), (latency_ms * 1e6) as u64);
     let mut scorers = fixture.scorers();
     let t0_ns = run_steps(&mut sut, &mut scorers);
-    assert!(!world.impacts().is_empty(), "the finger never reached the pad");
+    assert!(
+        !world.impacts().is_empty(),
+        "the finger never reached the pad"
+    );
     let clip = sut.clip().episode_samples().to_vec();
     let (transitions, _) = published(&outbox);
 
@@ -262,23 +279,20 @@ fn each_window_starts_with_the_sample_captured_at_its_command_time_at_5_to_30_ms
         let (clip, capture, t0_ns) = clip_and_capture(latency_ms);
         let first = sample_at_or_after_ns(t0_ns) as usize;
         assert_eq!(clip.len(), N_STEPS as usize * 882);
-        let mismatch = clip
-            .iter()
-            .zip(&capture[first..])
-            .position(|(a, b)| a != b);
+        let mismatch = clip.iter().zip(&capture[first..]).position(|(a, b)| a != b);
         assert_eq!(mismatch, None, "at {latency_ms} ms latency");
         // Window k begins with the sample captured at step k's deadline.
         for k in [0usize, 17, 49] {
             let deadline_ns = t0_ns + k as u64 * PERIOD_NS;
-            assert_eq!(
-                sample_at_or_after_ns(deadline_ns) as usize - first,
-                k * 882
-            );
+            assert_eq!(sample_at_or_after_ns(deadline_ns) as usize - first, k * 882);
         }
         clips.push(clip);
     }
     assert!(clips.windows(2).all(|p| p[0] == p[1]));
-    assert!(clips[0].iter().any(|x| x.abs() > 0.05), "no tap in the clip");
+    assert!(
+        clips[0].iter().any(|x| x.abs() > 0.05),
+        "no tap in the clip"
+    );
 }
 
 #[test]
@@ -358,7 +372,10 @@ fn reset_reports_a_room_that_stays_louder_than_the_quiet_level() {
         .unwrap_err();
     assert_eq!(err, ResetFailure::RoomNotQuiet);
     let spent_ns = sut.clock().now_ns() - start_ns;
-    assert!(spent_ns <= 3_000 * MS + 3_000 * MS + 2 * PERIOD_NS, "{spent_ns}");
+    assert!(
+        spent_ns <= 3_000 * MS + 3_000 * MS + 2 * PERIOD_NS,
+        "{spent_ns}"
+    );
 }
 
 #[test]
@@ -391,7 +408,8 @@ fn a_stop_during_the_reset_is_reported() {
 /// A learner on the `local` transport: weights and heartbeat publishers and a transitions
 /// subscriber, on a node of its own.
 struct Learner {
-    weights: iceoryx2::port::publisher::Publisher<local::Service, [f32], shared::msg::WeightsHeader>,
+    weights:
+        iceoryx2::port::publisher::Publisher<local::Service, [f32], shared::msg::WeightsHeader>,
     status: iceoryx2::port::publisher::Publisher<local::Service, Heartbeat, ()>,
     _transitions: iceoryx2::port::subscriber::Subscriber<local::Service, Transition, ()>,
     _node: Node<local::Service>,

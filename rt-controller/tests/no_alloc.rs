@@ -146,7 +146,8 @@ fn whole_episodes_with_episode_scoring_allocate_nothing_in_either_reward_mode() 
         while outbox.queue().pop().is_some() {}
         for _ in 0..5 {
             world.begin_episode();
-            let (report, allocations) = allocations_in(|| episode(&mut sut, &mut scorers, None, &stop));
+            let (report, allocations) =
+                allocations_in(|| episode(&mut sut, &mut scorers, None, &stop));
             assert!(report.published);
             assert!(report.summary.beat_count >= 1, "the finger never tapped");
             assert_eq!(allocations, 0, "allocations in a whole episode");

@@ -72,7 +72,11 @@ impl Running {
 
     /// Waits up to `timeout_ns` for a stdout line that satisfies `pred`; every line read is
     /// kept for [`Finished::stdout`].
-    pub fn wait_for_line(&mut self, timeout_ns: u64, pred: impl Fn(&str) -> bool) -> Option<String> {
+    pub fn wait_for_line(
+        &mut self,
+        timeout_ns: u64,
+        pred: impl Fn(&str) -> bool,
+    ) -> Option<String> {
         let mut clock = MonotonicClock;
         let give_up_ns = clock.now_ns() + timeout_ns;
         while clock.now_ns() < give_up_ns {
@@ -131,7 +135,10 @@ impl Running {
         }
         let mut stdout = std::mem::take(&mut self.stdout);
         stdout.extend(self.lines.try_iter());
-        assert!(!timed_out, "the child did not exit in time; stderr:\n{stderr}");
+        assert!(
+            !timed_out,
+            "the child did not exit in time; stderr:\n{stderr}"
+        );
         Finished {
             status,
             stdout,

@@ -41,7 +41,10 @@ pub fn controller_binary() -> &'static Path {
             .arg(&manifest)
             .arg("--target-dir")
             .arg(target_dir);
-        if profile_dir.file_name().is_some_and(|name| name == "release") {
+        if profile_dir
+            .file_name()
+            .is_some_and(|name| name == "release")
+        {
             build.arg("--release");
         }
         let output = build.output().expect("running cargo");

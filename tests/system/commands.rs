@@ -125,7 +125,10 @@ fn tap_with_a_policy_for_other_settings_names_the_observation_settings() {
     ]);
     assert_eq!(output.status.code(), Some(1));
     let message = stderr(&output);
-    assert!(message.contains("takes 17 observation entries"), "{message}");
+    assert!(
+        message.contains("takes 17 observation entries"),
+        "{message}"
+    );
     assert!(message.contains("observation.mode"), "{message}");
 }
 
@@ -164,7 +167,12 @@ fn bad_flags_are_refused_with_usage_errors() {
     ];
     for args in cases {
         let output = run(args);
-        assert_eq!(output.status.code(), Some(2), "{args:?}: {}", stderr(&output));
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            stderr(&output)
+        );
         assert!(stderr(&output).contains("error:"), "{args:?}");
     }
 }

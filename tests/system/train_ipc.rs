@@ -10,8 +10,8 @@ use std::process::Command;
 use integration_tests::child::Running;
 use integration_tests::learner::{Received, TestLearner};
 use integration_tests::{controller_binary, unique_prefix};
-use rt_controller::clock::{Clock, MonotonicClock};
 use rt_controller::cli::train::initial_layout;
+use rt_controller::clock::{Clock, MonotonicClock};
 use rt_controller::episode_log::{EpisodeLogReader, LogRecord};
 use shared::config::Settings;
 use shared::msg::Transition;
@@ -96,7 +96,11 @@ fn train_publishes_every_transition_of_its_episodes_intact() {
     });
     let finished = child.finish(60 * S);
     assert!(finished.status.success(), "stderr:\n{}", finished.stderr);
-    assert!(complete, "received {} transitions", received.transitions.len());
+    assert!(
+        complete,
+        "received {} transitions",
+        received.transitions.len()
+    );
     learner.receive(&mut received);
 
     assert_eq!(received.transitions.len(), 2 * N_STEPS);
@@ -123,7 +127,10 @@ fn train_publishes_every_transition_of_its_episodes_intact() {
     // The run directory holds the settings, the reference and the same episodes in the log.
     let dir = run_dir.path();
     assert_eq!(
-        Settings::load(dir.join("controller.toml")).unwrap().ipc.service_prefix,
+        Settings::load(dir.join("controller.toml"))
+            .unwrap()
+            .ipc
+            .service_prefix,
         prefix
     );
     assert!(dir.join("reference.wav").exists());
@@ -169,12 +176,18 @@ fn weights_from_the_learner_are_played_from_the_next_episode() {
     // Every episode was played by one policy: 0 up to some episode, 7 from the next one on.
     let mut versions: BTreeMap<u32, Vec<u64>> = BTreeMap::new();
     for t in &received.transitions {
-        versions.entry(t.episode).or_default().push(t.policy_version);
+        versions
+            .entry(t.episode)
+            .or_default()
+            .push(t.policy_version);
     }
     let per_episode: Vec<u64> = versions
         .values()
         .map(|v| {
-            assert!(v.iter().all(|x| *x == v[0]), "an episode mixed policies: {v:?}");
+            assert!(
+                v.iter().all(|x| *x == v[0]),
+                "an episode mixed policies: {v:?}"
+            );
             v[0]
         })
         .collect();
@@ -207,14 +220,14 @@ fn a_controller_killed_with_sigkill_is_followed_by_one_that_cleans_up_and_runs()
     assert!(!killed.status.success());
 
     let second_dir = tempfile::tempdir().unwrap();
-    let second = Running::spawn(&mut train(
-        &prefix,
-        second_dir.path(),
-        &["--episodes", "2"],
-    ));
+    let second = Running::spawn(&mut train(&prefix, second_dir.path(), &["--episodes", "2"]));
     let mut after = Received::default();
     let complete = receive_until(&learner, &mut after, 120 * S, |r| {
-        r.transitions.iter().filter(|t| t.run_id != killed_run).count() >= 2 * N_STEPS
+        r.transitions
+            .iter()
+            .filter(|t| t.run_id != killed_run)
+            .count()
+            >= 2 * N_STEPS
     });
     let finished = second.finish(60 * S);
     assert!(finished.status.success(), "stderr:\n{}", finished.stderr);

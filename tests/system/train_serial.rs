@@ -12,7 +12,12 @@ const S: u64 = 1_000_000_000;
 /// The rest angle of the default settings (rad).
 const REST_RAD: f64 = 0.087;
 
-fn train_on(emulator: &Emulator, prefix: &str, run_dir: &std::path::Path, extra: &[&str]) -> Running {
+fn train_on(
+    emulator: &Emulator,
+    prefix: &str,
+    run_dir: &std::path::Path,
+    extra: &[&str],
+) -> Running {
     let hand = format!("serial:{}", emulator.slave_path());
     Running::spawn(
         Command::new(controller_binary())
@@ -60,7 +65,12 @@ fn train_on_the_emulated_hand_runs_three_episodes_and_leaves_the_finger_at_rest(
             .iter()
             .any(|l| l.contains("Ability Hand on") && l.contains("simulated microphone"))
     );
-    assert!(finished.stdout.iter().any(|l| l.starts_with("played 3 episodes")));
+    assert!(
+        finished
+            .stdout
+            .iter()
+            .any(|l| l.starts_with("played 3 episodes"))
+    );
     // Every step commanded the hand: 3 episodes of 50 steps at least.
     assert!(status.firmware.position_commands >= 150, "{status:?}");
 }

@@ -74,9 +74,8 @@ pub fn load_reference(path: &Path, settings: &Settings) -> anyhow::Result<Refere
         bail!("the reference WAV {} does not exist", path.display());
     }
     let control = &settings.control;
-    let (tap, notes) =
-        ReferenceTap::load(path, control.control_hz, control.episode_duration_s)
-            .with_context(|| format!("loading the reference {}", path.display()))?;
+    let (tap, notes) = ReferenceTap::load(path, control.control_hz, control.episode_duration_s)
+        .with_context(|| format!("loading the reference {}", path.display()))?;
     for note in notes {
         eprintln!("reference {}: {note}", path.display());
     }
@@ -148,7 +147,9 @@ impl Session {
         }
         let mut control = ControlLoop::new(rig.hand, rig.audio, rig.clock, config, policy, outbox)
             .context("building the control loop")?;
-        control.start().context("starting the hand and the microphone")?;
+        control
+            .start()
+            .context("starting the hand and the microphone")?;
         Ok(Self {
             control,
             world: rig.world,
@@ -186,7 +187,10 @@ impl Session {
             Err(failure) => {
                 self.reset_failures += 1;
                 if self.reset_failures >= MAX_RESET_FAILURES {
-                    bail!("the reset failed {} times in a row: {failure}", self.reset_failures);
+                    bail!(
+                        "the reset failed {} times in a row: {failure}",
+                        self.reset_failures
+                    );
                 }
                 Ok(Played::ResetFailed(failure))
             }
@@ -233,10 +237,11 @@ mod tests {
 
     #[test]
     fn a_missing_reference_is_an_error_naming_it() {
-        let err = load_reference(Path::new("/nonexistent/tap.wav"), &Settings::default())
-            .unwrap_err();
+        let err =
+            load_reference(Path::new("/nonexistent/tap.wav"), &Settings::default()).unwrap_err();
         assert!(
-            err.to_string().contains("/nonexistent/tap.wav does not exist"),
+            err.to_string()
+                .contains("/nonexistent/tap.wav does not exist"),
             "{err}"
         );
     }

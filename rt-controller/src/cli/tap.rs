@@ -163,7 +163,12 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapSummary> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating the WAV directory {}", dir.display()))?;
     }
-    let rig = Rig::build(&args.devices.hand, &args.devices.audio, &settings, args.seed)?;
+    let rig = Rig::build(
+        &args.devices.hand,
+        &args.devices.audio,
+        &settings,
+        args.seed,
+    )?;
     let config = LoopConfig::from_settings(
         &settings,
         &reference,

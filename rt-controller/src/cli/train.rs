@@ -165,7 +165,12 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         }
     };
     let policy = initial_policy(args, &settings)?;
-    let rig = Rig::build(&args.devices.hand, &args.devices.audio, &settings, args.seed)?;
+    let rig = Rig::build(
+        &args.devices.hand,
+        &args.devices.audio,
+        &settings,
+        args.seed,
+    )?;
     // iceoryx2 warns on stdout when it runs without a config file, which is the normal case.
     set_log_level(LogLevel::Error);
     let ipc_settings = &settings.ipc;
@@ -226,7 +231,13 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         }
     };
     let mut progress = Progress::new(args.episodes, &prefix);
-    let played = play_episodes(&mut session, &mut weights, &outbox, args.episodes, &mut progress);
+    let played = play_episodes(
+        &mut session,
+        &mut weights,
+        &outbox,
+        args.episodes,
+        &mut progress,
+    );
     let shutdown = session.shutdown();
     let stats = publisher.finish().context("stopping the publisher")?;
     let mut summary = played?;
@@ -300,7 +311,10 @@ impl Progress {
     fn new(episodes: Option<u64>, prefix: &str) -> Self {
         let bar = std::io::stderr().is_terminal().then(|| {
             let (bar, template) = match episodes {
-                Some(n) => (ProgressBar::new(n), "[{elapsed}] {pos}/{len} episodes {msg}"),
+                Some(n) => (
+                    ProgressBar::new(n),
+                    "[{elapsed}] {pos}/{len} episodes {msg}",
+                ),
                 None => (ProgressBar::no_length(), "[{elapsed}] {pos} episodes {msg}"),
             };
             if let Ok(style) = ProgressStyle::with_template(template) {

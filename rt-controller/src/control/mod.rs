@@ -26,8 +26,8 @@
 
 pub mod episode;
 pub mod schedule;
-pub mod settings;
 pub mod scoring;
+pub mod settings;
 pub mod window;
 
 use rand_chacha::ChaCha8Rng;

@@ -80,8 +80,7 @@ impl LoopConfig {
     ) -> Result<Self, SettingsError> {
         let control = &settings.control;
         let n_steps = control.steps_per_episode();
-        if reference.n_steps() != n_steps as usize || reference.control_hz() != control.control_hz
-        {
+        if reference.n_steps() != n_steps as usize || reference.control_hz() != control.control_hz {
             return Err(SettingsError::Reference {
                 reference_steps: reference.n_steps(),
                 reference_hz: reference.control_hz(),
@@ -191,14 +190,9 @@ mod tests {
         let mut settings = Settings::paper();
         settings.control.action_mode = ActionMeaning::Delta;
         settings.control.velocity_limit_rad_s = 4.0;
-        let sut = LoopConfig::from_settings(
-            &settings,
-            &reference(50),
-            0,
-            0,
-            ActionMode::Deterministic,
-        )
-        .unwrap();
+        let sut =
+            LoopConfig::from_settings(&settings, &reference(50), 0, 0, ActionMode::Deterministic)
+                .unwrap();
         assert_eq!(sut.observation, ObservationLayout::paper());
         assert_eq!(sut.action_meaning, ActionMeaning::Delta);
         assert_eq!(sut.action_mode, ActionMode::Deterministic);

@@ -206,9 +206,8 @@ mod tests {
             let start = (t0 * 44_100.0) as usize;
             for (n, s) in clip[start..].iter_mut().take(4_000).enumerate() {
                 let t = n as f32 / 44_100.0;
-                *s += amplitude
-                    * (-t / 0.01).exp()
-                    * (2.0 * std::f32::consts::PI * 400.0 * t).sin();
+                *s +=
+                    amplitude * (-t / 0.01).exp() * (2.0 * std::f32::consts::PI * 400.0 * t).sin();
             }
         }
         clip

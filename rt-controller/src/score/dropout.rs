@@ -35,7 +35,9 @@ mod tests {
     use super::*;
 
     fn noise(len: usize) -> Vec<f32> {
-        (0..len).map(|n| 1e-3 * ((n * 7919) % 13) as f32 - 6e-3).collect()
+        (0..len)
+            .map(|n| 1e-3 * ((n * 7919) % 13) as f32 - 6e-3)
+            .collect()
     }
 
     #[test]

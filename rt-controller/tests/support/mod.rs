@@ -109,8 +109,8 @@ impl Fixture {
         wrap: impl FnOnce(SimHand) -> H,
     ) -> (SimLoop<H>, SimWorld) {
         let (hand, microphone, clock, world) = self.rig().into_parts();
-        let mut sut = ControlLoop::new(wrap(hand), microphone, clock, config, policy, outbox)
-            .unwrap();
+        let mut sut =
+            ControlLoop::new(wrap(hand), microphone, clock, config, policy, outbox).unwrap();
         sut.start().unwrap();
         (sut, world)
     }

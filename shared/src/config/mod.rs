@@ -301,7 +301,14 @@ mod tests {
 
     #[test]
     fn unknown_nested_key_is_rejected_in_every_section() {
-        for section in ["control", "observation", "reward", "ipc", "sim", "sim.finger"] {
+        for section in [
+            "control",
+            "observation",
+            "reward",
+            "ipc",
+            "sim",
+            "sim.finger",
+        ] {
             let message = parse_error(&format!("[{section}]\nbogus_key = 1\n"));
             assert!(message.contains("bogus_key"), "{section}: {message}");
         }

@@ -150,7 +150,6 @@ impl Rig {
         };
         Ok(rig)
     }
-
 }
 
 fn serial_hand(

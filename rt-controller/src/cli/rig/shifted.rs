@@ -108,11 +108,16 @@ mod tests {
         sut.start(ORIGIN_NS).unwrap();
         let now_ns = ORIGIN_NS + 200_000_000;
         let mut stamps = Vec::new();
-        sut.drain(now_ns, &mut |b| stamps.push((b.t_first_ns, b.samples.len())))
-            .unwrap();
+        sut.drain(now_ns, &mut |b| {
+            stamps.push((b.t_first_ns, b.samples.len()))
+        })
+        .unwrap();
         let (first, _) = stamps[0];
         let &(last, len) = stamps.last().unwrap();
-        assert!((ORIGIN_NS..ORIGIN_NS + 10_000_000).contains(&first), "{first}");
+        assert!(
+            (ORIGIN_NS..ORIGIN_NS + 10_000_000).contains(&first),
+            "{first}"
+        );
         let last_sample_ns = last + (len as u64 - 1) * 1_000_000_000 / 44_100;
         assert!(last_sample_ns + latency_ns <= now_ns);
         assert!(last_sample_ns + latency_ns + 20_000_000 > now_ns);
