@@ -2,15 +2,18 @@
 //!
 //! The control loop sees three traits and nothing else: [`clock::Clock`] (time),
 //! [`hand::Hand`] (the finger) and [`audio::AudioSource`] (timestamped microphone blocks).
-//! Hardware and the simulator implement the same traits, so the loop cannot tell them apart.
+//! Hardware and the simulator ([`sim`]) implement the same traits, so the loop cannot tell them apart.
 //!
 //! - [`control`]: [`control::ControlLoop`], the fixed-rate loop and the episode lifecycle.
 //! - [`safety`]: [`safety::SafetyGuard`], the clamp, velocity limit and watchdogs.
+//! - [`score`]: the scoring hooks built on `shared` ([`score::AmplitudeScorer`],
+//!   [`score::ClipScorer`]).
 //! - [`policy_slot`]: [`policy_slot::PolicySlot`], the policy double buffer.
 //! - [`ipc`]: the publisher thread and the weights subscriber (iceoryx2).
 //! - [`episode_log`]: the run's append-only episode log.
 //! - [`shutdown`] and [`realtime`]: the stop flag on SIGINT/SIGTERM, optional SCHED_FIFO and
 //!   mlockall.
+//! - [`sim`]: the simulated finger, pad, room and microphone behind the same traits.
 //! - [`cli`]: the subcommands behind `main.rs`; [`plot`]: waveform and onset-envelope figures of
 //!   one or several clips.
 #![cfg_attr(
@@ -34,4 +37,6 @@ pub mod plot;
 pub mod policy_slot;
 pub mod realtime;
 pub mod safety;
+pub mod score;
 pub mod shutdown;
+pub mod sim;

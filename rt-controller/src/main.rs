@@ -18,18 +18,33 @@ enum Command {
     // Each subcommand's help text lives on its `Args`.
     Inspect(cli::inspect::Args),
     Dtw(cli::dtw::Args),
+    /// Play training episodes (the simulator by default) and publish them for the learner.
+    Train(cli::train::TrainArgs),
+    /// Play a trained policy against a reference and report how well it matches.
+    Tap(cli::tap::TapArgs),
     /// List audio inputs (rates, channels) and serial ports (USB ids).
     Devices(cli::devices::DevicesArgs),
     /// Record a reference tap from the microphone into a WAV file.
     Record(cli::record::RecordArgs),
+    /// Runs one scripted episode in the simulated world and writes its clip.
+    Simulate(cli::simulate::SimulateArgs),
+    /// Compares simulated taps with real recordings.
+    Calibrate(cli::calibrate::CalibrateArgs),
+    /// Writes one of the project's synthesised human reference taps.
+    SynthesizeReference(cli::synthesize::SynthesizeArgs),
 }
 
 fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Inspect(args) => cli::inspect::run(&args),
         Command::Dtw(args) => cli::dtw::run(&args),
+        Command::Train(args) => cli::train::run(&args).map(|_| ()),
+        Command::Tap(args) => cli::tap::run(&args).map(|_| ()),
         Command::Devices(args) => cli::devices::run(&args, &mut std::io::stdout().lock()),
         Command::Record(args) => cli::record::run(&args).map(|_| ()),
+        Command::Simulate(args) => cli::simulate::run(&args),
+        Command::Calibrate(args) => cli::calibrate::run(&args),
+        Command::SynthesizeReference(args) => cli::synthesize::run(&args),
     }
 }
 

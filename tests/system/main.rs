@@ -1,9 +1,12 @@
 //! soundtap's whole-system tests, compiled into one binary.
 
+mod commands;
 mod cpal_capture;
 mod hand_conformance;
 mod hand_faults;
 mod no_alloc;
+mod train_ipc;
+mod train_serial;
 
 #[test]
 fn unique_prefixes_differ_by_name() {
