@@ -4,7 +4,7 @@
 //! [--updates N] [--obs-dim N]` trains from the controller's transitions and publishes weights; a
 //! progress bar counts updates. Ctrl-C (or SIGTERM) saves a checkpoint and exits 0.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -13,8 +13,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use iceoryx2::prelude::ipc;
 use indicatif::{ProgressBar, ProgressStyle};
 use learner::server::{Progress, ServeOptions, serve};
-use serde::Deserialize;
-use shared::config::ppo::PpoSettings;
+use shared::config::Settings;
 use shared::obs::PAPER_DIM;
 
 /// soundtap's PPO learner: trains on the controller's transitions and pushes policy weights back.
@@ -45,10 +44,11 @@ struct ServeArgs {
     /// Run directory: settings, CSV metrics, checkpoints and the policy file go here.
     #[arg(long)]
     run_dir: PathBuf,
-    /// Settings file (TOML); its `[ppo]` table overrides the preset, other tables are ignored.
-    #[arg(long)]
+    /// Settings file (TOML, the controller's settings tree): the learner reads `[ppo]` and the
+    /// observation layout from it; keys it leaves out take the default preset's values.
+    #[arg(long, conflicts_with = "preset")]
     config: Option<PathBuf>,
-    /// Built-in settings the config file starts from.
+    /// A built-in preset instead of a file (the controller must use the same).
     #[arg(long, value_enum)]
     preset: Option<Preset>,
     /// Prefix of the iceoryx2 service names (the controller must use the same).
@@ -60,16 +60,6 @@ struct ServeArgs {
     /// Stop after this many updates.
     #[arg(long)]
     updates: Option<u64>,
-    /// Observation length of a fresh run (6 = the paper's observation).
-    #[arg(long, default_value_t = PAPER_DIM)]
-    obs_dim: usize,
-}
-
-/// The part of a settings file the learner reads.
-#[derive(Debug, Deserialize)]
-struct SettingsFile {
-    #[serde(default)]
-    ppo: Option<toml::Table>,
 }
 
 fn main() -> std::process::ExitCode {
@@ -96,45 +86,31 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-/// Settings from the preset and the config file; `None` when neither was given (a resumed run
-/// then keeps its checkpoint's settings).
-fn resolve_settings(args: &ServeArgs) -> Result<Option<PpoSettings>> {
-    if args.config.is_none() && args.preset.is_none() {
-        return Ok(None);
-    }
-    let base = match args.preset.unwrap_or(Preset::Default) {
-        Preset::Default => PpoSettings::default(),
-        Preset::Paper => PpoSettings::paper(),
+/// The whole settings tree from the config file or the preset (the default preset for a fresh run);
+/// `None` for a resumed run given neither, which keeps its checkpoint's settings.
+fn resolve_settings(args: &ServeArgs) -> Result<Option<Settings>> {
+    let settings = match (&args.config, args.preset) {
+        (None, None) if args.resume.is_some() => return Ok(None),
+        (None, None) => Settings::default(),
+        (Some(path), _) => Settings::load(path)?,
+        (None, Some(Preset::Default)) => Settings::default(),
+        (None, Some(Preset::Paper)) => Settings::paper(),
     };
-    let settings = match &args.config {
-        None => base,
-        Some(path) => overlay(base, path)?,
-    };
-    settings.validate().context("invalid PPO settings")?;
+    settings.validate().context("invalid settings")?;
     Ok(Some(settings))
 }
 
-/// `base` with the keys of the file's `[ppo]` table replaced.
-fn overlay(base: PpoSettings, path: &Path) -> Result<PpoSettings> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read settings file {}", path.display()))?;
-    let file: SettingsFile =
-        toml::from_str(&text).with_context(|| format!("cannot parse {}", path.display()))?;
-    let mut table = toml::Table::try_from(&base).context("cannot represent the preset")?;
-    table.extend(file.ppo.unwrap_or_default());
-    table
-        .try_into()
-        .with_context(|| format!("invalid [ppo] table in {}", path.display()))
-}
-
 fn run_serve(args: &ServeArgs) -> Result<()> {
+    let settings = resolve_settings(args)?;
     let options = ServeOptions {
         run_dir: args.run_dir.clone(),
         prefix: args.prefix.clone(),
-        settings: resolve_settings(args)?,
+        settings: settings.as_ref().map(|s| s.ppo.clone()),
         resume: args.resume.clone(),
         max_updates: args.updates,
-        obs_dim: args.obs_dim,
+        obs_dim: settings
+            .as_ref()
+            .map_or(PAPER_DIM, |s| s.observation.layout().dim()),
     };
     let stop = Arc::new(AtomicBool::new(false));
     {

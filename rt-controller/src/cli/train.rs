@@ -31,12 +31,12 @@ use iceoryx2::prelude::{LogLevel, ipc, set_log_level};
 use indicatif::{ProgressBar, ProgressStyle};
 use shared::config::Settings;
 use shared::msg::EpisodeFlags;
-use shared::policy::{ActionMode, Activation, PolicyFile, PolicyLayout, PolicyWeights};
+use shared::policy::{ActionMode, PolicyFile, PolicyLayout, PolicyWeights};
 
 use super::rig::Rig;
 use super::run_dir::RunDir;
 use super::session::{DeviceArgs, Played, Session, SettingsArgs, load_reference};
-use crate::clock::{MonotonicClock, unix_time_s};
+use crate::clock::{Clock, MonotonicClock, unix_time_s};
 use crate::control::{EpisodeReport, LoopConfig};
 use crate::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
 use crate::ipc::weights::WeightsSubscriber;
@@ -82,6 +82,12 @@ pub struct TrainArgs {
     /// Run the loop under SCHED_FIFO with locked memory (warns and goes on when refused).
     #[arg(long)]
     pub realtime: bool,
+    /// Wait for the learner between rollouts: before the first episode until its first policy
+    /// arrives, and after every `ppo.n_steps` clean transitions until the next one does, so
+    /// every episode is played by the newest policy. For simulation, where the world runs far
+    /// faster than the learner; a real hand is slower than the learner and needs no waiting.
+    #[arg(long)]
+    pub lockstep: bool,
 }
 
 /// What a training run did.
@@ -103,10 +109,14 @@ pub struct TrainSummary {
     pub stopped: bool,
 }
 
-/// The policy layout of fresh weights: the settings' observation, 2 x 128 tanh (the learner's
-/// default actor).
+/// The policy layout of fresh weights: the settings' observation and the learner's actor
+/// (`ppo.hidden`, `ppo.activation`), so the learner's weights fit it.
 pub fn initial_layout(settings: &Settings) -> PolicyLayout {
-    PolicyLayout::new(settings.observation.layout().dim(), Activation::Tanh)
+    PolicyLayout {
+        obs_dim: settings.observation.layout().dim(),
+        hidden: settings.ppo.hidden,
+        activation: settings.ppo.activation,
+    }
 }
 
 /// The settings of a run: the file or preset, with `--prefix` applied, validated.
@@ -221,7 +231,7 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         config,
         policy,
         outbox.clone(),
-        stop,
+        stop.clone(),
     );
     let mut session = match session {
         Ok(session) => session,
@@ -231,11 +241,15 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         }
     };
     let mut progress = Progress::new(args.episodes, &prefix);
+    let lockstep = args.lockstep.then_some(Lockstep {
+        rollout_steps: settings.ppo.n_steps as u64,
+        stop: stop.clone(),
+    });
     let played = play_episodes(
         &mut session,
         &mut weights,
         &outbox,
-        args.episodes,
+        (args.episodes, lockstep),
         &mut progress,
     );
     let shutdown = session.shutdown();
@@ -259,21 +273,74 @@ fn enter_realtime() {
     }
 }
 
-/// Plays episodes until `episodes` are done or a stop is requested.
+/// Longest wait for the learner's next policy in lockstep mode (ns): an update takes about a
+/// second here, so a minute means the learner is gone.
+const LOCKSTEP_TIMEOUT_NS: u64 = 60_000_000_000;
+
+/// How often lockstep mode polls for the learner's next policy (ns).
+const LOCKSTEP_POLL_NS: u64 = 2_000_000;
+
+/// Lockstep mode: the rollout size after which the controller waits for the learner.
+struct Lockstep {
+    /// Clean transitions per learner rollout (`ppo.n_steps`).
+    rollout_steps: u64,
+    /// Ends a wait early on Ctrl-C.
+    stop: StopFlag,
+}
+
+impl Lockstep {
+    /// Polls for weights newer than `version` until they are swapped in, a stop is requested
+    /// or the timeout passes. Wall-clock waiting, outside the loop (between episodes).
+    fn wait_for_newer_policy(
+        &self,
+        session: &mut Session,
+        weights: &mut WeightsSubscriber<ipc::Service>,
+        version: u64,
+    ) -> anyhow::Result<()> {
+        let mut clock = MonotonicClock;
+        let give_up_ns = MonotonicClock::read_ns().saturating_add(LOCKSTEP_TIMEOUT_NS);
+        while session.control.policy().version() <= version {
+            if self.stop.is_stop_requested() {
+                return Ok(());
+            }
+            let now_ns = MonotonicClock::read_ns();
+            if now_ns > give_up_ns {
+                anyhow::bail!(
+                    "lockstep: no policy newer than version {version} arrived from the learner \
+                     within {} s",
+                    LOCKSTEP_TIMEOUT_NS / 1_000_000_000
+                );
+            }
+            session.control.swap_weights(Some(&mut *weights));
+            clock.sleep_until_ns(now_ns.saturating_add(LOCKSTEP_POLL_NS));
+        }
+        Ok(())
+    }
+}
+
+/// Plays episodes until `episodes` are done or a stop is requested, waiting for the learner
+/// between rollouts in lockstep mode.
 fn play_episodes(
     session: &mut Session,
     weights: &mut WeightsSubscriber<ipc::Service>,
     outbox: &Outbox,
-    episodes: Option<u64>,
+    (episodes, lockstep): (Option<u64>, Option<Lockstep>),
     progress: &mut Progress,
 ) -> anyhow::Result<TrainSummary> {
     let mut summary = TrainSummary::default();
+    let mut clean_steps_since_swap = 0_u64;
+    if let Some(lockstep) = &lockstep {
+        progress.note("lockstep: waiting for the learner's first policy");
+        lockstep.wait_for_newer_policy(session, weights, 0)?;
+    }
     while episodes.is_none_or(|n| summary.episodes < n) {
         let version_before = session.control.policy().version();
         match session.play(Some(&mut *weights))? {
             Played::Episode(report) => {
                 summary.episodes += 1;
-                if !EpisodeFlags(report.summary.flags).is_clean() {
+                if EpisodeFlags(report.summary.flags).is_clean() {
+                    clean_steps_since_swap += u64::from(report.recorded_steps);
+                } else {
                     summary.flagged += 1;
                 }
                 progress.episode(&report);
@@ -291,8 +358,15 @@ fn play_episodes(
                 break;
             }
         }
+        if let Some(lockstep) = &lockstep
+            && clean_steps_since_swap >= lockstep.rollout_steps
+            && session.control.policy().version() == version_before
+        {
+            lockstep.wait_for_newer_policy(session, weights, version_before)?;
+        }
         let version = session.control.policy().version();
         if version != version_before {
+            clean_steps_since_swap = 0;
             progress.note(&format!("policy version {version} swapped in"));
         }
         progress.listeners(outbox, session.control.policy().version());
