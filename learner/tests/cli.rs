@@ -59,7 +59,7 @@ fn a_missing_settings_file_is_reported() {
         &["--config", "/nonexistent/x.toml"],
     ));
     assert!(
-        err.contains("cannot read settings file /nonexistent/x.toml"),
+        err.contains("cannot read settings file `/nonexistent/x.toml`"),
         "{err}"
     );
 }

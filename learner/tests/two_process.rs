@@ -25,8 +25,7 @@ use shared::policy::{Activation, PolicyLayout, PolicyScratch, PolicyWeights, val
 /// How long the test waits for the learner before it fails.
 const TIMEOUT_NS: u64 = 120_000_000_000;
 /// PPO settings small enough for a quick update: 2 episodes of 50 steps per rollout.
-const CONFIG: &str =
-    "[ppo]\nn_steps = 100\nminibatch_size = 50\nupdate_epochs = 2\nhidden = [32, 32]\n";
+const CONFIG: &str = "[observation]\nmode = \"paper\"\n[ppo]\nn_steps = 100\nminibatch_size = 50\nupdate_epochs = 2\nhidden = [32, 32]\n";
 /// The layout those settings give for the paper's 6-number observation.
 const LAYOUT: PolicyLayout = PolicyLayout {
     obs_dim: 6,

@@ -53,7 +53,11 @@ impl AmbienceParams {
             tones.push((freq, libm::pow(10.0, level / 20.0)));
         }
         let hum = chance(draw.rng(), ambience.hum_probability);
-        let mains = if draw.rng().random::<bool>() { 50.0 } else { 60.0 };
+        let mains = if draw.rng().random::<bool>() {
+            50.0
+        } else {
+            60.0
+        };
         let hum_level = draw.span(ambience.hum_level_dbfs);
         if hum {
             for k in 0..HUM_HARMONICS {
@@ -220,7 +224,9 @@ impl Ambience {
         let [a_r, a_p, a_w] = self.params.floor_amps;
         let [r, p, w] = &mut self.readers;
         for o in out.iter_mut() {
-            *o += a_r * r.next(&banks.rumble) + a_p * p.next(&banks.pink) + a_w * w.next(&banks.white);
+            *o += a_r * r.next(&banks.rumble)
+                + a_p * p.next(&banks.pink)
+                + a_w * w.next(&banks.white);
         }
         self.tones.add(out);
         for slot in self.transients.iter_mut() {
@@ -262,7 +268,8 @@ mod tests {
     fn the_floor_sits_at_its_level() {
         let mut sut = sut(&SimSettings::paper().ambience);
         let (out, _) = render(&mut sut, 2.0);
-        let rms = (out.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() / out.len() as f64).sqrt();
+        let rms =
+            (out.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() / out.len() as f64).sqrt();
         let db = 20.0 * rms.log10();
         assert!((db + 59.0).abs() < 1.5, "{db}");
     }

@@ -366,7 +366,11 @@ mod tests {
         let mut sut = Finger::at_rest(0.087);
         sut.set_target(0.6);
         run(&mut sut, &p, 0.5);
-        assert!((sut.angle_rad() - 0.6).abs() <= p.deadband_rad + 1e-6, "{}", sut.angle_rad());
+        assert!(
+            (sut.angle_rad() - 0.6).abs() <= p.deadband_rad + 1e-6,
+            "{}",
+            sut.angle_rad()
+        );
     }
 
     #[test]
@@ -398,7 +402,12 @@ mod tests {
         assert!(!impacts.is_empty());
         let first = impacts[0].tip_speed_m_s;
         assert!(first > 0.3, "{first}");
-        assert!(impacts.iter().skip(1).all(|i| i.tip_speed_m_s < first * 0.5));
+        assert!(
+            impacts
+                .iter()
+                .skip(1)
+                .all(|i| i.tip_speed_m_s < first * 0.5)
+        );
     }
 
     #[test]

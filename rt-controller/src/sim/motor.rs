@@ -66,7 +66,9 @@ impl MotorParams {
         let tonal_ms: f64 = line_amps.iter().map(|a| f64::from(*a).powi(2) / 2.0).sum();
         let hiss = libm::sqrt(tonal_ms) * libm::pow(10.0, motor.hiss_db / 20.0);
         let total = libm::sqrt(tonal_ms + hiss * hiss);
-        line_amps.iter_mut().for_each(|a| *a = (f64::from(*a) / total) as f32);
+        line_amps
+            .iter_mut()
+            .for_each(|a| *a = (f64::from(*a) / total) as f32);
         Self {
             level_ref: libm::pow(10.0, level / 20.0) * ref_per_fs,
             speed_exponent,
@@ -154,7 +156,11 @@ impl MotorNoise {
         let stopped = before != 0.0 && now == 0.0;
         let reversed = before * now < 0.0;
         if started || stopped || reversed {
-            let speed = if started { now.abs() } else { self.segment_peak };
+            let speed = if started {
+                now.abs()
+            } else {
+                self.segment_peak
+            };
             let amp = self.running_level(speed, drive.max_speed_rad_s) * self.params.click_gain;
             let len = (uniform(&mut self.rng, 1e-3, 3e-3) * FS) as usize;
             self.click = Some(Click {
@@ -172,25 +178,38 @@ impl MotorNoise {
     pub(crate) fn render(&mut self, drive: &MotorDrive, out: &mut [f32; SUBSTEP_SAMPLES]) {
         self.update_clicks(drive);
         let banks = NoiseBanks::get();
-        let moving = drive.velocity_start_rad_s.abs().max(drive.velocity_end_rad_s.abs()) > SILENT_RAD_S;
+        let moving = drive
+            .velocity_start_rad_s
+            .abs()
+            .max(drive.velocity_end_rad_s.abs())
+            > SILENT_RAD_S;
         if moving {
             let rho = libm::exp(-std::f64::consts::TAU * 6.0 * SUBSTEP_S);
             let sigma = self.params.wobble_db / 2.0;
-            self.wobble_db = self.wobble_db * rho + sigma * libm::sqrt(1.0 - rho * rho) * normal(&mut self.rng);
+            self.wobble_db =
+                self.wobble_db * rho + sigma * libm::sqrt(1.0 - rho * rho) * normal(&mut self.rng);
             let target = self.running_level(drive.velocity_end_rad_s, drive.max_speed_rad_s)
                 * libm::pow(10.0, self.wobble_db / 20.0);
             let target = target as f32;
             let start_level = self.level;
             let table = SineTable::get();
             let rate = GEAR_RATIO / std::f64::consts::TAU / FS * 4_294_967_296.0;
-            let (w0, w1) = (drive.velocity_start_rad_s.abs(), drive.velocity_end_rad_s.abs());
+            let (w0, w1) = (
+                drive.velocity_start_rad_s.abs(),
+                drive.velocity_end_rad_s.abs(),
+            );
             for (i, o) in out.iter_mut().enumerate() {
                 let t = (i + 1) as f64 / SUBSTEP_SAMPLES as f64;
                 let inc = ((w0 + (w1 - w0) * t) * rate) as u32;
                 self.phase = self.phase.wrapping_add(inc);
                 let level = start_level + (target - start_level) * t as f32;
                 let mut tone = 0.0;
-                for (amp, order) in self.params.line_amps.iter().zip(self.params.line_orders.iter()) {
+                for (amp, order) in self
+                    .params
+                    .line_amps
+                    .iter()
+                    .zip(self.params.line_orders.iter())
+                {
                     tone += amp * table.sin(self.phase.wrapping_mul(*order));
                 }
                 let hiss = self.params.hiss_amp * self.hiss.next(&banks.hiss);

@@ -184,9 +184,14 @@ mod tests {
     #[test]
     fn banks_have_unit_rms() {
         let banks = NoiseBanks::get();
-        for bank in [&banks.rumble, &banks.pink, &banks.white, &banks.hiss, &banks.slap] {
-            let rms = (bank.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>()
-                / bank.len() as f64)
+        for bank in [
+            &banks.rumble,
+            &banks.pink,
+            &banks.white,
+            &banks.hiss,
+            &banks.slap,
+        ] {
+            let rms = (bank.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() / bank.len() as f64)
                 .sqrt();
             assert!((rms - 1.0).abs() < 1e-3, "{rms}");
         }

@@ -210,7 +210,14 @@ impl Bank {
                 (&mut bank.a1_mute, m1),
                 (&mut bank.a2_mute, m2),
                 (&mut bank.gain, g as f32),
-                (&mut bank.gain_low, if m.freq_hz < LOW_MODE_HZ { g as f32 } else { 0.0 }),
+                (
+                    &mut bank.gain_low,
+                    if m.freq_hz < LOW_MODE_HZ {
+                        g as f32
+                    } else {
+                        0.0
+                    },
+                ),
             ];
             for (lane, value) in lanes {
                 if let Some(slot) = lane.get_mut(k) {
@@ -272,7 +279,12 @@ pub(crate) struct Pad {
 
 impl Pad {
     /// A silent pad; `norm` scales the bank's sum into reference units.
-    pub(crate) fn new(contact: ContactParams, modes: &PadModes, norm: f64, rng: &mut ChaCha8Rng) -> Self {
+    pub(crate) fn new(
+        contact: ContactParams,
+        modes: &PadModes,
+        norm: f64,
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
         Self {
             contact,
             bank: Bank::new(modes),
@@ -331,7 +343,8 @@ impl Pad {
             len,
             rise: c.rise_fraction,
             amp,
-            noise_amp: libm::pow(10.0, c.attack_noise_db / 20.0) / NOISE_CREST * libm::pow(rel, 1.75),
+            noise_amp: libm::pow(10.0, c.attack_noise_db / 20.0) / NOISE_CREST
+                * libm::pow(rel, 1.75),
             low_only: false,
         });
         if speed_m_s >= c.bump_min_speed_m_s && chance(rng, c.bump_probability) {

@@ -64,7 +64,8 @@ pub(crate) struct Room {
 impl Room {
     /// A silent room.
     pub(crate) fn new(params: RoomParams) -> Self {
-        let loop_gain = TAIL_DELAYS.map(|d| libm::pow(10.0, -3.0 * d as f64 / (params.rt60_s * FS)) as f32);
+        let loop_gain =
+            TAIL_DELAYS.map(|d| libm::pow(10.0, -3.0 * d as f64 / (params.rt60_s * FS)) as f32);
         let mut room = Self {
             params,
             direct: vec![0.0; REFLECTION_LEN],
@@ -98,7 +99,9 @@ impl Room {
     /// Silences the room.
     pub(crate) fn reset(&mut self) {
         self.direct.iter_mut().for_each(|v| *v = 0.0);
-        self.lines.iter_mut().for_each(|l| l.iter_mut().for_each(|v| *v = 0.0));
+        self.lines
+            .iter_mut()
+            .for_each(|l| l.iter_mut().for_each(|v| *v = 0.0));
         self.quiet_samples = usize::MAX;
     }
 
@@ -107,7 +110,10 @@ impl Room {
         let pos = self.line_pos;
         let mut outs = [0.0f32; 4];
         for ((out, line), d) in outs.iter_mut().zip(self.lines.iter()).zip(TAIL_DELAYS) {
-            *out = line.get((pos + TAIL_LEN - d) % TAIL_LEN).copied().unwrap_or(0.0);
+            *out = line
+                .get((pos + TAIL_LEN - d) % TAIL_LEN)
+                .copied()
+                .unwrap_or(0.0);
         }
         let [a, b, c, d] = outs;
         let mixed = [
@@ -138,7 +144,10 @@ impl Room {
             let dry = *x;
             let delayed = self
                 .direct
-                .get((self.direct_pos + REFLECTION_LEN - self.params.reflection_delay) % REFLECTION_LEN)
+                .get(
+                    (self.direct_pos + REFLECTION_LEN - self.params.reflection_delay)
+                        % REFLECTION_LEN,
+                )
                 .copied()
                 .unwrap_or(0.0);
             if let Some(slot) = self.direct.get_mut(self.direct_pos) {
@@ -181,7 +190,8 @@ impl MicParams {
         let gain_db = draw.span(mic.gain_db);
         let distance_m = draw.span(mic.distance_m).max(0.01);
         Self {
-            gain: libm::pow(10.0, (reference_peak_dbfs + gain_db) / 20.0) * NOMINAL_DISTANCE_M / distance_m,
+            gain: libm::pow(10.0, (reference_peak_dbfs + gain_db) / 20.0) * NOMINAL_DISTANCE_M
+                / distance_m,
             propagation_samples: distance_m / SOUND_M_S * FS,
             tilt_db_per_decade: draw.span(mic.tilt_db_per_decade),
             highpass_hz: mic.highpass_hz,
