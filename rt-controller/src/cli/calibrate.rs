@@ -34,13 +34,18 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let mut report = CalibrationReport::default();
     for path in &args.real {
         let (samples, rate) = wav::read_mono(path)?;
-        let figures = analyse(&samples, rate).with_context(|| format!("analysing {}", path.display()))?;
-        let label = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let figures =
+            analyse(&samples, rate).with_context(|| format!("analysing {}", path.display()))?;
+        let label = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         report.real.push((label, figures));
     }
     let settings = match &args.sim_settings {
         Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
             let settings: SimSettings =
                 toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
             settings.validate()?;
@@ -48,8 +53,11 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         }
         None => calibration_world(),
     };
-    for (label, samples) in calibration_clips(&settings, args.sim_speed, args.seed).context("simulating taps")? {
-        let figures = analyse(&samples, SAMPLE_RATE_HZ).with_context(|| format!("analysing {label}"))?;
+    for (label, samples) in
+        calibration_clips(&settings, args.sim_speed, args.seed).context("simulating taps")?
+    {
+        let figures =
+            analyse(&samples, SAMPLE_RATE_HZ).with_context(|| format!("analysing {label}"))?;
         report.sim.push((label, figures));
     }
     println!("{}", report.render(&TOLERANCE));

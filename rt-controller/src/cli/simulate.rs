@@ -33,23 +33,41 @@ pub struct SimulateArgs {
 
 /// Runs `simulate`.
 pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
-    let settings = if args.paper { SimSettings::paper() } else { SimSettings::default() };
-    let (recording, rig) =
-        record_scripted(&settings, args.seed, args.script, args.speed).context("simulated episode failed")?;
+    let settings = if args.paper {
+        SimSettings::paper()
+    } else {
+        SimSettings::default()
+    };
+    let (recording, rig) = record_scripted(&settings, args.seed, args.script, args.speed)
+        .context("simulated episode failed")?;
     let samples = to_i16(&recording.samples);
     wav::write_mono_i16(&args.out, &samples, SAMPLE_RATE_HZ).context("writing the clip")?;
     let peak = recording.samples.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-    println!("wrote {} ({} samples, peak {:.1} dBFS)", args.out.display(), samples.len(), 20.0 * peak.log10());
+    println!(
+        "wrote {} ({} samples, peak {:.1} dBFS)",
+        args.out.display(),
+        samples.len(),
+        20.0 * peak.log10()
+    );
     println!(
         "pad at {:.3} rad, input latency {:.1} ms",
         rig.world.pad_angle_rad(),
         rig.world.input_latency_ns() as f64 * 1e-6
     );
     for impact in rig.world.impacts() {
-        println!("impact at {:.4} s, tip speed {:.3} m/s", impact.t_ns as f64 * 1e-9, impact.tip_speed_m_s);
+        println!(
+            "impact at {:.4} s, tip speed {:.3} m/s",
+            impact.t_ns as f64 * 1e-9,
+            impact.tip_speed_m_s
+        );
     }
     for fault in rig.world.fault_log() {
-        println!("fault {:?} at {:.4} s, {} samples", fault.kind, fault.t_ns as f64 * 1e-9, fault.len_samples);
+        println!(
+            "fault {:?} at {:.4} s, {} samples",
+            fault.kind,
+            fault.t_ns as f64 * 1e-9,
+            fault.len_samples
+        );
     }
     Ok(())
 }

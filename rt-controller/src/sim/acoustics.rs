@@ -1,5 +1,7 @@
 //! Everything between an impact and the converter, one substep at a time: [`Acoustics`]
-//! (pad → motor noise → room → microphone → background) driven by a [`SubstepDrive`].
+//! (pad and motor noise → microphone filters and gain → room → background) driven by a
+//! [`SubstepDrive`]. The microphone and room are linear and time-invariant, so running the
+//! microphone first is the same sound at less cost (see `room`).
 //!
 //! The chain's session values are drawn from their own streams; [`Acoustics::nominal_norm`]
 //! fixes the reference-unit scale so a nominal 0.6 m/s tap peaks at `reference_peak_dbfs` at
@@ -51,12 +53,20 @@ impl AcousticSession {
         let mut room_rng = stream_rng(seed, Stream::SessionRoom, 0);
         let mut room_draw = Draw::new(&mut room_rng, r);
         let room = RoomParams::draw(&settings.room, &mut room_draw);
-        let mic = MicParams::draw(&settings.mic, settings.pad.reference_peak_dbfs, &mut room_draw);
+        let mic = MicParams::draw(
+            &settings.mic,
+            settings.pad.reference_peak_dbfs,
+            &mut room_draw,
+        );
         let mut amb_rng = stream_rng(seed, Stream::SessionAmbience, 0);
         let ambience = AmbienceParams::draw(&settings.ambience, &mut Draw::new(&mut amb_rng, r));
         let ref_per_fs = libm::pow(10.0, -settings.pad.reference_peak_dbfs / 20.0);
         let mut motor_rng = stream_rng(seed, Stream::SessionMotor, 0);
-        let motor = MotorParams::draw(&settings.motor, ref_per_fs, &mut Draw::new(&mut motor_rng, r));
+        let motor = MotorParams::draw(
+            &settings.motor,
+            ref_per_fs,
+            &mut Draw::new(&mut motor_rng, r),
+        );
         Self {
             contact,
             modes,
@@ -123,11 +133,20 @@ impl Acoustics {
             room.process(&mut block);
             peak = block.iter().fold(peak, |m, v| m.max(v.abs()));
         }
-        if peak > 0.0 { 1.0 / f64::from(peak) } else { 1.0 }
+        if peak > 0.0 {
+            1.0 / f64::from(peak)
+        } else {
+            1.0
+        }
     }
 
     /// The chain for `session`, with episode 0's random streams, starting at `first_sample`.
-    pub(crate) fn new(settings: &SimSettings, session: &AcousticSession, seed: u64, first_sample: u64) -> Self {
+    pub(crate) fn new(
+        settings: &SimSettings,
+        session: &AcousticSession,
+        seed: u64,
+        first_sample: u64,
+    ) -> Self {
         let norm = Self::nominal_norm(settings);
         let mut pad_rng = stream_rng(seed, Stream::EpisodePad, 0);
         let pad = Pad::new(session.contact, &session.modes, norm, &mut pad_rng);
@@ -152,19 +171,32 @@ impl Acoustics {
     fn draw_episode_gain(&mut self, settings: &SimSettings, seed: u64, episode: u64) {
         let mut rng = stream_rng(seed, Stream::EpisodeMic, episode);
         let spread = settings.mic.gain_episode_db;
-        self.gain_episode_db = if settings.randomize { uniform(&mut rng, -spread, spread) } else { 0.0 };
+        self.gain_episode_db = if settings.randomize {
+            uniform(&mut rng, -spread, spread)
+        } else {
+            0.0
+        };
         self.mic.set_gain(&self.mic_params, self.gain_episode_db);
     }
 
     /// Silences the pad, room and microphone and starts episode `episode`'s streams at `first_sample`.
-    pub(crate) fn begin_episode(&mut self, settings: &SimSettings, seed: u64, episode: u64, first_sample: u64) {
+    pub(crate) fn begin_episode(
+        &mut self,
+        settings: &SimSettings,
+        seed: u64,
+        episode: u64,
+        first_sample: u64,
+    ) {
         self.pad.reset();
         self.room.reset();
         self.mic.reset();
         self.pad_rng = stream_rng(seed, Stream::EpisodePad, episode);
-        self.motor.reset(stream_rng(seed, Stream::EpisodeMotor, episode));
-        self.ambience
-            .begin_episode(stream_rng(seed, Stream::EpisodeAmbience, episode), first_sample);
+        self.motor
+            .reset(stream_rng(seed, Stream::EpisodeMotor, episode));
+        self.ambience.begin_episode(
+            stream_rng(seed, Stream::EpisodeAmbience, episode),
+            first_sample,
+        );
         self.draw_episode_gain(settings, seed, episode);
     }
 
@@ -187,14 +219,19 @@ impl Acoustics {
         }
         self.pad.render(first_sample, out);
         self.motor.render(&drive.motor, out);
-        self.room.process(out);
         self.mic.process(out);
+        self.room.process(out);
         self.ambience.render(first_sample, out)
     }
 }
 
 /// Draws the episode's input latency around the session's (ns), at least 1 ms.
-pub(crate) fn episode_latency_ns(settings: &SimSettings, session_latency_s: f64, seed: u64, episode: u64) -> u64 {
+pub(crate) fn episode_latency_ns(
+    settings: &SimSettings,
+    session_latency_s: f64,
+    seed: u64,
+    episode: u64,
+) -> u64 {
     let mut rng = stream_rng(seed, Stream::EpisodeMic, episode ^ 0x4C41_5445_4E43_5900);
     let jitter = if settings.randomize {
         normal(&mut rng) * settings.mic.latency_episode_ms * 1e-3

@@ -2,8 +2,8 @@
 //!
 //! | Part | Model |
 //! |---|---|
-//! | Floor | brown rumble under 200 Hz, pink noise 13 dB lower, a white preamp floor 10 dB under that; read from the shared noise banks |
-//! | Static lines | 0-3 steady tones (30-2000 Hz); nominally the measured 32 Hz and 678 Hz |
+//! | Floor | brown rumble under 200 Hz, pink noise 13 dB lower, a white preamp floor 10 dB under that; one premixed noise bank |
+//! | Static lines | 0-3 steady tones (30-2000 Hz, whole hertz); nominally the measured 32 Hz and 678 Hz |
 //! | Mains hum | with a per-session probability: 50 or 60 Hz and 4 harmonics |
 //! | Transients | Poisson arrivals of doors, voices, clicks and buzzes (see `transient`) |
 
@@ -13,7 +13,7 @@ use shared::config::sim::AmbienceSim;
 
 use super::noise_bank::{BankReader, NoiseBanks};
 use super::stream::{Draw, chance, exponential, uniform};
-use super::timebase::{FS, SUBSTEP_SAMPLES};
+use super::timebase::{FS, SAMPLE_RATE_HZ, SUBSTEP_SAMPLES};
 use super::transient::{Transient, TransientKind};
 
 const MAX_TONES: usize = 8;
@@ -24,8 +24,8 @@ const MAX_TRANSIENTS: usize = 2;
 /// The background's session values.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct AmbienceParams {
-    /// Rumble, pink and white amplitudes (full scale).
-    pub floor_amps: [f32; 3],
+    /// Floor RMS (full scale).
+    pub floor_amp: f32,
     /// Steady tones: frequency (Hz) and RMS (full scale).
     pub tones: Vec<(f64, f64)>,
     /// Whether this session has mains hum.
@@ -38,9 +38,6 @@ impl AmbienceParams {
     /// Session values.
     pub(crate) fn draw(ambience: &AmbienceSim, draw: &mut Draw<'_>) -> Self {
         let floor = libm::pow(10.0, draw.span(ambience.floor_dbfs) / 20.0);
-        let pink = floor * libm::pow(10.0, -13.0 / 20.0);
-        let white = pink * libm::pow(10.0, -10.0 / 20.0);
-        let rumble = libm::sqrt((floor * floor - pink * pink - white * white).max(0.0));
         let count = draw.span(ambience.static_lines).round().clamp(0.0, 3.0) as usize;
         let mut tones = Vec::with_capacity(MAX_TONES);
         for i in 0..count {
@@ -53,7 +50,11 @@ impl AmbienceParams {
             tones.push((freq, libm::pow(10.0, level / 20.0)));
         }
         let hum = chance(draw.rng(), ambience.hum_probability);
-        let mains = if draw.rng().random::<bool>() { 50.0 } else { 60.0 };
+        let mains = if draw.rng().random::<bool>() {
+            50.0
+        } else {
+            60.0
+        };
         let hum_level = draw.span(ambience.hum_level_dbfs);
         if hum {
             for k in 0..HUM_HARMONICS {
@@ -62,7 +63,7 @@ impl AmbienceParams {
             }
         }
         Self {
-            floor_amps: [rumble as f32, pink as f32, white as f32],
+            floor_amp: floor as f32,
             tones,
             hum,
             transient_rate_per_s: draw.span(ambience.transient_rate_per_s),
@@ -70,69 +71,41 @@ impl AmbienceParams {
     }
 }
 
-/// Steady tones as rotating phasors (renormalised each substep).
+/// Steady tones, rendered once per session into a one-second loop: each tone is rounded to a
+/// whole number of hertz so the loop is seamless, and the background then costs one read.
 #[derive(Debug, Clone, PartialEq)]
-struct Tones {
-    cos: [f64; MAX_TONES],
-    sin: [f64; MAX_TONES],
-    step_cos: [f64; MAX_TONES],
-    step_sin: [f64; MAX_TONES],
-    amp: [f64; MAX_TONES],
-    count: usize,
+struct ToneBed {
+    samples: Vec<f32>,
+    pos: usize,
 }
 
-impl Tones {
+impl ToneBed {
     fn new(tones: &[(f64, f64)], rng: &mut ChaCha8Rng) -> Self {
-        let mut t = Self {
-            cos: [1.0; MAX_TONES],
-            sin: [0.0; MAX_TONES],
-            step_cos: [1.0; MAX_TONES],
-            step_sin: [0.0; MAX_TONES],
-            amp: [0.0; MAX_TONES],
-            count: tones.len().min(MAX_TONES),
-        };
-        let lanes = t
-            .cos
-            .iter_mut()
-            .zip(t.sin.iter_mut())
-            .zip(t.step_cos.iter_mut().zip(t.step_sin.iter_mut()))
-            .zip(t.amp.iter_mut());
-        for ((((c, s), (sc, ss)), a), (freq, rms)) in lanes.zip(tones) {
+        let len = SAMPLE_RATE_HZ as usize;
+        let mut samples = vec![0.0f32; if tones.is_empty() { 0 } else { len }];
+        for (freq, rms) in tones.iter().take(MAX_TONES) {
+            let cycles = freq.round().max(1.0);
             let phase = uniform(rng, 0.0, std::f64::consts::TAU);
-            *c = libm::cos(phase);
-            *s = libm::sin(phase);
-            let w = std::f64::consts::TAU * freq / FS;
-            *sc = libm::cos(w);
-            *ss = libm::sin(w);
-            *a = rms * std::f64::consts::SQRT_2;
+            let amp = rms * std::f64::consts::SQRT_2;
+            for (n, x) in samples.iter_mut().enumerate() {
+                let w = std::f64::consts::TAU * cycles * n as f64 / len as f64;
+                *x += (amp * libm::sin(w + phase)) as f32;
+            }
         }
-        t
+        Self { samples, pos: 0 }
     }
 
     fn add(&mut self, out: &mut [f32; SUBSTEP_SAMPLES]) {
-        if self.count == 0 {
+        let len = self.samples.len();
+        if len == 0 {
             return;
         }
         for o in out.iter_mut() {
-            let mut sum = 0.0;
-            let lanes = self
-                .cos
-                .iter_mut()
-                .zip(self.sin.iter_mut())
-                .zip(self.step_cos.iter().zip(self.step_sin.iter()))
-                .zip(self.amp.iter());
-            for (((c, s), (sc, ss)), a) in lanes {
-                let nc = *c * sc - *s * ss;
-                *s = *s * sc + *c * ss;
-                *c = nc;
-                sum += a * *s;
+            *o += self.samples.get(self.pos).copied().unwrap_or(0.0);
+            self.pos += 1;
+            if self.pos == len {
+                self.pos = 0;
             }
-            *o += sum as f32;
-        }
-        for (c, s) in self.cos.iter_mut().zip(self.sin.iter_mut()) {
-            let k = (3.0 - (*c * *c + *s * *s)) / 2.0;
-            *c *= k;
-            *s *= k;
         }
     }
 }
@@ -152,8 +125,8 @@ pub(crate) struct TransientStart {
 #[derive(Debug, Clone)]
 pub(crate) struct Ambience {
     params: AmbienceParams,
-    tones: Tones,
-    readers: [BankReader; 3],
+    tones: ToneBed,
+    floor: BankReader,
     transients: [Option<Transient>; MAX_TRANSIENTS],
     next_arrival: f64,
     rng: ChaCha8Rng,
@@ -162,12 +135,12 @@ pub(crate) struct Ambience {
 impl Ambience {
     /// The background for a session; `rng` drives this episode's events, from `first_sample`.
     pub(crate) fn new(params: AmbienceParams, mut rng: ChaCha8Rng, first_sample: u64) -> Self {
-        let tones = Tones::new(&params.tones, &mut rng);
-        let readers = std::array::from_fn(|_| BankReader::random(&mut rng));
+        let tones = ToneBed::new(&params.tones, &mut rng);
+        let floor = BankReader::random(&mut rng);
         let mut ambience = Self {
             params,
             tones,
-            readers,
+            floor,
             transients: [None, None],
             next_arrival: f64::INFINITY,
             rng,
@@ -179,7 +152,7 @@ impl Ambience {
     /// Starts a new episode's events from `first_sample` (steady parts continue).
     pub(crate) fn begin_episode(&mut self, rng: ChaCha8Rng, first_sample: u64) {
         self.rng = rng;
-        self.readers = std::array::from_fn(|_| BankReader::random(&mut self.rng));
+        self.floor = BankReader::random(&mut self.rng);
         self.transients = [None, None];
         self.next_arrival = first_sample as f64 + self.wait_samples();
     }
@@ -217,10 +190,9 @@ impl Ambience {
             self.next_arrival = first_sample as f64 + self.wait_samples();
         }
         let banks = NoiseBanks::get();
-        let [a_r, a_p, a_w] = self.params.floor_amps;
-        let [r, p, w] = &mut self.readers;
+        let amp = self.params.floor_amp;
         for o in out.iter_mut() {
-            *o += a_r * r.next(&banks.rumble) + a_p * p.next(&banks.pink) + a_w * w.next(&banks.white);
+            *o += amp * self.floor.next(&banks.floor);
         }
         self.tones.add(out);
         for slot in self.transients.iter_mut() {
@@ -262,7 +234,8 @@ mod tests {
     fn the_floor_sits_at_its_level() {
         let mut sut = sut(&SimSettings::paper().ambience);
         let (out, _) = render(&mut sut, 2.0);
-        let rms = (out.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() / out.len() as f64).sqrt();
+        let rms =
+            (out.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() / out.len() as f64).sqrt();
         let db = 20.0 * rms.log10();
         assert!((db + 59.0).abs() < 1.5, "{db}");
     }

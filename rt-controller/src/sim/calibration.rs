@@ -97,7 +97,10 @@ pub fn analyse(samples: &[f32], sample_rate_hz: u32) -> Result<ClipFigures, Cali
         return Err(CalibrationError::Silent);
     }
     let n = samples.len();
-    let mut spectrum: Vec<Complex<f64>> = samples.iter().map(|&x| Complex::new(f64::from(x), 0.0)).collect();
+    let mut spectrum: Vec<Complex<f64>> = samples
+        .iter()
+        .map(|&x| Complex::new(f64::from(x), 0.0))
+        .collect();
     FftPlanner::new().plan_fft_forward(n).process(&mut spectrum);
     let mut bands = [0.0f64; 4];
     let (mut total, mut weighted) = (0.0, 0.0);
@@ -116,10 +119,10 @@ pub fn analyse(samples: &[f32], sample_rate_hz: u32) -> Result<ClipFigures, Cali
         .chunks(ENVELOPE_FRAME)
         .map(|c| c.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() / c.len() as f64)
         .collect();
-    let (peak_frame, peak_energy) = frames
-        .iter()
-        .enumerate()
-        .fold((0, 0.0), |(bi, be), (i, &e)| if e > be { (i, e) } else { (bi, be) });
+    let (peak_frame, peak_energy) = frames.iter().enumerate().fold(
+        (0, 0.0),
+        |(bi, be), (i, &e)| if e > be { (i, e) } else { (bi, be) },
+    );
     let fall_frames = frames
         .iter()
         .skip(peak_frame)
@@ -136,7 +139,10 @@ pub fn analyse(samples: &[f32], sample_rate_hz: u32) -> Result<ClipFigures, Cali
         centroid_hz: weighted / total.max(1e-30),
         fall_20db_ms: fall_frames as f64 * ENVELOPE_FRAME as f64 / rate * 1e3,
         peak_dbfs: 20.0 * f64::from(peak).log10(),
-        floor_dbfs: floors.get(floor_index).copied().unwrap_or(f64::NEG_INFINITY),
+        floor_dbfs: floors
+            .get(floor_index)
+            .copied()
+            .unwrap_or(f64::NEG_INFINITY),
     })
 }
 
@@ -183,7 +189,13 @@ impl CalibrationReport {
         };
         let mut out = Vec::new();
         for (clip, figures) in &self.sim {
-            for (figure, ((v, (lo, hi)), tol)) in figures.values().into_iter().zip(range).zip(tolerance).enumerate() {
+            for (figure, ((v, (lo, hi)), tol)) in figures
+                .values()
+                .into_iter()
+                .zip(range)
+                .zip(tolerance)
+                .enumerate()
+            {
                 if v < lo - tol || v > hi + tol || !v.is_finite() {
                     out.push(Deviation {
                         clip: clip.clone(),
@@ -212,11 +224,18 @@ impl CalibrationReport {
             let mut line = format!("{name:<20}");
             for (label, f) in &self.sim {
                 let v = f.values().get(i).copied().unwrap_or(f64::NAN);
-                let mark = if flagged.iter().any(|d| &d.clip == label && d.figure == i) { "*" } else { " " };
+                let mark = if flagged.iter().any(|d| &d.clip == label && d.figure == i) {
+                    "*"
+                } else {
+                    " "
+                };
                 line.push_str(&format!(" {:>15.1}{mark}", v));
             }
             for (_, f) in &self.real {
-                line.push_str(&format!(" {:>16.1}", f.values().get(i).copied().unwrap_or(f64::NAN)));
+                line.push_str(&format!(
+                    " {:>16.1}",
+                    f.values().get(i).copied().unwrap_or(f64::NAN)
+                ));
             }
             if let Some((lo, hi)) = range.and_then(|r| r.get(i).copied()) {
                 line.push_str(&format!(" {:>8.1}..{:<8.1}", lo, hi));
@@ -253,18 +272,32 @@ mod tests {
         let x: Vec<f32> = (0..44_100)
             .map(|n| {
                 let t = n as f64 / 44_100.0;
-                let env = if t < 0.1 { 0.0 } else { (-6.91 * (t - 0.1) / t60).exp() };
+                let env = if t < 0.1 {
+                    0.0
+                } else {
+                    (-6.91 * (t - 0.1) / t60).exp()
+                };
                 (env * (std::f64::consts::TAU * 700.0 * t).sin()) as f32
             })
             .collect();
         let sut = analyse(&x, 44_100).unwrap();
-        assert!((sut.fall_20db_ms - 20.0).abs() < 3.0, "{}", sut.fall_20db_ms);
+        assert!(
+            (sut.fall_20db_ms - 20.0).abs() < 3.0,
+            "{}",
+            sut.fall_20db_ms
+        );
     }
 
     #[test]
     fn short_and_silent_clips_are_rejected() {
-        assert_eq!(analyse(&[0.1; 100], 44_100), Err(CalibrationError::TooShort));
-        assert_eq!(analyse(&[0.0; 44_100], 44_100), Err(CalibrationError::Silent));
+        assert_eq!(
+            analyse(&[0.1; 100], 44_100),
+            Err(CalibrationError::TooShort)
+        );
+        assert_eq!(
+            analyse(&[0.0; 44_100], 44_100),
+            Err(CalibrationError::Silent)
+        );
     }
 
     #[test]

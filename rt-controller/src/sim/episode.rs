@@ -142,11 +142,14 @@ pub fn calibration_clips(
     speed_rad_s: f64,
     seed: u64,
 ) -> Result<Vec<(String, Vec<f32>)>, EpisodeError> {
-    [(TapKind::Single, "sim single"), (TapKind::Double, "sim double")]
-        .into_iter()
-        .map(|(kind, label)| {
-            let (recording, _) = record_scripted(settings, seed, kind, speed_rad_s)?;
-            Ok((label.to_owned(), recording.samples))
-        })
-        .collect()
+    [
+        (TapKind::Single, "sim single"),
+        (TapKind::Double, "sim double"),
+    ]
+    .into_iter()
+    .map(|(kind, label)| {
+        let (recording, _) = record_scripted(settings, seed, kind, speed_rad_s)?;
+        Ok((label.to_owned(), recording.samples))
+    })
+    .collect()
 }

@@ -2,6 +2,9 @@
 
 use super::timebase::FS;
 
+/// Quality of a second-order Butterworth section.
+pub(crate) const BUTTERWORTH_Q: f64 = std::f64::consts::FRAC_1_SQRT_2;
+
 /// A second-order IIR section.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Biquad {
@@ -109,14 +112,14 @@ mod tests {
 
     #[test]
     fn lowpass_passes_lows_and_cuts_highs() {
-        assert!((gain_at(Biquad::lowpass(200.0, 0.7071), 50.0) - 1.0).abs() < 0.02);
-        assert!(gain_at(Biquad::lowpass(200.0, 0.7071), 2000.0) < 0.02);
+        assert!((gain_at(Biquad::lowpass(200.0, BUTTERWORTH_Q), 50.0) - 1.0).abs() < 0.02);
+        assert!(gain_at(Biquad::lowpass(200.0, BUTTERWORTH_Q), 2000.0) < 0.02);
     }
 
     #[test]
     fn highpass_blocks_dc_and_passes_highs() {
-        assert!(gain_at(Biquad::highpass(20.0, 0.7071), 2.0) < 0.02);
-        assert!((gain_at(Biquad::highpass(20.0, 0.7071), 1000.0) - 1.0).abs() < 0.01);
+        assert!(gain_at(Biquad::highpass(20.0, BUTTERWORTH_Q), 2.0) < 0.02);
+        assert!((gain_at(Biquad::highpass(20.0, BUTTERWORTH_Q), 1000.0) - 1.0).abs() < 0.01);
     }
 
     #[test]

@@ -142,6 +142,7 @@ pub(crate) struct Finger {
     rebounding: bool,
     press_s: f64,
     desired_rad_s: f64,
+    lag: (f64, f64),
 }
 
 impl Finger {
@@ -157,6 +158,7 @@ impl Finger {
             rebounding: false,
             press_s: 0.0,
             desired_rad_s: 0.0,
+            lag: (f64::NAN, 0.0),
         }
     }
 
@@ -215,7 +217,10 @@ impl Finger {
         if self.in_contact && desired >= 0.0 {
             self.press(p, desired);
         } else {
-            let a = libm::exp(-h / p.tau_m_s);
+            if self.lag.0 != p.tau_m_s {
+                self.lag = (p.tau_m_s, libm::exp(-h / p.tau_m_s));
+            }
+            let a = self.lag.1;
             let next_v = desired + (self.velocity_rad_s - desired) * a;
             let next_angle = self.angle_rad
                 + h * desired
@@ -366,7 +371,11 @@ mod tests {
         let mut sut = Finger::at_rest(0.087);
         sut.set_target(0.6);
         run(&mut sut, &p, 0.5);
-        assert!((sut.angle_rad() - 0.6).abs() <= p.deadband_rad + 1e-6, "{}", sut.angle_rad());
+        assert!(
+            (sut.angle_rad() - 0.6).abs() <= p.deadband_rad + 1e-6,
+            "{}",
+            sut.angle_rad()
+        );
     }
 
     #[test]
@@ -398,7 +407,12 @@ mod tests {
         assert!(!impacts.is_empty());
         let first = impacts[0].tip_speed_m_s;
         assert!(first > 0.3, "{first}");
-        assert!(impacts.iter().skip(1).all(|i| i.tip_speed_m_s < first * 0.5));
+        assert!(
+            impacts
+                .iter()
+                .skip(1)
+                .all(|i| i.tip_speed_m_s < first * 0.5)
+        );
     }
 
     #[test]

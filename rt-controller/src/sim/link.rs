@@ -31,7 +31,12 @@ pub(crate) struct LinkParams {
 
 impl LinkParams {
     /// From latencies in seconds and noise levels.
-    pub(crate) fn new(command_s: f64, feedback_s: f64, angle_noise_rad: f64, velocity_noise_rad_s: f64) -> Self {
+    pub(crate) fn new(
+        command_s: f64,
+        feedback_s: f64,
+        angle_noise_rad: f64,
+        velocity_noise_rad_s: f64,
+    ) -> Self {
         Self {
             command_substeps: (command_s / SUBSTEP_S).round() as u64,
             feedback_substeps: (feedback_s / SUBSTEP_S).round().min((HISTORY - 8) as f64) as u64,
@@ -139,7 +144,8 @@ impl Link {
             .filter(|s| s.substep == wanted)
             .unwrap_or_default();
         let angle = truth.angle_rad + self.params.angle_noise_rad * normal(&mut self.rng);
-        let velocity = truth.velocity_rad_s + self.params.velocity_noise_rad_s * normal(&mut self.rng);
+        let velocity =
+            truth.velocity_rad_s + self.params.velocity_noise_rad_s * normal(&mut self.rng);
         JointSample {
             angle_rad: (angle / ANGLE_STEP_RAD).round() * ANGLE_STEP_RAD,
             velocity_rad_s: (velocity / VELOCITY_STEP_RAD_S).round() * VELOCITY_STEP_RAD_S,
@@ -154,7 +160,10 @@ mod tests {
     use crate::sim::stream::{Stream, stream_rng};
 
     fn sut() -> Link {
-        Link::new(LinkParams::new(0.002, 0.004, 0.0, 0.0), stream_rng(1, Stream::EpisodeLink, 0))
+        Link::new(
+            LinkParams::new(0.002, 0.004, 0.0, 0.0),
+            stream_rng(1, Stream::EpisodeLink, 0),
+        )
     }
 
     #[test]

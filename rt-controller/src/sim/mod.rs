@@ -1,6 +1,6 @@
 //! The simulated world, the product's default when no hardware is attached.
 //!
-//! [`SimRig::new`] builds one [`World`](world) from [`SimSettings`] and a seed and hands out
+//! [`SimRig::new`] builds one world from [`SimSettings`] and a seed and hands out
 //! its edges: [`SimHand`] (a [`Hand`]), [`SimMicrophone`] (an [`AudioSource`]), a [`SimClock`]
 //! and [`SimWorld`], the simulator's own handle (episodes, fault injection, the fault log and
 //! the ground truth tests check against). The control loop cannot tell it from hardware.
@@ -36,14 +36,14 @@ mod link;
 mod motor;
 mod noise_bank;
 mod pad;
-pub mod reference;
 mod recorder;
+pub mod reference;
 mod room;
 pub mod script;
-pub mod wav;
 mod stream;
 mod timebase;
 mod transient;
+pub mod wav;
 mod world;
 
 use std::cell::RefCell;
@@ -253,14 +253,21 @@ impl AudioSource for SimMicrophone {
         Ok(())
     }
 
-    fn drain(&mut self, now_ns: u64, sink: &mut dyn FnMut(TimedBlock<'_>)) -> Result<usize, AudioError> {
+    fn drain(
+        &mut self,
+        now_ns: u64,
+        sink: &mut dyn FnMut(TimedBlock<'_>),
+    ) -> Result<usize, AudioError> {
         if !self.started {
             return Err(AudioError::NotStarted);
         }
         self.samples.clear();
         self.blocks.clear();
         {
-            let mut world = self.world.try_borrow_mut().map_err(|_| AudioError::StreamFailed)?;
+            let mut world = self
+                .world
+                .try_borrow_mut()
+                .map_err(|_| AudioError::StreamFailed)?;
             world.advance_to(now_ns);
             let ring = world.ring();
             let (samples, blocks, start) = (&mut self.samples, &mut self.blocks, self.start_ns);
@@ -276,7 +283,10 @@ impl AudioSource for SimMicrophone {
         let mut offset = 0;
         for &(t_first_ns, len) in &self.blocks {
             if let Some(samples) = self.samples.get(offset..offset + len) {
-                sink(TimedBlock { t_first_ns, samples });
+                sink(TimedBlock {
+                    t_first_ns,
+                    samples,
+                });
             }
             offset += len;
         }
@@ -347,14 +357,15 @@ impl SimRig {
 mod tests {
     use super::calibration::{CalibrationReport, TOLERANCE, analyse};
     use super::episode::{
-        CALIBRATION_SPEED_RAD_S, calibration_clips, calibration_world, record_scripted, run_open_loop, to_i16,
+        CALIBRATION_SPEED_RAD_S, calibration_clips, calibration_world, record_scripted,
+        run_open_loop, to_i16,
     };
     use super::script::{ScriptedTap, TapKind};
     use super::*;
     use crate::clock::Clock;
     use shared::config::sim::Span;
 
-    const GOLDEN_CRC: u32 = 0;
+    const GOLDEN_CRC: u32 = 868_675_206;
 
     fn ready(settings: &SimSettings, seed: u64) -> SimRig {
         let mut rig = SimRig::new(settings, seed).unwrap();
@@ -366,9 +377,16 @@ mod tests {
 
     fn run(rig: &mut SimRig, kind: TapKind, speed: f64) -> Vec<f32> {
         let script = ScriptedTap::new(kind, speed);
-        run_open_loop(&mut rig.hand, &mut rig.microphone, &mut rig.clock, &script, 1.0, 50.0)
-            .unwrap()
-            .samples
+        run_open_loop(
+            &mut rig.hand,
+            &mut rig.microphone,
+            &mut rig.clock,
+            &script,
+            1.0,
+            50.0,
+        )
+        .unwrap()
+        .samples
     }
 
     fn quiet() -> SimSettings {
@@ -376,24 +394,41 @@ mod tests {
     }
 
     fn crc(samples: &[f32]) -> u32 {
-        let bytes: Vec<u8> = to_i16(samples).iter().flat_map(|s| s.to_le_bytes()).collect();
+        let bytes: Vec<u8> = to_i16(samples)
+            .iter()
+            .flat_map(|s| s.to_le_bytes())
+            .collect();
         crc32fast::hash(&bytes)
     }
 
     #[test]
     fn same_seed_gives_the_same_bytes_and_another_seed_differs() {
         let settings = SimSettings::default();
-        let a = record_scripted(&settings, 7, TapKind::Single, 7.0).unwrap().0.samples;
-        let b = record_scripted(&settings, 7, TapKind::Single, 7.0).unwrap().0.samples;
-        let c = record_scripted(&settings, 8, TapKind::Single, 7.0).unwrap().0.samples;
+        let a = record_scripted(&settings, 7, TapKind::Single, 7.0)
+            .unwrap()
+            .0
+            .samples;
+        let b = record_scripted(&settings, 7, TapKind::Single, 7.0)
+            .unwrap()
+            .0
+            .samples;
+        let c = record_scripted(&settings, 8, TapKind::Single, 7.0)
+            .unwrap()
+            .0
+            .samples;
         assert_eq!(to_i16(&a), to_i16(&b));
         assert_ne!(to_i16(&a), to_i16(&c));
     }
 
     #[test]
     fn a_scripted_episode_matches_its_golden_hash() {
-        let (recording, _) = record_scripted(&SimSettings::default(), 42, TapKind::Double, 7.0).unwrap();
-        assert_eq!(crc(&recording.samples), GOLDEN_CRC, "update GOLDEN_CRC only for an intended model change");
+        let (recording, _) =
+            record_scripted(&SimSettings::default(), 42, TapKind::Double, 7.0).unwrap();
+        assert_eq!(
+            crc(&recording.samples),
+            GOLDEN_CRC,
+            "update GOLDEN_CRC only for an intended model change"
+        );
     }
 
     #[test]
@@ -428,7 +463,11 @@ mod tests {
         let first = impacts.first().expect("the script reaches the pad");
         let onset = clip.iter().position(|x| x.abs() > 0.03).unwrap() as i64;
         let delta = onset - first.sample as i64;
-        assert!((0..=88).contains(&delta), "onset {onset} impact {}", first.sample);
+        assert!(
+            (0..=88).contains(&delta),
+            "onset {onset} impact {}",
+            first.sample
+        );
     }
 
     #[test]
@@ -437,7 +476,9 @@ mod tests {
             .iter()
             .map(|&speed| {
                 let mut rig = ready(&quiet(), 3);
-                run(&mut rig, TapKind::Single, speed).iter().fold(0.0f32, |m, v| m.max(v.abs()))
+                run(&mut rig, TapKind::Single, speed)
+                    .iter()
+                    .fold(0.0f32, |m, v| m.max(v.abs()))
             })
             .collect();
         assert!(peaks.windows(2).all(|w| w[1] > w[0]), "{peaks:?}");
@@ -450,7 +491,11 @@ mod tests {
         let impact = rig.world.impacts()[0];
         let peak_db = 20.0 * clip.iter().fold(0.0f32, |m, v| m.max(v.abs())).log10() as f64;
         let expected = -6.0 + 20.0 * 1.2 * (impact.tip_speed_m_s / 0.6).log10();
-        assert!((peak_db - expected).abs() < 2.5, "{peak_db} vs {expected} at {}", impact.tip_speed_m_s);
+        assert!(
+            (peak_db - expected).abs() < 2.5,
+            "{peak_db} vs {expected} at {}",
+            impact.tip_speed_m_s
+        );
     }
 
     #[test]
@@ -468,7 +513,11 @@ mod tests {
         let state = rig.hand.read_state(t).unwrap();
         assert!(state.status.is_stalled());
         let pad = rig.world.pad_angle_rad();
-        assert!((f64::from(state.angle_rad) - pad).abs() < 0.03, "{} vs {pad}", state.angle_rad);
+        assert!(
+            (f64::from(state.angle_rad) - pad).abs() < 0.03,
+            "{} vs {pad}",
+            state.angle_rad
+        );
         assert!(rig.world.in_contact());
         rig.hand.command(t, 0.2).unwrap();
         for _ in 0..20 {
@@ -489,17 +538,26 @@ mod tests {
         assert_eq!(rig.hand.command(0, 0.3), Err(HandError::NotActive));
         rig.hand.activate(0).unwrap();
         rig.hand.command(1_000_000, 0.3).unwrap();
-        assert_eq!(rig.hand.command(400_000_000, 0.3), Err(HandError::NotActive));
+        assert_eq!(
+            rig.hand.command(400_000_000, 0.3),
+            Err(HandError::NotActive)
+        );
         rig.hand.activate(400_000_000).unwrap();
         rig.hand.command(410_000_000, 0.3).unwrap();
         rig.hand.deactivate(420_000_000).unwrap();
-        assert_eq!(rig.hand.command(430_000_000, 0.3), Err(HandError::NotActive));
+        assert_eq!(
+            rig.hand.command(430_000_000, 0.3),
+            Err(HandError::NotActive)
+        );
     }
 
     #[test]
     fn draining_before_start_is_refused() {
         let mut rig = SimRig::new(&quiet(), 6).unwrap();
-        assert_eq!(rig.microphone.drain(0, &mut |_| {}), Err(AudioError::NotStarted));
+        assert_eq!(
+            rig.microphone.drain(0, &mut |_| {}),
+            Err(AudioError::NotStarted)
+        );
     }
 
     #[test]
@@ -542,15 +600,29 @@ mod tests {
         let period = SimSettings::default().mic.period_frames as usize;
         for kind in FaultKind::INJECTABLE {
             let (clean, faulty, log) = with_fault(kind, 0.6);
-            let event = log.iter().find(|e| e.kind == kind).unwrap_or_else(|| panic!("{kind:?} not logged"));
+            let event = log
+                .iter()
+                .find(|e| e.kind == kind)
+                .unwrap_or_else(|| panic!("{kind:?} not logged"));
             let s = event.sample as usize;
             assert!((26_000..27_000).contains(&s), "{kind:?} at {s}");
-            let diff: Vec<usize> = (0..clean.len()).filter(|&i| clean[i] != faulty[i]).collect();
+            let diff: Vec<usize> = (0..clean.len())
+                .filter(|&i| clean[i] != faulty[i])
+                .collect();
             assert!(!diff.is_empty(), "{kind:?} left no trace");
-            assert!(diff.iter().all(|&i| i >= s && i < s + event.len_samples as usize + period), "{kind:?}");
+            assert!(
+                diff.iter()
+                    .all(|&i| i >= s && i < s + event.len_samples as usize + period),
+                "{kind:?}"
+            );
             match kind {
                 FaultKind::ZeroFilledGap | FaultKind::DroppedSamples => {
-                    assert!(faulty[s..s + event.len_samples as usize].iter().all(|v| *v == 0.0), "{kind:?}");
+                    assert!(
+                        faulty[s..s + event.len_samples as usize]
+                            .iter()
+                            .all(|v| *v == 0.0),
+                        "{kind:?}"
+                    );
                 }
                 FaultKind::RepeatedBlock => {
                     assert_eq!(faulty[s..s + period], faulty[s - period..s]);
@@ -570,7 +642,12 @@ mod tests {
         settings.mic.gain_db = Span::fixed(20.0);
         let mut rig = ready(&settings, 12);
         let clip = run(&mut rig, TapKind::Single, 8.0);
-        assert!(rig.world.fault_log().iter().any(|e| e.kind == FaultKind::Clipping));
+        assert!(
+            rig.world
+                .fault_log()
+                .iter()
+                .any(|e| e.kind == FaultKind::Clipping)
+        );
         assert!(clip.iter().all(|v| v.abs() <= 1.0));
         assert!(clip.iter().any(|v| v.abs() > 0.99));
     }
@@ -592,7 +669,12 @@ mod tests {
         settings.ambience.hum_level_dbfs = Span::fixed(-65.0);
         let mut rig = ready(&settings, 13);
         let on = run(&mut rig, TapKind::Single, 1.0);
-        assert!(rig.world.fault_log().iter().any(|e| e.kind == FaultKind::MainsHum));
+        assert!(
+            rig.world
+                .fault_log()
+                .iter()
+                .any(|e| e.kind == FaultKind::MainsHum)
+        );
         let ratio = [50.0, 60.0]
             .iter()
             .map(|f| bin_power(&on, *f) / bin_power(&off, *f))
@@ -611,7 +693,9 @@ mod tests {
             let (_, rig) = record_scripted(&settings, seed, TapKind::Single, 7.0).unwrap();
             for e in rig.world.fault_log() {
                 match e.kind {
-                    FaultKind::ZeroFilledGap | FaultKind::DroppedSamples | FaultKind::RepeatedBlock => counts[0] += 1,
+                    FaultKind::ZeroFilledGap
+                    | FaultKind::DroppedSamples
+                    | FaultKind::RepeatedBlock => counts[0] += 1,
                     FaultKind::CrcClick => counts[1] += 1,
                     FaultKind::Transient(_) => counts[2] += 1,
                     _ => {}
@@ -624,9 +708,16 @@ mod tests {
     #[test]
     fn simulated_taps_fall_inside_the_range_of_the_human_references() {
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../shared/refs");
-        let names = ["human_single_a", "human_single_b", "human_double_a", "human_double_b"];
-        let paths: Vec<std::path::PathBuf> =
-            names.iter().map(|n| std::path::Path::new(dir).join(format!("{n}.wav"))).collect();
+        let names = [
+            "human_single_a",
+            "human_single_b",
+            "human_double_a",
+            "human_double_b",
+        ];
+        let paths: Vec<std::path::PathBuf> = names
+            .iter()
+            .map(|n| std::path::Path::new(dir).join(format!("{n}.wav")))
+            .collect();
         if !paths.iter().all(|p| p.exists()) {
             println!("SKIPPED: the human reference clips are not in {dir}");
             return;
@@ -634,10 +725,16 @@ mod tests {
         let mut report = CalibrationReport::default();
         for (name, path) in names.iter().zip(&paths) {
             let (samples, rate) = wav::read_mono(path).unwrap();
-            report.real.push((name.to_string(), analyse(&samples, rate).unwrap()));
+            report
+                .real
+                .push((name.to_string(), analyse(&samples, rate).unwrap()));
         }
-        for (label, samples) in calibration_clips(&calibration_world(), CALIBRATION_SPEED_RAD_S, 1).unwrap() {
-            report.sim.push((label, analyse(&samples, SAMPLE_RATE_HZ).unwrap()));
+        for (label, samples) in
+            calibration_clips(&calibration_world(), CALIBRATION_SPEED_RAD_S, 1).unwrap()
+        {
+            report
+                .sim
+                .push((label, analyse(&samples, SAMPLE_RATE_HZ).unwrap()));
         }
         println!("{}", report.render(&TOLERANCE));
         let deviations = report.deviations(&TOLERANCE);

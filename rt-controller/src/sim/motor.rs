@@ -20,8 +20,10 @@ use super::timebase::{FS, SUBSTEP_S, SUBSTEP_SAMPLES};
 
 const GEAR_RATIO: f64 = 649.0;
 const HARMONICS: usize = 6;
-const LINES: usize = HARMONICS + 1;
+const QUARTER_TURN: u32 = 1 << 30;
 const SILENT_RAD_S: f64 = 1e-3;
+/// Substeps between updates of the running level (it is interpolated in between).
+const LEVEL_EVERY: u32 = 4;
 
 /// The motor noise's session values.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,10 +32,12 @@ pub(crate) struct MotorParams {
     pub level_ref: f64,
     /// Exponent of level against speed.
     pub speed_exponent: f64,
-    /// Line amplitudes (harmonics 1..6, then the gear mesh), unit total RMS with the hiss.
-    pub line_amps: [f32; LINES],
-    /// Line orders (multiples of the rotor rate).
-    pub line_orders: [u32; LINES],
+    /// Amplitudes of rotor harmonics 1..6 (unit total RMS with gear line and hiss).
+    pub harmonic_amps: [f32; HARMONICS],
+    /// Order of the gear-mesh line (worm-wheel teeth).
+    pub gear_teeth: u32,
+    /// Amplitude of the gear-mesh line.
+    pub gear_amp: f32,
     /// Hiss amplitude, same scale as the lines.
     pub hiss_amp: f32,
     /// Click amplitude relative to the running level.
@@ -51,27 +55,28 @@ impl MotorParams {
         let speed_exponent = draw.span(motor.speed_exponent);
         let pole = draw.span(motor.pole_pairs).round().clamp(1.0, 4.0) as usize;
         let teeth = draw.span(motor.gear_teeth).round().clamp(8.0, 14.0) as u32;
-        let mut line_amps = [0.0f32; LINES];
-        let mut line_orders = [0u32; LINES];
-        for (k, (amp, order)) in line_amps.iter_mut().zip(line_orders.iter_mut()).enumerate() {
-            let (db, o) = if k < HARMONICS {
-                let boost = if k + 1 == pole { 3.0 } else { 0.0 };
-                (motor.harmonic_slope_db * k as f64 + boost, k as u32 + 1)
-            } else {
-                (-10.0, teeth)
-            };
-            *amp = libm::pow(10.0, db / 20.0) as f32;
-            *order = o;
+        let mut harmonic_amps = [0.0f32; HARMONICS];
+        for (k, amp) in harmonic_amps.iter_mut().enumerate() {
+            let boost = if k + 1 == pole { 3.0 } else { 0.0 };
+            *amp = libm::pow(10.0, (motor.harmonic_slope_db * k as f64 + boost) / 20.0) as f32;
         }
-        let tonal_ms: f64 = line_amps.iter().map(|a| f64::from(*a).powi(2) / 2.0).sum();
+        let gear = libm::pow(10.0, -10.0 / 20.0);
+        let tonal_ms: f64 = harmonic_amps
+            .iter()
+            .map(|a| f64::from(*a).powi(2) / 2.0)
+            .sum::<f64>()
+            + gear * gear / 2.0;
         let hiss = libm::sqrt(tonal_ms) * libm::pow(10.0, motor.hiss_db / 20.0);
         let total = libm::sqrt(tonal_ms + hiss * hiss);
-        line_amps.iter_mut().for_each(|a| *a = (f64::from(*a) / total) as f32);
+        harmonic_amps
+            .iter_mut()
+            .for_each(|a| *a = (f64::from(*a) / total) as f32);
         Self {
             level_ref: libm::pow(10.0, level / 20.0) * ref_per_fs,
             speed_exponent,
-            line_amps,
-            line_orders,
+            harmonic_amps,
+            gear_teeth: teeth,
+            gear_amp: (gear / total) as f32,
             hiss_amp: (hiss / total) as f32,
             click_gain: libm::pow(10.0, motor.click_db / 20.0),
             wobble_db: motor.wobble_db,
@@ -108,6 +113,8 @@ pub(crate) struct MotorNoise {
     params: MotorParams,
     phase: u32,
     level: f32,
+    level_step: f32,
+    level_countdown: u32,
     wobble_db: f64,
     prev_desired: f64,
     segment_peak: f64,
@@ -124,6 +131,8 @@ impl MotorNoise {
             params,
             phase: 0,
             level: 0.0,
+            level_step: 0.0,
+            level_countdown: 0,
             wobble_db: 0.0,
             prev_desired: 0.0,
             segment_peak: 0.0,
@@ -154,7 +163,11 @@ impl MotorNoise {
         let stopped = before != 0.0 && now == 0.0;
         let reversed = before * now < 0.0;
         if started || stopped || reversed {
-            let speed = if started { now.abs() } else { self.segment_peak };
+            let speed = if started {
+                now.abs()
+            } else {
+                self.segment_peak
+            };
             let amp = self.running_level(speed, drive.max_speed_rad_s) * self.params.click_gain;
             let len = (uniform(&mut self.rng, 1e-3, 3e-3) * FS) as usize;
             self.click = Some(Click {
@@ -172,33 +185,59 @@ impl MotorNoise {
     pub(crate) fn render(&mut self, drive: &MotorDrive, out: &mut [f32; SUBSTEP_SAMPLES]) {
         self.update_clicks(drive);
         let banks = NoiseBanks::get();
-        let moving = drive.velocity_start_rad_s.abs().max(drive.velocity_end_rad_s.abs()) > SILENT_RAD_S;
+        let moving = drive
+            .velocity_start_rad_s
+            .abs()
+            .max(drive.velocity_end_rad_s.abs())
+            > SILENT_RAD_S;
         if moving {
-            let rho = libm::exp(-std::f64::consts::TAU * 6.0 * SUBSTEP_S);
-            let sigma = self.params.wobble_db / 2.0;
-            self.wobble_db = self.wobble_db * rho + sigma * libm::sqrt(1.0 - rho * rho) * normal(&mut self.rng);
-            let target = self.running_level(drive.velocity_end_rad_s, drive.max_speed_rad_s)
-                * libm::pow(10.0, self.wobble_db / 20.0);
-            let target = target as f32;
-            let start_level = self.level;
+            if self.level_countdown == 0 {
+                let rho =
+                    libm::exp(-std::f64::consts::TAU * 6.0 * SUBSTEP_S * f64::from(LEVEL_EVERY));
+                let sigma = self.params.wobble_db / 2.0;
+                self.wobble_db = self.wobble_db * rho
+                    + sigma * libm::sqrt(1.0 - rho * rho) * normal(&mut self.rng);
+                let target = self.running_level(drive.velocity_end_rad_s, drive.max_speed_rad_s)
+                    * libm::exp(self.wobble_db * std::f64::consts::LN_10 / 20.0);
+                self.level_step =
+                    (target as f32 - self.level) / (LEVEL_EVERY as usize * SUBSTEP_SAMPLES) as f32;
+                self.level_countdown = LEVEL_EVERY;
+            }
+            self.level_countdown -= 1;
             let table = SineTable::get();
             let rate = GEAR_RATIO / std::f64::consts::TAU / FS * 4_294_967_296.0;
-            let (w0, w1) = (drive.velocity_start_rad_s.abs(), drive.velocity_end_rad_s.abs());
+            let (w0, w1) = (
+                drive.velocity_start_rad_s.abs(),
+                drive.velocity_end_rad_s.abs(),
+            );
+            let [a1, a2, a3, a4, a5, a6] = self.params.harmonic_amps;
+            let (gear, gear_amp) = (self.params.gear_teeth, self.params.gear_amp);
             for (i, o) in out.iter_mut().enumerate() {
                 let t = (i + 1) as f64 / SUBSTEP_SAMPLES as f64;
                 let inc = ((w0 + (w1 - w0) * t) * rate) as u32;
                 self.phase = self.phase.wrapping_add(inc);
-                let level = start_level + (target - start_level) * t as f32;
-                let mut tone = 0.0;
-                for (amp, order) in self.params.line_amps.iter().zip(self.params.line_orders.iter()) {
-                    tone += amp * table.sin(self.phase.wrapping_mul(*order));
-                }
+                self.level = (self.level + self.level_step).max(0.0);
+                // sin(kφ) for k = 1..6 by the Chebyshev recurrence from one sine and one cosine.
+                let s1 = table.sin(self.phase);
+                let c2 = 2.0 * table.sin(self.phase.wrapping_add(QUARTER_TURN));
+                let s2 = c2 * s1;
+                let s3 = c2 * s2 - s1;
+                let s4 = c2 * s3 - s2;
+                let s5 = c2 * s4 - s3;
+                let s6 = c2 * s5 - s4;
+                let tone = a1 * s1
+                    + a2 * s2
+                    + a3 * s3
+                    + a4 * s4
+                    + a5 * s5
+                    + a6 * s6
+                    + gear_amp * table.sin(self.phase.wrapping_mul(gear));
                 let hiss = self.params.hiss_amp * self.hiss.next(&banks.hiss);
-                *o += level * (tone + hiss);
+                *o += self.level * (tone + hiss);
             }
-            self.level = target;
         } else {
             self.level = 0.0;
+            self.level_countdown = 0;
             if drive.pressing {
                 for o in out.iter_mut() {
                     *o += self.params.press_hum_ref * self.hiss.next(&banks.hiss);

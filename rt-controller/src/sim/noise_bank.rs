@@ -9,23 +9,27 @@ use std::sync::OnceLock;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::filter::Biquad;
+use super::filter::{BUTTERWORTH_Q, Biquad};
 use super::stream::{Stream, stream_rng};
 
 const BANK_BITS: u32 = 19;
 /// Samples per bank (a power of two, about 11.9 s).
 pub(crate) const BANK_LEN: usize = 1 << BANK_BITS;
-const BANK_SEED: u64 = 0x5EED_0F_BA4C;
+const BANK_SEED: u64 = 0x005E_ED0F_BA4C;
+/// Level of the floor's pink part relative to the whole floor (dB).
+pub(crate) const FLOOR_PINK_DB: f64 = -13.0;
+/// Level of the floor's white part relative to its pink part (dB).
+pub(crate) const FLOOR_WHITE_DB: f64 = -10.0;
 
 /// Unit-RMS noise recordings, each [`BANK_LEN`] samples long.
 #[derive(Debug)]
 pub(crate) struct NoiseBanks {
-    /// Brown noise low-passed at 200 Hz and high-passed at 20 Hz: room rumble.
-    pub rumble: Vec<f32>,
-    /// Pink noise (Kellet's filter), high-passed at 20 Hz.
-    pub pink: Vec<f32>,
     /// White noise.
     pub white: Vec<f32>,
+    /// The room floor, premixed so it costs one read: brown noise low-passed at 200 Hz and
+    /// high-passed at 20 Hz (rumble), pink noise (Kellet's filter, 20 Hz high-pass)
+    /// [`FLOOR_PINK_DB`] under the total, and white noise [`FLOOR_WHITE_DB`] under the pink.
+    pub floor: Vec<f32>,
     /// White noise band-passed to 1-6 kHz: worm-gear friction.
     pub hiss: Vec<f32>,
     /// White noise band-passed to 0.8-5 kHz: the rubber slap of an impact.
@@ -70,9 +74,9 @@ impl NoiseBanks {
         let rumble = filtered(
             &brown_noise,
             &mut [
-                Biquad::lowpass(200.0, 0.7071),
-                Biquad::lowpass(200.0, 0.7071),
-                Biquad::highpass(20.0, 0.7071),
+                Biquad::lowpass(200.0, BUTTERWORTH_Q),
+                Biquad::lowpass(200.0, BUTTERWORTH_Q),
+                Biquad::highpass(20.0, BUTTERWORTH_Q),
             ],
         );
         let (mut b0, mut b1, mut b2) = (0.0, 0.0, 0.0);
@@ -85,25 +89,41 @@ impl NoiseBanks {
                 b0 + b1 + b2 + w * 0.1848
             })
             .collect();
-        let pink = filtered(&pink_noise, &mut [Biquad::highpass(20.0, 0.7071)]);
+        let pink = filtered(&pink_noise, &mut [Biquad::highpass(20.0, BUTTERWORTH_Q)]);
         let hiss = filtered(
             &white,
             &mut [
-                Biquad::highpass(1000.0, 0.7071),
-                Biquad::lowpass(6000.0, 0.7071),
+                Biquad::highpass(1000.0, BUTTERWORTH_Q),
+                Biquad::lowpass(6000.0, BUTTERWORTH_Q),
             ],
         );
         let slap = filtered(
             &white,
             &mut [
-                Biquad::highpass(800.0, 0.7071),
-                Biquad::lowpass(5000.0, 0.7071),
+                Biquad::highpass(800.0, BUTTERWORTH_Q),
+                Biquad::lowpass(5000.0, BUTTERWORTH_Q),
             ],
         );
+        let pink_amp = libm::pow(10.0, FLOOR_PINK_DB / 20.0);
+        let white_amp = pink_amp * libm::pow(10.0, FLOOR_WHITE_DB / 20.0);
+        let rumble_amp = libm::sqrt(1.0 - pink_amp * pink_amp - white_amp * white_amp);
+        let white = normalise(white);
+        // Offset the parts against each other so they are independent.
+        let floor = normalise(
+            (0..BANK_LEN)
+                .map(|i| {
+                    let at = |bank: &[f32], shift: usize| {
+                        f64::from(bank.get((i + shift) % BANK_LEN).copied().unwrap_or(0.0))
+                    };
+                    rumble_amp * at(&rumble, 0)
+                        + pink_amp * at(&pink, BANK_LEN / 3)
+                        + white_amp * at(&white, BANK_LEN / 2)
+                })
+                .collect(),
+        );
         Self {
-            rumble,
-            pink,
-            white: normalise(white),
+            white,
+            floor,
             hiss,
             slap,
         }
@@ -184,9 +204,8 @@ mod tests {
     #[test]
     fn banks_have_unit_rms() {
         let banks = NoiseBanks::get();
-        for bank in [&banks.rumble, &banks.pink, &banks.white, &banks.hiss, &banks.slap] {
-            let rms = (bank.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>()
-                / bank.len() as f64)
+        for bank in [&banks.white, &banks.floor, &banks.hiss, &banks.slap] {
+            let rms = (bank.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() / bank.len() as f64)
                 .sqrt();
             assert!((rms - 1.0).abs() < 1e-3, "{rms}");
         }

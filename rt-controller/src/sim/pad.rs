@@ -25,7 +25,7 @@ const MAX_PULSES: usize = 8;
 const MAX_PULSE_SAMPLES: f64 = 400.0;
 const LOW_MODE_HZ: f64 = 300.0;
 const REFERENCE_SPEED_M_S: f64 = 0.6;
-const IDLE_ENERGY: f32 = 1e-11;
+const IDLE_ENERGY: f32 = 1e-9;
 /// Peak-to-RMS ratio of the attack noise: its level is set by its peak.
 const NOISE_CREST: f64 = 3.0;
 const HUMAN_PULSE_S: f64 = 2.5e-3;
@@ -210,7 +210,14 @@ impl Bank {
                 (&mut bank.a1_mute, m1),
                 (&mut bank.a2_mute, m2),
                 (&mut bank.gain, g as f32),
-                (&mut bank.gain_low, if m.freq_hz < LOW_MODE_HZ { g as f32 } else { 0.0 }),
+                (
+                    &mut bank.gain_low,
+                    if m.freq_hz < LOW_MODE_HZ {
+                        g as f32
+                    } else {
+                        0.0
+                    },
+                ),
             ];
             for (lane, value) in lanes {
                 if let Some(slot) = lane.get_mut(k) {
@@ -272,7 +279,12 @@ pub(crate) struct Pad {
 
 impl Pad {
     /// A silent pad; `norm` scales the bank's sum into reference units.
-    pub(crate) fn new(contact: ContactParams, modes: &PadModes, norm: f64, rng: &mut ChaCha8Rng) -> Self {
+    pub(crate) fn new(
+        contact: ContactParams,
+        modes: &PadModes,
+        norm: f64,
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
         Self {
             contact,
             bank: Bank::new(modes),
@@ -331,7 +343,8 @@ impl Pad {
             len,
             rise: c.rise_fraction,
             amp,
-            noise_amp: libm::pow(10.0, c.attack_noise_db / 20.0) / NOISE_CREST * libm::pow(rel, 1.75),
+            noise_amp: libm::pow(10.0, c.attack_noise_db / 20.0) / NOISE_CREST
+                * libm::pow(rel, 1.75),
             low_only: false,
         });
         if speed_m_s >= c.bump_min_speed_m_s && chance(rng, c.bump_probability) {
@@ -500,9 +513,16 @@ mod tests {
     }
 
     #[test]
-    fn a_long_pulse_excites_the_main_mode_far_less_than_a_short_one() {
-        let short = ring_amplitude(800.0, 1e-3 * FS, 0.4);
-        let long = ring_amplitude(800.0, 8e-3 * FS, 0.4);
-        assert!(short > 10.0 * long, "{short} {long}");
+    fn a_long_pulse_sounds_far_duller_and_quieter_than_a_short_one() {
+        let peak_for = |contact_time_s: f64| {
+            let mut sut = nominal_pad();
+            sut.contact.contact_time_s = contact_time_s;
+            sut.contact.attack_noise_db = -300.0;
+            let mut rng = stream_rng(2, Stream::EpisodePad, 0);
+            sut.strike(10.0, 0.6, &mut rng);
+            peak(&render(&mut sut, 4410))
+        };
+        let (short, long) = (peak_for(1e-3), peak_for(8e-3));
+        assert!(short > 3.0 * long, "{short} {long}");
     }
 }

@@ -108,7 +108,11 @@ impl BlockRing {
     }
 
     /// Removes the oldest block if it is available at `now_ns`, passing it to `take`.
-    pub(crate) fn pop_available(&mut self, now_ns: u64, take: &mut dyn FnMut(BlockMeta, &[f32])) -> bool {
+    pub(crate) fn pop_available(
+        &mut self,
+        now_ns: u64,
+        take: &mut dyn FnMut(BlockMeta, &[f32]),
+    ) -> bool {
         if self.len == 0 {
             return false;
         }
@@ -239,7 +243,12 @@ impl Recorder {
     }
 
     /// Converts one substep of analog samples that start at capture sample `first_sample`.
-    pub(crate) fn push(&mut self, first_sample: u64, analog: &[f32; SUBSTEP_SAMPLES], log: &mut FaultLog) {
+    pub(crate) fn push(
+        &mut self,
+        first_sample: u64,
+        analog: &[f32; SUBSTEP_SAMPLES],
+        log: &mut FaultLog,
+    ) {
         for (i, &x) in analog.iter().enumerate() {
             let sample = first_sample + i as u64;
             if self.fill == 0 {
@@ -247,23 +256,19 @@ impl Recorder {
             }
             let v = x + self.params.dc_offset;
             let over = v.abs() > 1.0;
-            match (over, self.clip_run) {
-                (true, Some((start, len))) => self.clip_run = Some((start, len + 1)),
-                (true, None) => self.clip_run = Some((sample, 1)),
-                (false, Some((start, len))) => {
-                    self.log(log, FaultKind::Clipping, start, len);
-                    self.clip_run = None;
-                }
-                (false, None) => {}
+            if over || self.clip_run.is_some() {
+                self.track_clipping(log, over, sample);
             }
             let shaped = if self.params.soft_knee && v.abs() > KNEE {
                 v.signum() * (KNEE + (1.0 - KNEE) * libm::tanhf((v.abs() - KNEE) / (1.0 - KNEE)))
             } else {
                 v
             };
-            let q = (shaped.clamp(-1.0, 1.0) * 32_768.0).round().clamp(-32_768.0, 32_767.0);
+            let scaled = shaped.clamp(-1.0, 1.0) * 32_768.0;
+            // Round half away from zero with a truncating conversion (no libm call per sample).
+            let q = ((scaled + 0.5f32.copysign(scaled)) as i32).clamp(-32_768, 32_767);
             if let Some(slot) = self.block.get_mut(self.fill) {
-                *slot = q / 32_768.0;
+                *slot = q as f32 * (1.0 / 32_768.0);
             }
             self.fill += 1;
             if self.fill == self.params.period {
@@ -273,8 +278,25 @@ impl Recorder {
         }
     }
 
+    /// Extends or closes the current run of overloaded samples.
+    fn track_clipping(&mut self, log: &mut FaultLog, over: bool, sample: u64) {
+        match (over, self.clip_run) {
+            (true, Some((start, len))) => self.clip_run = Some((start, len + 1)),
+            (true, None) => self.clip_run = Some((sample, 1)),
+            (false, Some((start, len))) => {
+                self.log(log, FaultKind::Clipping, start, len);
+                self.clip_run = None;
+            }
+            (false, None) => {}
+        }
+    }
+
     /// Takes a forced fault matching `pred` that is due before `end` (late requests apply now).
-    fn take_forced(&mut self, pred: impl Fn(FaultKind) -> bool, end: u64) -> Option<(FaultKind, u64)> {
+    fn take_forced(
+        &mut self,
+        pred: impl Fn(FaultKind) -> bool,
+        end: u64,
+    ) -> Option<(FaultKind, u64)> {
         let slot = self
             .forced
             .iter_mut()
@@ -304,12 +326,21 @@ impl Recorder {
         }
         if self.dropout.is_none() {
             let forced = self.take_forced(
-                |k| matches!(k, FaultKind::ZeroFilledGap | FaultKind::DroppedSamples | FaultKind::RepeatedBlock),
+                |k| {
+                    matches!(
+                        k,
+                        FaultKind::ZeroFilledGap
+                            | FaultKind::DroppedSamples
+                            | FaultKind::RepeatedBlock
+                    )
+                },
                 end,
             );
             let started = match forced {
                 Some((FaultKind::ZeroFilledGap, _)) => Some((Dropout::Zero, FORCED_DROPOUT_BLOCKS)),
-                Some((FaultKind::DroppedSamples, _)) => Some((Dropout::Drop, FORCED_DROPOUT_BLOCKS)),
+                Some((FaultKind::DroppedSamples, _)) => {
+                    Some((Dropout::Drop, FORCED_DROPOUT_BLOCKS))
+                }
                 Some(_) => Some((Dropout::Repeat, FORCED_DROPOUT_BLOCKS)),
                 None if chance(&mut self.rng, self.params.dropout_per_s * block_s) => {
                     let kind = [Dropout::Zero, Dropout::Drop, Dropout::Repeat]
@@ -373,7 +404,10 @@ mod tests {
 
     fn drain(sut: &mut Recorder, now_ns: u64) -> Vec<(BlockMeta, Vec<f32>)> {
         let mut out = Vec::new();
-        while sut.ring().pop_available(now_ns, &mut |m, b| out.push((m, b.to_vec()))) {}
+        while sut
+            .ring()
+            .pop_available(now_ns, &mut |m, b| out.push((m, b.to_vec())))
+        {}
         out
     }
 
@@ -397,7 +431,12 @@ mod tests {
         feed(&mut sut, &mut log, 2, 3.0);
         feed(&mut sut, &mut log, 2, 0.1);
         let blocks = drain(&mut sut, u64::MAX);
-        assert!(blocks[0].1.iter().all(|v| *v <= 32_767.0 / 32_768.0 && *v > 0.99));
+        assert!(
+            blocks[0]
+                .1
+                .iter()
+                .all(|v| *v <= 32_767.0 / 32_768.0 && *v > 0.99)
+        );
         assert_eq!(log.events()[0].kind, FaultKind::Clipping);
         assert_eq!(log.events()[0].len_samples, 20);
         let q = blocks[1].1[0] * 32_768.0;
@@ -411,7 +450,10 @@ mod tests {
         assert!(sut.force(FaultKind::ZeroFilledGap, 25));
         feed(&mut sut, &mut log, 10, 0.5);
         let blocks = drain(&mut sut, u64::MAX);
-        let zeros: Vec<bool> = blocks.iter().map(|(_, b)| b.iter().all(|v| *v == 0.0)).collect();
+        let zeros: Vec<bool> = blocks
+            .iter()
+            .map(|(_, b)| b.iter().all(|v| *v == 0.0))
+            .collect();
         assert_eq!(zeros, vec![false, true, true, false, false]);
         assert_eq!(log.events()[0].kind, FaultKind::ZeroFilledGap);
         assert_eq!(log.events()[0].sample, 20);

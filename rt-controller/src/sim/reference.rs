@@ -43,7 +43,11 @@ pub fn synthesize(kind: TapKind, seed: u64) -> Vec<i16> {
     session.set_contact(contact);
     let mut acoustics = Acoustics::new(&settings, &session, seed, 0);
     let mut rng = stream_rng(seed, Stream::SessionFaults, 0);
-    let mut params = RecorderParams::draw(&settings.mic, &settings.faults, &mut Draw::new(&mut rng, false));
+    let mut params = RecorderParams::draw(
+        &settings.mic,
+        &settings.faults,
+        &mut Draw::new(&mut rng, false),
+    );
     params.latency_s = 0.0;
     let mut recorder = Recorder::new(params, 0, stream_rng(seed, Stream::EpisodeFaults, 0));
     let mut log = FaultLog::with_capacity(64);
@@ -51,7 +55,10 @@ pub fn synthesize(kind: TapKind, seed: u64) -> Vec<i16> {
         TapKind::Single => vec![(FIRST_ONSET_S, HUMAN_SPEED_M_S)],
         TapKind::Double => vec![
             (FIRST_ONSET_S, HUMAN_SPEED_M_S),
-            (FIRST_ONSET_S + DOUBLE_SPACING_S, HUMAN_SPEED_M_S * SECOND_TAP_SPEED),
+            (
+                FIRST_ONSET_S + DOUBLE_SPACING_S,
+                HUMAN_SPEED_M_S * SECOND_TAP_SPEED,
+            ),
         ],
     };
     let len = SAMPLE_RATE_HZ as usize;
@@ -124,7 +131,13 @@ mod tests {
 
     #[test]
     fn synthesis_is_deterministic_per_seed() {
-        assert_eq!(synthesize(TapKind::Single, 3), synthesize(TapKind::Single, 3));
-        assert_ne!(synthesize(TapKind::Single, 3), synthesize(TapKind::Single, 4));
+        assert_eq!(
+            synthesize(TapKind::Single, 3),
+            synthesize(TapKind::Single, 3)
+        );
+        assert_ne!(
+            synthesize(TapKind::Single, 3),
+            synthesize(TapKind::Single, 4)
+        );
     }
 }

@@ -2,6 +2,10 @@
 //! diffuse tail) and [`MicParams`] / [`MicChain`] (coupling high-pass, optional LO-CUT,
 //! spectral tilt and gain).
 //!
+//! Every stage is linear and time-invariant, so the order is free: the microphone's filters
+//! and gain run first, where the signal (pad and motor) is silent most of the time and the
+//! stage can be skipped, and the room runs on full-scale samples.
+//!
 //! The tail is a 4-line feedback delay network with an orthogonal (Hadamard) mix; each line's
 //! loop gain gives the drawn RT60, and the input gain is set once per session so the tail's
 //! impulse-response energy is `tail_level_db` relative to the direct sound. The network is
@@ -9,14 +13,17 @@
 
 use shared::config::sim::{MicSim, RoomSim};
 
-use super::filter::Biquad;
+use super::filter::{BUTTERWORTH_Q, Biquad};
 use super::stream::Draw;
 use super::timebase::{FS, SUBSTEP_SAMPLES};
 
 const REFLECTION_LEN: usize = 256;
 const TAIL_DELAYS: [usize; 4] = [1423, 1777, 2137, 2593];
 const TAIL_LEN: usize = 4096;
-const SILENT: f32 = 1e-6;
+/// Below this (full scale, about −110 dBFS, far under one int16 step) a stage counts as silent.
+const SILENT: f32 = 3e-6;
+const TAIL_MASK: usize = TAIL_LEN - 1;
+const REFLECTION_MASK: usize = REFLECTION_LEN - 1;
 /// Speed of sound (m/s).
 const SOUND_M_S: f64 = 343.0;
 /// Distance at which the microphone gain is nominal (m).
@@ -52,9 +59,9 @@ impl RoomParams {
 #[derive(Debug, Clone)]
 pub(crate) struct Room {
     params: RoomParams,
-    direct: Vec<f32>,
+    direct: Box<[f32; REFLECTION_LEN]>,
     direct_pos: usize,
-    lines: [Vec<f32>; 4],
+    lines: [Box<[f32; TAIL_LEN]>; 4],
     line_pos: usize,
     loop_gain: [f32; 4],
     input_gain: f32,
@@ -64,12 +71,13 @@ pub(crate) struct Room {
 impl Room {
     /// A silent room.
     pub(crate) fn new(params: RoomParams) -> Self {
-        let loop_gain = TAIL_DELAYS.map(|d| libm::pow(10.0, -3.0 * d as f64 / (params.rt60_s * FS)) as f32);
+        let loop_gain =
+            TAIL_DELAYS.map(|d| libm::pow(10.0, -3.0 * d as f64 / (params.rt60_s * FS)) as f32);
         let mut room = Self {
             params,
-            direct: vec![0.0; REFLECTION_LEN],
+            direct: Box::new([0.0; REFLECTION_LEN]),
             direct_pos: 0,
-            lines: std::array::from_fn(|_| vec![0.0; TAIL_LEN]),
+            lines: std::array::from_fn(|_| Box::new([0.0; TAIL_LEN])),
             line_pos: 0,
             loop_gain,
             input_gain: 1.0,
@@ -98,7 +106,9 @@ impl Room {
     /// Silences the room.
     pub(crate) fn reset(&mut self) {
         self.direct.iter_mut().for_each(|v| *v = 0.0);
-        self.lines.iter_mut().for_each(|l| l.iter_mut().for_each(|v| *v = 0.0));
+        self.lines
+            .iter_mut()
+            .for_each(|l| l.iter_mut().for_each(|v| *v = 0.0));
         self.quiet_samples = usize::MAX;
     }
 
@@ -107,7 +117,10 @@ impl Room {
         let pos = self.line_pos;
         let mut outs = [0.0f32; 4];
         for ((out, line), d) in outs.iter_mut().zip(self.lines.iter()).zip(TAIL_DELAYS) {
-            *out = line.get((pos + TAIL_LEN - d) % TAIL_LEN).copied().unwrap_or(0.0);
+            *out = line
+                .get((pos + TAIL_LEN - d) & TAIL_MASK)
+                .copied()
+                .unwrap_or(0.0);
         }
         let [a, b, c, d] = outs;
         let mixed = [
@@ -118,11 +131,11 @@ impl Room {
         ];
         let input = self.input_gain * x;
         for ((line, m), g) in self.lines.iter_mut().zip(mixed).zip(self.loop_gain) {
-            if let Some(slot) = line.get_mut(pos) {
+            if let Some(slot) = line.get_mut(pos & TAIL_MASK) {
                 *slot = g * m + input;
             }
         }
-        self.line_pos = (pos + 1) % TAIL_LEN;
+        self.line_pos = (pos + 1) & TAIL_MASK;
         0.5 * (a + b + c + d)
     }
 
@@ -138,13 +151,16 @@ impl Room {
             let dry = *x;
             let delayed = self
                 .direct
-                .get((self.direct_pos + REFLECTION_LEN - self.params.reflection_delay) % REFLECTION_LEN)
+                .get(
+                    (self.direct_pos + REFLECTION_LEN - self.params.reflection_delay)
+                        & REFLECTION_MASK,
+                )
                 .copied()
                 .unwrap_or(0.0);
-            if let Some(slot) = self.direct.get_mut(self.direct_pos) {
+            if let Some(slot) = self.direct.get_mut(self.direct_pos & REFLECTION_MASK) {
                 *slot = dry;
             }
-            self.direct_pos = (self.direct_pos + 1) % REFLECTION_LEN;
+            self.direct_pos = (self.direct_pos + 1) & REFLECTION_MASK;
             let early = dry + self.params.reflection_gain * delayed;
             let tail = self.tail_tick(early);
             *x = early + tail;
@@ -181,7 +197,8 @@ impl MicParams {
         let gain_db = draw.span(mic.gain_db);
         let distance_m = draw.span(mic.distance_m).max(0.01);
         Self {
-            gain: libm::pow(10.0, (reference_peak_dbfs + gain_db) / 20.0) * NOMINAL_DISTANCE_M / distance_m,
+            gain: libm::pow(10.0, (reference_peak_dbfs + gain_db) / 20.0) * NOMINAL_DISTANCE_M
+                / distance_m,
             propagation_samples: distance_m / SOUND_M_S * FS,
             tilt_db_per_decade: draw.span(mic.tilt_db_per_decade),
             highpass_hz: mic.highpass_hz,
@@ -198,6 +215,7 @@ pub(crate) struct MicChain {
     tilt: Option<Biquad>,
     tilt_trim: f64,
     gain: f64,
+    idle: bool,
 }
 
 impl MicChain {
@@ -206,12 +224,13 @@ impl MicChain {
         let tilt = (params.tilt_db_per_decade != 0.0)
             .then(|| Biquad::high_shelf(1000.0, 2.0 * params.tilt_db_per_decade));
         Self {
-            highpass: Biquad::highpass(params.highpass_hz, std::f64::consts::FRAC_1_SQRT_2),
+            highpass: Biquad::highpass(params.highpass_hz, BUTTERWORTH_Q),
             lo_cut: (params.lo_cut_hz > 0.0)
-                .then(|| Biquad::highpass(params.lo_cut_hz, std::f64::consts::FRAC_1_SQRT_2)),
+                .then(|| Biquad::highpass(params.lo_cut_hz, BUTTERWORTH_Q)),
             tilt,
             tilt_trim: libm::pow(10.0, -params.tilt_db_per_decade / 20.0),
             gain: params.gain * libm::pow(10.0, episode_gain_db / 20.0),
+            idle: true,
         }
     }
 
@@ -222,6 +241,7 @@ impl MicChain {
 
     /// Clears the filter state.
     pub(crate) fn reset(&mut self) {
+        self.idle = true;
         self.highpass.reset();
         if let Some(f) = self.lo_cut.as_mut() {
             f.reset();
@@ -231,8 +251,13 @@ impl MicChain {
         }
     }
 
-    /// Filters and scales `block` into full-scale units.
+    /// Filters and scales `block` into full-scale units; skipped while input and output are silent.
     pub(crate) fn process(&mut self, block: &mut [f32; SUBSTEP_SAMPLES]) {
+        let input_silent = block.iter().all(|v| *v == 0.0);
+        if input_silent && self.idle {
+            return;
+        }
+        let mut loud = false;
         for x in block.iter_mut() {
             let mut y = self.highpass.process(f64::from(*x));
             if let Some(f) = self.lo_cut.as_mut() {
@@ -242,6 +267,11 @@ impl MicChain {
                 y = f.process(y) * self.tilt_trim;
             }
             *x = (y * self.gain) as f32;
+            loud |= x.abs() >= SILENT;
+        }
+        if input_silent && !loud {
+            // The filters' decaying state is inaudible; clearing it also keeps it from denormals.
+            self.reset();
         }
     }
 }

@@ -114,9 +114,14 @@ impl Transient {
                         .sum();
                     *a = if f < 4000.0 { w as f32 } else { 0.0 };
                 }
-                let ms: f64 = amps.iter().map(|a| f64::from(*a).powi(2) / 2.0).sum::<f64>() * 0.375;
+                let ms: f64 = amps
+                    .iter()
+                    .map(|a| f64::from(*a).powi(2) / 2.0)
+                    .sum::<f64>()
+                    * 0.375;
                 let scale = db_to_amp(uniform(rng, -50.0, -28.0)) / ms.sqrt().max(1e-12);
-                amps.iter_mut().for_each(|a| *a = (f64::from(*a) * scale) as f32);
+                amps.iter_mut()
+                    .for_each(|a| *a = (f64::from(*a) * scale) as f32);
                 (
                     Shape::Voice {
                         f0_inc: SineTable::increment(f0),
@@ -220,7 +225,7 @@ impl Transient {
                     gate_samples,
                 } => {
                     self.phase = self.phase.wrapping_add(*inc);
-                    let on = (self.age / gate_samples.max(&1)) % 2 == 0;
+                    let on = (self.age / gate_samples.max(&1)).is_multiple_of(2);
                     if on {
                         let mut sum = 0.0;
                         for k in [1u32, 3, 5, 7] {

@@ -11,7 +11,9 @@ use super::link::{JointSample, Link, LinkParams};
 use super::motor::MotorDrive;
 use super::recorder::{BlockRing, Recorder, RecorderParams};
 use super::stream::{Draw, Stream, normal, stream_rng};
-use super::timebase::{SUBSTEP_SAMPLES, sample_at_or_after_ns, sample_offset_ns, substeps_until_ns};
+use super::timebase::{
+    SUBSTEP_SAMPLES, sample_at_or_after_ns, sample_offset_ns, substeps_until_ns,
+};
 use super::transient::TransientKind;
 
 const LOG_CAPACITY: usize = 4096;
@@ -59,7 +61,9 @@ impl World {
         let mut contact_rng = stream_rng(seed, Stream::SessionPad, 1);
         let mut contact_draw = Draw::new(&mut contact_rng, r);
         let restitution = contact_draw.span(settings.contact.restitution);
-        let backlash = contact_draw.span(settings.contact.backlash_deg).to_radians();
+        let backlash = contact_draw
+            .span(settings.contact.backlash_deg)
+            .to_radians();
         let session_finger = FingerParams::draw(
             &settings.finger,
             restitution,
@@ -75,7 +79,11 @@ impl World {
         );
         let session = AcousticSession::draw(settings, seed);
         let mut fault_rng = stream_rng(seed, Stream::SessionFaults, 0);
-        let recorder_params = RecorderParams::draw(&settings.mic, &settings.faults, &mut Draw::new(&mut fault_rng, r));
+        let recorder_params = RecorderParams::draw(
+            &settings.mic,
+            &settings.faults,
+            &mut Draw::new(&mut fault_rng, r),
+        );
         let acoustics = Acoustics::new(settings, &session, seed, 0);
         let mut log = FaultLog::with_capacity(LOG_CAPACITY);
         if session.has_hum() {
@@ -87,7 +95,11 @@ impl World {
             });
         }
         let latency_ns = episode_latency_ns(settings, recorder_params.latency_s, seed, 0);
-        let mut recorder = Recorder::new(recorder_params, origin_ns, stream_rng(seed, Stream::EpisodeFaults, 0));
+        let mut recorder = Recorder::new(
+            recorder_params,
+            origin_ns,
+            stream_rng(seed, Stream::EpisodeFaults, 0),
+        );
         recorder.begin_episode(latency_ns, stream_rng(seed, Stream::EpisodeFaults, 0));
         let mut world = Self {
             settings: settings.clone(),
@@ -122,7 +134,8 @@ impl World {
         let pad = if episode == 0 {
             pad_before
         } else {
-            (pad_before + self.settings.finger.pad_drift_episode_rad * normal(&mut rng)).clamp(span.min, span.max)
+            (pad_before + self.settings.finger.pad_drift_episode_rad * normal(&mut rng))
+                .clamp(span.min, span.max)
         };
         self.session_finger
             .for_episode(self.settings.finger.dynamics_episode_frac, pad, &mut rng)
@@ -136,9 +149,11 @@ impl World {
         let e = self.episode;
         self.finger_params = self.draw_episode_finger(e, self.finger_params.pad_angle_rad);
         self.finger = Finger::at_rest(self.settings.finger.rest_angle_rad);
-        self.link.begin_episode(stream_rng(self.seed, Stream::EpisodeLink, e));
+        self.link
+            .begin_episode(stream_rng(self.seed, Stream::EpisodeLink, e));
         let first = self.substep * SUBSTEP_SAMPLES as u64;
-        self.acoustics.begin_episode(&self.settings, self.seed, e, first);
+        self.acoustics
+            .begin_episode(&self.settings, self.seed, e, first);
         let latency = episode_latency_ns(&self.settings, self.session_latency_s, self.seed, e);
         self.recorder
             .begin_episode(latency, stream_rng(self.seed, Stream::EpisodeFaults, e));
@@ -161,7 +176,9 @@ impl World {
         let step = self.finger.step(&self.finger_params);
         let first = self.substep * SUBSTEP_SAMPLES as u64;
         let drive = SubstepDrive {
-            impact: step.impact.map(|i| (i.frac * SUBSTEP_SAMPLES as f64, i.tip_speed_m_s)),
+            impact: step
+                .impact
+                .map(|i| (i.frac * SUBSTEP_SAMPLES as f64, i.tip_speed_m_s)),
             in_contact: step.in_contact,
             motor: MotorDrive {
                 velocity_start_rad_s: step.velocity_start_rad_s,
@@ -177,7 +194,9 @@ impl World {
             let at = first as f64 + i.frac * SUBSTEP_SAMPLES as f64;
             self.impacts.push(ImpactEvent {
                 sample: (at + self.propagation_samples).ceil() as u64,
-                t_ns: self.origin_ns + sample_offset_ns(first) + (i.frac * 1e9 * super::timebase::SUBSTEP_S) as u64,
+                t_ns: self.origin_ns
+                    + sample_offset_ns(first)
+                    + (i.frac * 1e9 * super::timebase::SUBSTEP_S) as u64,
                 tip_speed_m_s: i.tip_speed_m_s,
             });
         }

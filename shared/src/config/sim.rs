@@ -454,7 +454,8 @@ impl SimSettings {
 
     fn validate_finger(&self) -> Result<(), ConfigError> {
         let f = &self.finger;
-        f.pad_angle_rad.validate("sim.finger.pad_angle_rad", 0.2, 1.0)?;
+        f.pad_angle_rad
+            .validate("sim.finger.pad_angle_rad", 0.2, 1.0)?;
         check_range(
             "sim.finger.pad_drift_episode_rad",
             f.pad_drift_episode_rad,
@@ -466,7 +467,8 @@ impl SimSettings {
         f.align.validate("sim.finger.align", 0.1, 1.0)?;
         f.tau_p_ms.validate("sim.finger.tau_p_ms", 1.0, 500.0)?;
         f.tau_m_ms.validate("sim.finger.tau_m_ms", 0.5, 100.0)?;
-        f.deadband_deg.validate("sim.finger.deadband_deg", 0.0, 5.0)?;
+        f.deadband_deg
+            .validate("sim.finger.deadband_deg", 0.0, 5.0)?;
         f.max_speed_rad_s
             .validate("sim.finger.max_speed_rad_s", 0.5, 8.07)?;
         check_range(
@@ -489,7 +491,8 @@ impl SimSettings {
         )?;
         f.stall_error_deg
             .validate("sim.finger.stall_error_deg", 0.5, 20.0)?;
-        f.stall_time_ms.validate("sim.finger.stall_time_ms", 1.0, 200.0)?;
+        f.stall_time_ms
+            .validate("sim.finger.stall_time_ms", 1.0, 200.0)?;
         check_range("sim.finger.indent_rad", f.indent_rad, 0.0, 0.05)
     }
 
@@ -501,8 +504,10 @@ impl SimSettings {
             .validate("sim.contact.rise_fraction", 0.1, 0.9)?;
         c.loudness_exponent
             .validate("sim.contact.loudness_exponent", 0.5, 2.0)?;
-        c.restitution.validate("sim.contact.restitution", 0.0, 0.9)?;
-        c.backlash_deg.validate("sim.contact.backlash_deg", 0.0, 5.0)?;
+        c.restitution
+            .validate("sim.contact.restitution", 0.0, 0.9)?;
+        c.backlash_deg
+            .validate("sim.contact.backlash_deg", 0.0, 5.0)?;
         check_range("sim.contact.min_speed_m_s", c.min_speed_m_s, 0.0, 0.5)?;
         check_range(
             "sim.contact.bump_min_speed_m_s",
@@ -519,8 +524,18 @@ impl SimSettings {
         let p = &self.pad;
         check_range("sim.pad.modes.len", p.modes.len(), 12, 16)?;
         for (i, m) in p.modes.iter().enumerate() {
-            check_range(&format!("sim.pad.modes[{i}].freq_hz"), m.freq_hz, 20.0, 8000.0)?;
-            check_range(&format!("sim.pad.modes[{i}].level_db"), m.level_db, -60.0, 20.0)?;
+            check_range(
+                &format!("sim.pad.modes[{i}].freq_hz"),
+                m.freq_hz,
+                20.0,
+                8000.0,
+            )?;
+            check_range(
+                &format!("sim.pad.modes[{i}].level_db"),
+                m.level_db,
+                -60.0,
+                20.0,
+            )?;
             check_range(&format!("sim.pad.modes[{i}].t60_ms"), m.t60_ms, 5.0, 2000.0)?;
         }
         p.freq_scale.validate("sim.pad.freq_scale", 0.5, 2.0)?;
@@ -545,7 +560,8 @@ impl SimSettings {
         r.reflection_gain
             .validate("sim.room.reflection_gain", 0.0, 0.95)?;
         r.rt60_s.validate("sim.room.rt60_s", 0.05, 2.0)?;
-        r.tail_level_db.validate("sim.room.tail_level_db", -60.0, 0.0)?;
+        r.tail_level_db
+            .validate("sim.room.tail_level_db", -60.0, 0.0)?;
         let m = &self.mic;
         m.gain_db.validate("sim.mic.gain_db", -30.0, 30.0)?;
         check_range("sim.mic.gain_episode_db", m.gain_episode_db, 0.0, 6.0)?;
@@ -569,8 +585,10 @@ impl SimSettings {
 
     fn validate_noise(&self) -> Result<(), ConfigError> {
         let a = &self.ambience;
-        a.floor_dbfs.validate("sim.ambience.floor_dbfs", -120.0, -20.0)?;
-        a.static_lines.validate("sim.ambience.static_lines", 0.0, 3.0)?;
+        a.floor_dbfs
+            .validate("sim.ambience.floor_dbfs", -120.0, -20.0)?;
+        a.static_lines
+            .validate("sim.ambience.static_lines", 0.0, 3.0)?;
         a.line_level_dbfs
             .validate("sim.ambience.line_level_dbfs", -120.0, -20.0)?;
         check_range("sim.ambience.hum_probability", a.hum_probability, 0.0, 1.0)?;
@@ -579,10 +597,16 @@ impl SimSettings {
         a.transient_rate_per_s
             .validate("sim.ambience.transient_rate_per_s", 0.0, 10.0)?;
         let m = &self.motor;
-        m.level_dbfs.validate("sim.motor.level_dbfs", -120.0, -10.0)?;
+        m.level_dbfs
+            .validate("sim.motor.level_dbfs", -120.0, -10.0)?;
         m.speed_exponent
             .validate("sim.motor.speed_exponent", 0.5, 3.0)?;
-        check_range("sim.motor.harmonic_slope_db", m.harmonic_slope_db, -20.0, 0.0)?;
+        check_range(
+            "sim.motor.harmonic_slope_db",
+            m.harmonic_slope_db,
+            -20.0,
+            0.0,
+        )?;
         m.pole_pairs.validate("sim.motor.pole_pairs", 1.0, 4.0)?;
         m.gear_teeth.validate("sim.motor.gear_teeth", 8.0, 14.0)?;
         check_range("sim.motor.hiss_db", m.hiss_db, -40.0, 10.0)?;
@@ -624,7 +648,10 @@ mod tests {
         let mut sut = SimSettings::default();
         sut.finger.tau_p_ms.nominal = 70.0;
         let err = sut.validate().unwrap_err();
-        assert!(err.to_string().contains("sim.finger.tau_p_ms.nominal"), "{err}");
+        assert!(
+            err.to_string().contains("sim.finger.tau_p_ms.nominal"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -632,7 +659,10 @@ mod tests {
         let mut sut = SimSettings::default();
         sut.finger.max_speed_rad_s.max = 9.0;
         let err = sut.validate().unwrap_err();
-        assert!(err.to_string().contains("sim.finger.max_speed_rad_s.max"), "{err}");
+        assert!(
+            err.to_string().contains("sim.finger.max_speed_rad_s.max"),
+            "{err}"
+        );
     }
 
     #[test]
