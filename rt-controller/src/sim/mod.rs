@@ -365,7 +365,7 @@ mod tests {
     use crate::clock::Clock;
     use shared::config::sim::Span;
 
-    const GOLDEN_CRC: u32 = 868_675_206;
+    const GOLDEN_CRC: u32 = 1_155_138_237;
 
     fn ready(settings: &SimSettings, seed: u64) -> SimRig {
         let mut rig = SimRig::new(settings, seed).unwrap();

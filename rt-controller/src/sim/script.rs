@@ -2,8 +2,10 @@
 //! towards the pad at fixed times, then back, through any [`OpenLoopPolicy`] consumer.
 //!
 //! A stroke starting at `t_k` ramps the target from rest at `speed_rad_s` up to `reach_rad`
-//! (beyond any pad angle, so the finger always meets the pad), holds it for `dwell_s`, then
-//! steps back to rest; the joint's own controller sets the return speed. The finger tracks the
+//! (beyond any pad angle), holds it for `dwell_s`, then steps back to rest; the joint's own
+//! controller sets the return speed. Being open loop, it can miss the pad when the
+//! randomised world is at its slow, far extreme (τ_p near 60 ms with the pad near 0.95 rad),
+//! and it presses (muting the ring) until the return; a learner has to do better. The finger tracks the
 //! ramp with a lag of about `speed·τ_p`, so it meets the pad at roughly `speed`. Times are
 //! chosen so the first tap sounds near 0.25 s and a double's second one about 0.35 s later,
 //! like the human references.
@@ -57,6 +59,9 @@ impl ScriptedTap {
     pub const FIRST_START_S: f64 = 0.17;
     /// Default spacing of a double's strokes (s).
     pub const DOUBLE_SPACING_S: f64 = 0.35;
+    /// Default hold at the end of the ramp (s): long enough for the slowest randomised joint
+    /// (τ_p up to 60 ms plus motor lag and command latency) to reach any pad angle.
+    pub const DEFAULT_DWELL_S: f64 = 0.06;
     /// Default speed (rad/s).
     pub const DEFAULT_SPEED_RAD_S: f64 = 7.0;
 
@@ -71,8 +76,8 @@ impl ScriptedTap {
             },
             speed_rad_s: speed_rad_s.max(0.1),
             rest_rad: crate::sim::ANGLE_MIN_RAD,
-            reach_rad: 1.0,
-            dwell_s: 0.0,
+            reach_rad: crate::sim::ANGLE_MAX_RAD,
+            dwell_s: Self::DEFAULT_DWELL_S,
         }
     }
 }
