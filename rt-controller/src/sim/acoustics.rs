@@ -187,10 +187,10 @@ impl Acoustics {
         episode: u64,
         first_sample: u64,
     ) {
-        self.pad.reset();
+        self.pad_rng = stream_rng(seed, Stream::EpisodePad, episode);
+        self.pad.reset(&mut self.pad_rng);
         self.room.reset();
         self.mic.reset();
-        self.pad_rng = stream_rng(seed, Stream::EpisodePad, episode);
         self.motor
             .reset(stream_rng(seed, Stream::EpisodeMotor, episode));
         self.ambience.begin_episode(

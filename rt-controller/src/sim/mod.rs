@@ -583,6 +583,19 @@ mod tests {
         assert!((rig.world.pad_angle_rad() - pad).abs() < 0.05);
     }
 
+    #[test]
+    fn an_episode_does_not_depend_on_what_earlier_episodes_did() {
+        let second_episode = |first: TapKind| {
+            let mut rig = ready(&SimSettings::default(), 21);
+            run(&mut rig, first, 7.0);
+            rig.world.begin_episode();
+            run(&mut rig, TapKind::Single, 7.0)
+        };
+        let a = second_episode(TapKind::Single);
+        let b = second_episode(TapKind::Double);
+        assert_eq!(to_i16(&a), to_i16(&b));
+    }
+
     fn rig_rest() -> f64 {
         SimSettings::default().finger.rest_angle_rad
     }

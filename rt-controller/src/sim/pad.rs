@@ -313,8 +313,9 @@ impl Pad {
         }
     }
 
-    /// Silences the pad and forgets pending pulses.
-    pub(crate) fn reset(&mut self) {
+    /// Silences the pad, forgets pending pulses and reads its attack noise from a new offset.
+    pub(crate) fn reset(&mut self, rng: &mut ChaCha8Rng) {
+        self.slap = BankReader::random(rng);
         self.pulses = [None; MAX_PULSES];
         self.force = [0.0; 2];
         self.force_low = [0.0; 2];

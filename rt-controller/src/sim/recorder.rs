@@ -202,10 +202,11 @@ impl Recorder {
         }
     }
 
-    /// Sets this episode's latency and fault stream.
+    /// Sets this episode's latency and fault stream; a dropout in progress ends.
     pub(crate) fn begin_episode(&mut self, latency_ns: u64, rng: ChaCha8Rng) {
         self.latency_ns = latency_ns;
         self.rng = rng;
+        self.dropout = None;
     }
 
     /// The input latency applied to blocks captured from now on (ns).
