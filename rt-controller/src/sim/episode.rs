@@ -14,7 +14,8 @@ use crate::hand::{FingerState, Hand, HandError};
 use super::script::{OpenLoopPolicy, ScriptedTap, TapKind};
 use super::{SimError, SimRig};
 
-/// How long past the episode's end the runner keeps draining, to cover the input latency (s).
+/// How long past the episode's end the runner may keep draining, to cover the input latency
+/// (s); it stops as soon as the clip's last sample has arrived.
 pub const DRAIN_MARGIN_S: f64 = 0.2;
 
 /// A failure while running an episode.
@@ -60,7 +61,11 @@ pub fn run_open_loop(
     let drain_steps = (DRAIN_MARGIN_S * control_hz).ceil() as u64;
     let t_start_ns = clock.now_ns();
     let mut states = Vec::with_capacity(steps as usize);
+    let mut delivered_to = 0usize;
     for k in 0..steps + drain_steps {
+        if k >= steps && delivered_to >= len {
+            break;
+        }
         clock.sleep_until_ns(t_start_ns + k * period_ns);
         let now = clock.now_ns();
         let state = hand.read_state(now)?;
@@ -74,6 +79,7 @@ pub fn run_open_loop(
                 return;
             };
             let first = (dt as f64 * rate * 1e-9).round() as usize;
+            delivered_to = delivered_to.max(first + block.samples.len());
             for (i, x) in block.samples.iter().enumerate() {
                 if let Some(slot) = samples.get_mut(first + i) {
                     *slot = *x;
