@@ -1,5 +1,7 @@
 //! Everything between an impact and the converter, one substep at a time: [`Acoustics`]
-//! (pad → motor noise → room → microphone → background) driven by a [`SubstepDrive`].
+//! (pad and motor noise → microphone filters and gain → room → background) driven by a
+//! [`SubstepDrive`]. The microphone and room are linear and time-invariant, so running the
+//! microphone first is the same sound at less cost (see `room`).
 //!
 //! The chain's session values are drawn from their own streams; [`Acoustics::nominal_norm`]
 //! fixes the reference-unit scale so a nominal 0.6 m/s tap peaks at `reference_peak_dbfs` at
@@ -185,10 +187,10 @@ impl Acoustics {
         episode: u64,
         first_sample: u64,
     ) {
-        self.pad.reset();
+        self.pad_rng = stream_rng(seed, Stream::EpisodePad, episode);
+        self.pad.reset(&mut self.pad_rng);
         self.room.reset();
         self.mic.reset();
-        self.pad_rng = stream_rng(seed, Stream::EpisodePad, episode);
         self.motor
             .reset(stream_rng(seed, Stream::EpisodeMotor, episode));
         self.ambience.begin_episode(
@@ -217,8 +219,8 @@ impl Acoustics {
         }
         self.pad.render(first_sample, out);
         self.motor.render(&drive.motor, out);
-        self.room.process(out);
         self.mic.process(out);
+        self.room.process(out);
         self.ambience.render(first_sample, out)
     }
 }

@@ -1,6 +1,6 @@
 //! The simulated world, the product's default when no hardware is attached.
 //!
-//! [`SimRig::new`] builds one [`World`](world) from [`SimSettings`] and a seed and hands out
+//! [`SimRig::new`] builds one world from [`SimSettings`] and a seed and hands out
 //! its edges: [`SimHand`] (a [`Hand`]), [`SimMicrophone`] (an [`AudioSource`]), a [`SimClock`]
 //! and [`SimWorld`], the simulator's own handle (episodes, fault injection, the fault log and
 //! the ground truth tests check against). The control loop cannot tell it from hardware.
@@ -365,7 +365,7 @@ mod tests {
     use crate::clock::Clock;
     use shared::config::sim::Span;
 
-    const GOLDEN_CRC: u32 = 0;
+    const GOLDEN_CRC: u32 = 1_155_138_237;
 
     fn ready(settings: &SimSettings, seed: u64) -> SimRig {
         let mut rig = SimRig::new(settings, seed).unwrap();
@@ -581,6 +581,19 @@ mod tests {
         assert_ne!(rig.world.input_latency_ns(), latency);
         assert_ne!(rig.world.pad_angle_rad(), pad);
         assert!((rig.world.pad_angle_rad() - pad).abs() < 0.05);
+    }
+
+    #[test]
+    fn an_episode_does_not_depend_on_what_earlier_episodes_did() {
+        let second_episode = |first: TapKind| {
+            let mut rig = ready(&SimSettings::default(), 21);
+            run(&mut rig, first, 7.0);
+            rig.world.begin_episode();
+            run(&mut rig, TapKind::Single, 7.0)
+        };
+        let a = second_episode(TapKind::Single);
+        let b = second_episode(TapKind::Double);
+        assert_eq!(to_i16(&a), to_i16(&b));
     }
 
     fn rig_rest() -> f64 {

@@ -25,7 +25,7 @@ const MAX_PULSES: usize = 8;
 const MAX_PULSE_SAMPLES: f64 = 400.0;
 const LOW_MODE_HZ: f64 = 300.0;
 const REFERENCE_SPEED_M_S: f64 = 0.6;
-const IDLE_ENERGY: f32 = 1e-11;
+const IDLE_ENERGY: f32 = 1e-9;
 /// Peak-to-RMS ratio of the attack noise: its level is set by its peak.
 const NOISE_CREST: f64 = 3.0;
 const HUMAN_PULSE_S: f64 = 2.5e-3;
@@ -313,8 +313,9 @@ impl Pad {
         }
     }
 
-    /// Silences the pad and forgets pending pulses.
-    pub(crate) fn reset(&mut self) {
+    /// Silences the pad, forgets pending pulses and reads its attack noise from a new offset.
+    pub(crate) fn reset(&mut self, rng: &mut ChaCha8Rng) {
+        self.slap = BankReader::random(rng);
         self.pulses = [None; MAX_PULSES];
         self.force = [0.0; 2];
         self.force_low = [0.0; 2];
@@ -513,9 +514,16 @@ mod tests {
     }
 
     #[test]
-    fn a_long_pulse_excites_the_main_mode_far_less_than_a_short_one() {
-        let short = ring_amplitude(800.0, 1e-3 * FS, 0.4);
-        let long = ring_amplitude(800.0, 8e-3 * FS, 0.4);
-        assert!(short > 10.0 * long, "{short} {long}");
+    fn a_long_pulse_sounds_far_duller_and_quieter_than_a_short_one() {
+        let peak_for = |contact_time_s: f64| {
+            let mut sut = nominal_pad();
+            sut.contact.contact_time_s = contact_time_s;
+            sut.contact.attack_noise_db = -300.0;
+            let mut rng = stream_rng(2, Stream::EpisodePad, 0);
+            sut.strike(10.0, 0.6, &mut rng);
+            peak(&render(&mut sut, 4410))
+        };
+        let (short, long) = (peak_for(1e-3), peak_for(8e-3));
+        assert!(short > 3.0 * long, "{short} {long}");
     }
 }

@@ -202,10 +202,11 @@ impl Recorder {
         }
     }
 
-    /// Sets this episode's latency and fault stream.
+    /// Sets this episode's latency and fault stream; a dropout in progress ends.
     pub(crate) fn begin_episode(&mut self, latency_ns: u64, rng: ChaCha8Rng) {
         self.latency_ns = latency_ns;
         self.rng = rng;
+        self.dropout = None;
     }
 
     /// The input latency applied to blocks captured from now on (ns).
@@ -256,31 +257,38 @@ impl Recorder {
             }
             let v = x + self.params.dc_offset;
             let over = v.abs() > 1.0;
-            match (over, self.clip_run) {
-                (true, Some((start, len))) => self.clip_run = Some((start, len + 1)),
-                (true, None) => self.clip_run = Some((sample, 1)),
-                (false, Some((start, len))) => {
-                    self.log(log, FaultKind::Clipping, start, len);
-                    self.clip_run = None;
-                }
-                (false, None) => {}
+            if over || self.clip_run.is_some() {
+                self.track_clipping(log, over, sample);
             }
             let shaped = if self.params.soft_knee && v.abs() > KNEE {
                 v.signum() * (KNEE + (1.0 - KNEE) * libm::tanhf((v.abs() - KNEE) / (1.0 - KNEE)))
             } else {
                 v
             };
-            let q = (shaped.clamp(-1.0, 1.0) * 32_768.0)
-                .round()
-                .clamp(-32_768.0, 32_767.0);
+            let scaled = shaped.clamp(-1.0, 1.0) * 32_768.0;
+            // Round half away from zero with a truncating conversion (no libm call per sample).
+            let q = ((scaled + 0.5f32.copysign(scaled)) as i32).clamp(-32_768, 32_767);
             if let Some(slot) = self.block.get_mut(self.fill) {
-                *slot = q / 32_768.0;
+                *slot = q as f32 * (1.0 / 32_768.0);
             }
             self.fill += 1;
             if self.fill == self.params.period {
                 self.finish_block(log);
                 self.fill = 0;
             }
+        }
+    }
+
+    /// Extends or closes the current run of overloaded samples.
+    fn track_clipping(&mut self, log: &mut FaultLog, over: bool, sample: u64) {
+        match (over, self.clip_run) {
+            (true, Some((start, len))) => self.clip_run = Some((start, len + 1)),
+            (true, None) => self.clip_run = Some((sample, 1)),
+            (false, Some((start, len))) => {
+                self.log(log, FaultKind::Clipping, start, len);
+                self.clip_run = None;
+            }
+            (false, None) => {}
         }
     }
 

@@ -225,7 +225,7 @@ impl Transient {
                     gate_samples,
                 } => {
                     self.phase = self.phase.wrapping_add(*inc);
-                    let on = (self.age / gate_samples.max(&1)) % 2 == 0;
+                    let on = (self.age / gate_samples.max(&1)).is_multiple_of(2);
                     if on {
                         let mut sum = 0.0;
                         for k in [1u32, 3, 5, 7] {
