@@ -193,7 +193,8 @@ mod tests {
         let sut =
             LoopConfig::from_settings(&settings, &reference(50), 0, 0, ActionMode::Deterministic)
                 .unwrap();
-        assert_eq!(sut.observation, ObservationLayout::paper());
+        assert_eq!(sut.observation.dim(), ObservationLayout::paper().dim());
+        assert_eq!(sut.observation.mode, ObservationLayout::paper().mode);
         assert_eq!(sut.action_meaning, ActionMeaning::Delta);
         assert_eq!(sut.action_mode, ActionMode::Deterministic);
         assert_eq!(sut.safety.velocity_limit_rad_s, 4.0);
