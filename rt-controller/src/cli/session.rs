@@ -1,12 +1,14 @@
 //! What `train` and `tap` share: the options [`SettingsArgs`] (`--config`, `--preset`) and
 //! [`DeviceArgs`] (`--hand`, `--audio`), [`load_reference`], and [`Session`], a started
 //! control loop on a [`Rig`] with the scorers for one reference, which plays episodes one at a
-//! time ([`Session::play`]) and shuts the hand down ([`Session::shutdown`]).
+//! time ([`Session::play`]) and shuts the hand down ([`Session::shutdown`]); [`describe`] puts
+//! an episode in one line.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use shared::config::Settings;
+use shared::msg::EpisodeFlags;
 use shared::reference::ReferenceTap;
 
 use super::device_spec::{AudioSpec, HandSpec};
@@ -206,9 +208,70 @@ impl Session {
     }
 }
 
+/// One episode in a line: return, beat count, onset and peak errors, DTW, policy, flags.
+pub fn describe(report: &EpisodeReport) -> String {
+    let s = &report.summary;
+    let beats_ok = if s.beat_count == s.reference_beat_count {
+        "ok"
+    } else {
+        "wrong"
+    };
+    let flags = EpisodeFlags(s.flags);
+    format!(
+        "episode {}: return {:.3}, beats {}/{} ({beats_ok}), onset error {:.1} ms, peak error \
+         {:+.1} dB, dtw {:.3}, policy v{}{}",
+        s.episode,
+        s.episode_return,
+        s.beat_count,
+        s.reference_beat_count,
+        s.onset_error_ms,
+        s.peak_error_db,
+        s.dtw_norm,
+        s.policy_version,
+        if flags.is_clean() {
+            String::new()
+        } else {
+            format!(", flags {:#04x}", flags.0)
+        }
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn report(beats: u32, flags: EpisodeFlags) -> EpisodeReport {
+        EpisodeReport {
+            summary: shared::msg::EpisodeSummary {
+                episode: 4,
+                episode_return: 1.5,
+                beat_count: beats,
+                reference_beat_count: 1,
+                onset_error_ms: 2.25,
+                peak_error_db: -1.5,
+                dtw_norm: 0.125,
+                policy_version: 3,
+                flags: flags.0,
+                ..shared::msg::EpisodeSummary::default()
+            },
+            recorded_steps: 50,
+            published: true,
+            stopped: false,
+            trip: None,
+        }
+    }
+
+    #[test]
+    fn an_episode_is_described_in_one_line_with_its_match_figures() {
+        assert_eq!(
+            describe(&report(1, EpisodeFlags::CLEAN)),
+            "episode 4: return 1.500, beats 1/1 (ok), onset error 2.2 ms, peak error -1.5 dB, \
+             dtw 0.125, policy v3"
+        );
+        let flagged = describe(&report(2, EpisodeFlags::AUDIO_DROPOUT));
+        assert!(flagged.contains("beats 2/1 (wrong)"), "{flagged}");
+        assert!(flagged.ends_with("flags 0x01"), "{flagged}");
+    }
 
     #[test]
     fn no_settings_option_gives_the_default_preset() {

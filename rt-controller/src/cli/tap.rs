@@ -21,8 +21,7 @@ use shared::msg::EpisodeSummary;
 use shared::policy::{ActionMode, PolicyFile};
 
 use super::rig::Rig;
-use super::session::{DeviceArgs, Played, Session, SettingsArgs, load_reference};
-use super::train::describe;
+use super::session::{DeviceArgs, Played, Session, SettingsArgs, describe, load_reference};
 use crate::clock::MonotonicClock;
 use crate::control::LoopConfig;
 use crate::ipc::publisher::Outbox;

@@ -33,9 +33,9 @@ use shared::config::Settings;
 use shared::msg::EpisodeFlags;
 use shared::policy::{ActionMode, Activation, PolicyFile, PolicyLayout, PolicyWeights};
 
-use super::rig::Rig;
+use super::rig::{Rig, RigClock};
 use super::run_dir::RunDir;
-use super::session::{DeviceArgs, Played, Session, SettingsArgs, load_reference};
+use super::session::{DeviceArgs, Played, Session, SettingsArgs, describe, load_reference};
 use crate::clock::{MonotonicClock, unix_time_s};
 use crate::control::{EpisodeReport, LoopConfig};
 use crate::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
@@ -211,6 +211,12 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         episode_log.display()
     );
     if args.realtime {
+        if matches!(rig.clock, RigClock::Sim(_)) {
+            eprintln!(
+                "note: the simulated rig runs on simulated time, as fast as it can; --realtime \
+                 changes only its scheduling"
+            );
+        }
         enter_realtime();
     }
     let outbox = publisher.outbox();
@@ -380,32 +386,4 @@ impl Progress {
             summary.episodes_dropped
         );
     }
-}
-
-/// One episode in a line: return, beat count, onset and peak errors, DTW, policy, flags.
-pub fn describe(report: &EpisodeReport) -> String {
-    let s = &report.summary;
-    let beats_ok = if s.beat_count == s.reference_beat_count {
-        "ok"
-    } else {
-        "wrong"
-    };
-    let flags = EpisodeFlags(s.flags);
-    format!(
-        "episode {}: return {:.3}, beats {}/{} ({beats_ok}), onset error {:.1} ms, peak error \
-         {:+.1} dB, dtw {:.3}, policy v{}{}",
-        s.episode,
-        s.episode_return,
-        s.beat_count,
-        s.reference_beat_count,
-        s.onset_error_ms,
-        s.peak_error_db,
-        s.dtw_norm,
-        s.policy_version,
-        if flags.is_clean() {
-            String::new()
-        } else {
-            format!(", flags {:#04x}", flags.0)
-        }
-    )
 }
