@@ -14,6 +14,9 @@
 //! - [`shutdown`] and [`realtime`]: the stop flag on SIGINT/SIGTERM, optional SCHED_FIFO and
 //!   mlockall.
 //! - [`sim`]: the simulated finger, pad, room and microphone behind the same traits.
+//! - [`cli`]: the subcommands (`train`, `tap`, `record`, `devices`, `simulate`, `calibrate`,
+//!   `synthesize-reference`, `inspect`, `dtw`); [`plot`] draws waveform and onset-envelope
+//!   figures of one or several clips.
 #![cfg_attr(
     not(test),
     deny(
@@ -31,6 +34,7 @@ pub mod control;
 pub mod episode_log;
 pub mod hand;
 pub mod ipc;
+pub mod plot;
 pub mod policy_slot;
 pub mod realtime;
 pub mod safety;

@@ -29,6 +29,9 @@ enum Command {
     Calibrate(cli::calibrate::CalibrateArgs),
     /// Writes one of the project's synthesised human reference taps.
     SynthesizeReference(cli::synthesize::SynthesizeArgs),
+    // The help texts of these two live on their `Args`.
+    Inspect(cli::inspect::Args),
+    Dtw(cli::dtw::Args),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -40,6 +43,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(args) => cli::simulate::run(&args),
         Command::Calibrate(args) => cli::calibrate::run(&args),
         Command::SynthesizeReference(args) => cli::synthesize::run(&args),
+        Command::Inspect(args) => cli::inspect::run(&args),
+        Command::Dtw(args) => cli::dtw::run(&args),
     }
 }
 
