@@ -5,11 +5,11 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-use clap::Args;
 use crate::sim::calibration::{CalibrationReport, FIGURE_NAMES, TOLERANCE, analyse};
 use crate::sim::episode::{CALIBRATION_SPEED_RAD_S, calibration_clips, calibration_world};
 use crate::sim::{SAMPLE_RATE_HZ, wav};
+use anyhow::Context;
+use clap::Args;
 use shared::config::sim::SimSettings;
 
 /// Arguments of `calibrate`.

@@ -4,11 +4,11 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-use clap::Args;
 use crate::sim::episode::{record_scripted, to_i16};
 use crate::sim::script::{ScriptedTap, TapKind};
 use crate::sim::{SAMPLE_RATE_HZ, wav};
+use anyhow::Context;
+use clap::Args;
 use shared::config::sim::SimSettings;
 
 /// Arguments of `simulate`.

@@ -4,10 +4,10 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-use clap::Args;
 use crate::sim::script::TapKind;
 use crate::sim::{SAMPLE_RATE_HZ, reference, wav};
+use anyhow::Context;
+use clap::Args;
 
 /// Arguments of `synthesize-reference`.
 #[derive(Debug, Args)]

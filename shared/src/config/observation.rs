@@ -6,8 +6,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::{ConfigError, check_range};
-pub use crate::obs::ObservationMode;
 use crate::obs::ObservationLayout;
+pub use crate::obs::ObservationMode;
 
 /// Most reference steps the extended observation may look ahead: paper part (6) + episode phase
 /// (1) + two numbers per lookahead step must fit in `msg::OBS_MAX`.
