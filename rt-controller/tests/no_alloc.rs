@@ -3,8 +3,9 @@
 //! (`AmplitudeScorer`, `ClipScorer`) against the bundled reference:
 //!
 //! - 1000 control steps after a warm-up episode, counted one step at a time;
-//! - whole episodes (reset, steps, the tail wait, episode scoring with the clip analysis, DTW
-//!   and onset matching, publication into the outbox, weights poll), in both reward modes;
+//! - whole episodes (the simulated world's next episode, reset, steps, the tail wait, episode
+//!   scoring with the clip analysis, DTW and onset matching, publication into the outbox,
+//!   weights poll), in both reward modes;
 //! - whole episodes with the real publisher thread and weights subscriber (iceoryx2 `local`
 //!   transport) while new weights arrive. Only the loop thread is counted: the publisher
 //!   thread allocates once per sample it sends (iceoryx2 wraps each loan's state in an `Arc`).
@@ -145,9 +146,10 @@ fn whole_episodes_with_episode_scoring_allocate_nothing_in_either_reward_mode() 
         episode(&mut sut, &mut scorers, None, &stop);
         while outbox.queue().pop().is_some() {}
         for _ in 0..5 {
-            world.begin_episode();
-            let (report, allocations) =
-                allocations_in(|| episode(&mut sut, &mut scorers, None, &stop));
+            let (report, allocations) = allocations_in(|| {
+                world.begin_episode();
+                episode(&mut sut, &mut scorers, None, &stop)
+            });
             assert!(report.published);
             assert!(report.summary.beat_count >= 1, "the finger never tapped");
             assert_eq!(allocations, 0, "allocations in a whole episode");

@@ -198,3 +198,37 @@ fn a_settings_file_with_a_bad_value_names_the_file_and_the_key() {
     assert!(message.contains("bad.toml"), "{message}");
     assert!(message.contains("control.control_hz"), "{message}");
 }
+
+#[test]
+fn tap_with_wait_key_plays_one_episode_per_enter_and_stops_at_the_end_of_input() {
+    use std::io::Write;
+    use std::process::Stdio;
+
+    let dir = tempfile::tempdir().unwrap();
+    let policy = policy_file(dir.path());
+    let mut child = Command::new(controller_binary())
+        .args(["tap", "--policy", &policy, "--reference", REFERENCE])
+        .args(["--episodes", "3", "--wait-key"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(b"\n").unwrap();
+    let output = child.wait_with_output().unwrap();
+    assert!(output.status.success(), "{}", stderr(&output));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let episodes = stdout.lines().filter(|l| l.starts_with("episode ")).count();
+    assert_eq!(episodes, 1, "{stdout}");
+    assert!(
+        stdout.lines().last().unwrap().starts_with("1 episodes:"),
+        "{stdout}"
+    );
+    assert_eq!(
+        stderr(&output)
+            .lines()
+            .filter(|l| l.starts_with("press Enter"))
+            .count(),
+        2
+    );
+}

@@ -97,29 +97,36 @@ impl Rig {
         settings: &Settings,
         seed: u64,
     ) -> Result<Self, RigError> {
-        let sim = SimRig::new(&settings.sim, seed)?;
-        let (sim_hand, sim_microphone, sim_clock, world) = sim.into_parts();
+        let sim = || SimRig::new(&settings.sim, seed).map(SimRig::into_parts);
         let origin_ns = MonotonicClock::read_ns();
         let rig = match (hand, audio) {
-            (HandSpec::Sim, AudioSpec::Sim) => Self {
-                hand: Box::new(sim_hand),
-                audio: Box::new(sim_microphone),
-                clock: RigClock::Sim(sim_clock),
-                world: Some(world),
-                description: format!("simulated hand and microphone (seed {seed})"),
-            },
-            (HandSpec::Serial { port_path }, AudioSpec::Sim) => Self {
-                hand: Box::new(serial_hand(port_path, settings)?),
-                audio: Box::new(TimeShifted::new(sim_microphone, origin_ns)),
-                clock: RigClock::Monotonic(MonotonicClock),
-                world: Some(world),
-                description: format!(
-                    "Ability Hand on {port_path} with the simulated microphone (seed {seed}); \
-                     the simulated room hears no tap"
-                ),
-            },
+            (HandSpec::Sim, AudioSpec::Sim) => {
+                let (sim_hand, sim_microphone, sim_clock, world) = sim()?;
+                Self {
+                    hand: Box::new(sim_hand),
+                    audio: Box::new(sim_microphone),
+                    clock: RigClock::Sim(sim_clock),
+                    world: Some(world),
+                    description: format!("simulated hand and microphone (seed {seed})"),
+                }
+            }
+            (HandSpec::Serial { port_path }, AudioSpec::Sim) => {
+                let hand = serial_hand(port_path, settings)?;
+                let (_, sim_microphone, _, world) = sim()?;
+                Self {
+                    hand: Box::new(hand),
+                    audio: Box::new(TimeShifted::new(sim_microphone, origin_ns)),
+                    clock: RigClock::Monotonic(MonotonicClock),
+                    world: Some(world),
+                    description: format!(
+                        "Ability Hand on {port_path} with the simulated microphone (seed \
+                         {seed}); the simulated room hears no tap"
+                    ),
+                }
+            }
             (HandSpec::Sim, AudioSpec::Cpal { device }) => {
                 let microphone = cpal_microphone(device)?;
+                let (sim_hand, _, _, world) = sim()?;
                 let label = microphone.device_label().to_owned();
                 Self {
                     hand: Box::new(TimeShifted::new(sim_hand, origin_ns)),
