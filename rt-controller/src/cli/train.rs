@@ -387,3 +387,102 @@ impl Progress {
         );
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Debug, Parser)]
+    struct Command {
+        #[command(flatten)]
+        args: TrainArgs,
+    }
+
+    fn args(run_dir: &std::path::Path, test: &str, extra: &[&str]) -> TrainArgs {
+        let prefix = format!("test-{}-train-{test}", std::process::id());
+        let run_dir = run_dir.display().to_string();
+        let base = ["train", "--prefix", &prefix, "--run-dir", &run_dir];
+        Command::parse_from(base.iter().chain(extra)).args
+    }
+
+    #[test]
+    fn two_episodes_are_played_published_and_logged_in_the_run_directory() {
+        let dir = tempfile::tempdir().unwrap();
+        let sut = run_until(
+            &args(dir.path(), "two", &["--episodes", "2", "--seed", "5"]),
+            StopFlag::new(),
+        )
+        .unwrap();
+        assert_eq!(
+            (sut.episodes, sut.policy_version, sut.transitions_sent),
+            (2, 0, 100)
+        );
+        assert!(!sut.stopped);
+        assert_eq!(sut.episodes_dropped, 0);
+        for file in ["controller.toml", "reference.wav", "episodes.log"] {
+            assert!(dir.path().join(file).exists(), "{file}");
+        }
+        assert_eq!(
+            std::fs::read(dir.path().join("reference.wav")).unwrap(),
+            BUNDLED_REFERENCE
+        );
+    }
+
+    #[test]
+    fn a_stop_requested_before_the_start_plays_nothing_and_rests() {
+        let dir = tempfile::tempdir().unwrap();
+        let stop = StopFlag::new();
+        stop.request_stop();
+        let sut = run_until(&args(dir.path(), "stopped", &[]), stop).unwrap();
+        assert!(sut.stopped);
+        assert_eq!((sut.episodes, sut.transitions_sent), (0, 0));
+    }
+
+    #[test]
+    fn a_second_run_in_the_same_directory_keeps_the_first_episode_log() {
+        let dir = tempfile::tempdir().unwrap();
+        for _ in 0..2 {
+            run_until(
+                &args(dir.path(), "again", &["--episodes", "1"]),
+                StopFlag::new(),
+            )
+            .unwrap();
+        }
+        assert!(dir.path().join("episodes.log").exists());
+        assert!(dir.path().join("episodes-2.log").exists());
+    }
+
+    #[test]
+    fn an_invalid_prefix_is_refused_naming_the_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = dir.path().display().to_string();
+        let parsed = Command::parse_from(["train", "--prefix", "", "--run-dir", &run_dir]).args;
+        let message = format!("{:#}", resolve_settings(&parsed).unwrap_err());
+        assert!(message.contains("ipc.service_prefix"), "{message}");
+    }
+
+    #[test]
+    fn a_policy_file_is_started_from_with_its_version() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("policy.bin");
+        PolicyFile {
+            weights_version: 9,
+            weights: PolicyWeights::initial(initial_layout(&Settings::default()), 2).unwrap(),
+        }
+        .save(&path)
+        .unwrap();
+        let path_arg = path.display().to_string();
+        let sut = run_until(
+            &args(
+                dir.path(),
+                "policy",
+                &["--episodes", "1", "--policy", &path_arg],
+            ),
+            StopFlag::new(),
+        )
+        .unwrap();
+        assert_eq!(sut.policy_version, 9);
+    }
+}

@@ -99,11 +99,6 @@ impl ClipScorer {
         })
     }
 
-    /// The features of the last clip scored.
-    pub fn features(&self) -> &ClipFeatures {
-        &self.features
-    }
-
     fn score(&mut self, clip: &[f32]) -> Result<EpisodeScore, FeatureError> {
         self.analyzer.analyze_into(clip, &mut self.features)?;
         let reference = &self.reference;
