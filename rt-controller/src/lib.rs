@@ -14,9 +14,8 @@
 //! - [`shutdown`] and [`realtime`]: the stop flag on SIGINT/SIGTERM, optional SCHED_FIFO and
 //!   mlockall.
 //! - [`sim`]: the simulated finger, pad, room and microphone behind the same traits.
-//! - [`cli`]: the subcommands (`train`, `tap`, `record`, `devices`, `simulate`, `calibrate`,
-//!   `synthesize-reference`, `inspect`, `dtw`); [`plot`] draws waveform and onset-envelope
-//!   figures of one or several clips.
+//! - [`cli`]: the subcommands behind `main.rs`; [`plot`]: waveform and onset-envelope figures of
+//!   one or several clips.
 #![cfg_attr(
     not(test),
     deny(

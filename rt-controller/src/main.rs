@@ -15,6 +15,9 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    // Each subcommand's help text lives on its `Args`.
+    Inspect(cli::inspect::Args),
+    Dtw(cli::dtw::Args),
     /// Play training episodes (the simulator by default) and publish them for the learner.
     Train(cli::train::TrainArgs),
     /// Play a trained policy against a reference and report how well it matches.
@@ -29,13 +32,12 @@ enum Command {
     Calibrate(cli::calibrate::CalibrateArgs),
     /// Writes one of the project's synthesised human reference taps.
     SynthesizeReference(cli::synthesize::SynthesizeArgs),
-    // The help texts of these two live on their `Args`.
-    Inspect(cli::inspect::Args),
-    Dtw(cli::dtw::Args),
 }
 
-fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {
+fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Inspect(args) => cli::inspect::run(&args),
+        Command::Dtw(args) => cli::dtw::run(&args),
         Command::Train(args) => cli::train::run(&args).map(|_| ()),
         Command::Tap(args) => cli::tap::run(&args).map(|_| ()),
         Command::Devices(args) => cli::devices::run(&args, &mut std::io::stdout().lock()),
@@ -43,16 +45,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(args) => cli::simulate::run(&args),
         Command::Calibrate(args) => cli::calibrate::run(&args),
         Command::SynthesizeReference(args) => cli::synthesize::run(&args),
-        Command::Inspect(args) => cli::inspect::run(&args),
-        Command::Dtw(args) => cli::dtw::run(&args),
     }
 }
 
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
+    match run(Cli::parse().command) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
+        Err(err) => {
+            eprintln!("error: {err:#}");
             ExitCode::FAILURE
         }
     }

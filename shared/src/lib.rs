@@ -7,7 +7,7 @@
 //! - [`obs`]: the observation layout (paper or extended) and its allocation-free builder.
 //! - [`policy`]: the actor's flat weights (`PolicyWeights`), its allocation-free forward pass,
 //!   Gaussian sampling, the policy file and the checks on a weights message.
-//! - [`reference`](mod@reference): a reference tap loaded from a WAV and precomputed for the rewards.
+//! - [`reference`]: a reference tap loaded from a WAV and precomputed for the rewards.
 //! - [`reward`]: the paper's reward, eq. 1-5, as pure functions (`RewardFunction`), in soundtap's and the
 //!   paper code's reading.
 

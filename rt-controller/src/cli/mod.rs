@@ -3,17 +3,16 @@
 //! - [`train`]: training episodes published for the learner; [`tap`]: a trained policy
 //!   judged against a reference. Both run a [`session::Session`] on a [`rig::Rig`] and keep
 //!   their files in a [`run_dir::RunDir`].
+//! - [`inspect`]: a WAV's sound features as text, JSON or a PNG plot; [`dtw`]: the normalised
+//!   DTW distance between two WAVs' onset envelopes. Both read files through
+//!   [`AnalysedClip::from_file`], which loads a WAV as mono 44.1 kHz (saying what it downmixed or
+//!   resampled) and analyses all of it.
 //! - [`devices`]: what is plugged in (audio inputs, serial ports).
 //! - [`record`]: a reference tap from the microphone.
 //! - [`device_spec`]: the `--hand`/`--audio` values.
 //! - [`simulate`]: one scripted episode in the simulated world, written to a WAV.
 //! - [`calibrate`]: simulated taps against real recordings, as a table.
 //! - [`synthesize`]: the project's bundled human reference taps.
-//! - [`inspect`]: a WAV's sound features as text, JSON or a PNG plot.
-//! - [`dtw`]: the normalised DTW distance between two WAVs' onset envelopes.
-//!
-//! `inspect` and `dtw` read files through [`AnalysedClip::from_file`], which loads a WAV as mono
-//! 44.1 kHz (saying what it downmixed or resampled) and analyses all of it.
 
 pub mod calibrate;
 pub mod device_spec;
