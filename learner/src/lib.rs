@@ -11,6 +11,8 @@
 //!   weights and heartbeats over iceoryx2; [`server::serve`] is the online loop around all of it.
 //! - [`checkpoint`] saves and restores a trainer bit-exactly; [`metrics`] writes `updates.csv`
 //!   (CleanRL's metric names) and `episodes.csv`; [`clock`] is the one time source.
+//! - [`report::generate`] turns a finished run directory into the paper's figures (learning
+//!   curve, waveform and onset-strength overlays) and a markdown summary.
 //! - [`synthetic::TargetTask`] is a tiny task in the controller's message type, for smoke tests
 //!   and benchmarks.
 
@@ -25,6 +27,7 @@ pub mod metrics;
 pub mod model;
 pub mod normalizer;
 pub mod ppo;
+pub mod report;
 pub mod rollout;
 pub mod server;
 pub mod synthetic;

@@ -3,6 +3,9 @@
 //! `learner serve --run-dir DIR [--config FILE] [--preset default|paper] [--prefix P] [--resume DIR]
 //! [--updates N] [--obs-dim N]` trains from the controller's transitions and publishes weights; a
 //! progress bar counts updates. Ctrl-C (or SIGTERM) saves a checkpoint and exits 0.
+//!
+//! `learner report RUN_DIR [--out DIR]` draws the learning curve and the reference/generated
+//! overlays and writes `report.md` (see `learner::report` for the files it reads).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -12,6 +15,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use iceoryx2::prelude::ipc;
 use indicatif::{ProgressBar, ProgressStyle};
+use learner::report::{ReportOptions, generate};
 use learner::server::{Progress, ServeOptions, serve};
 use serde::Deserialize;
 use shared::config::ppo::PpoSettings;
@@ -29,6 +33,8 @@ struct Cli {
 enum Command {
     /// Train online: receive transitions over iceoryx2, run PPO updates, publish weights.
     Serve(ServeArgs),
+    /// Figures (learning curve, waveform and onset overlays) and a markdown summary of a run.
+    Report(ReportArgs),
 }
 
 /// Which built-in PPO settings to start from.
@@ -65,6 +71,15 @@ struct ServeArgs {
     obs_dim: usize,
 }
 
+#[derive(Debug, clap::Args)]
+struct ReportArgs {
+    /// Run directory written by `learner serve` (and the evaluation script).
+    run_dir: PathBuf,
+    /// Directory for the figures and report.md (default: the run directory).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
 /// The part of a settings file the learner reads.
 #[derive(Debug, Deserialize)]
 struct SettingsFile {
@@ -83,6 +98,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Serve(args) => run_serve(&args),
+        Command::Report(args) => run_report(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -171,5 +187,20 @@ fn run_serve(args: &ServeArgs) -> Result<()> {
         summary.policy_version,
         summary.checkpoint.display()
     );
+    Ok(())
+}
+
+fn run_report(args: &ReportArgs) -> Result<()> {
+    let summary = generate(&ReportOptions {
+        run_dir: args.run_dir.clone(),
+        out_dir: args.out.clone(),
+    })
+    .with_context(|| format!("learner report of {}", args.run_dir.display()))?;
+    for note in &summary.notes {
+        eprintln!("note: {note}");
+    }
+    for path in &summary.written {
+        println!("wrote {}", path.display());
+    }
     Ok(())
 }

@@ -11,8 +11,7 @@
 //! - [`episode_log`]: the run's append-only episode log.
 //! - [`shutdown`] and [`realtime`]: the stop flag on SIGINT/SIGTERM, optional SCHED_FIFO and
 //!   mlockall.
-//! - [`cli`]: the subcommands behind `main.rs`; [`plot`]: waveform and onset-envelope figures of
-//!   one or several clips.
+//! - [`cli`]: the subcommands behind `main.rs` (figures come from `shared::plot`).
 #![cfg_attr(
     not(test),
     deny(
@@ -30,7 +29,6 @@ pub mod control;
 pub mod episode_log;
 pub mod hand;
 pub mod ipc;
-pub mod plot;
 pub mod policy_slot;
 pub mod realtime;
 pub mod safety;

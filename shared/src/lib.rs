@@ -10,11 +10,14 @@
 //!   paper code's reading.
 //! - [`features`]: librosa-matching sound features (onset strength, onsets, beats, RMS, DTW).
 //! - [`reference`](mod@reference): a reference tap loaded from a WAV and precomputed for the rewards.
+//! - `plot` (cargo feature `plot`): PNG figures of clips, waveforms and onset-strength envelopes.
 
 pub mod config;
 pub mod features;
 pub mod msg;
 pub mod obs;
+#[cfg(feature = "plot")]
+pub mod plot;
 pub mod policy;
-pub mod reward;
 pub mod reference;
+pub mod reward;

@@ -11,9 +11,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use serde::Serialize;
+use shared::plot::{ClipTrace, Panel, draw_figure};
 
 use super::AnalysedClip;
-use crate::plot::{ClipTrace, Panel, draw_figure};
 
 /// Arguments of `inspect`.
 #[derive(Debug, Clone, clap::Args)]

@@ -5,15 +5,19 @@
 //! - [`Panel`]: what a panel shows, [`Panel::Waveform`] or [`Panel::OnsetEnvelope`].
 //! - [`draw_figure`]: a PNG with the given panels stacked, every trace overlaid in each, librosa
 //!   onsets as thin vertical lines and beats as wide translucent bands, in the trace's colour.
+//! - [`PlotError`]: a figure that could not be drawn (any plotters error converts into it).
+//! - [`PALETTE`] and the fonts ([`AXIS_LABEL_FONT`], [`AXIS_DESC_FONT`], [`LEGEND_FONT`]) are
+//!   public so that other figures (the learner's learning curve) look the same.
 
 use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
-use shared::features::ClipFeatures;
-use shared::features::frame::frame_time_s;
 use thiserror::Error;
+
+use crate::features::ClipFeatures;
+use crate::features::frame::frame_time_s;
 
 /// Width of a figure (pixels).
 const WIDTH_PX: u32 = 1200;
@@ -21,8 +25,14 @@ const WIDTH_PX: u32 = 1200;
 const PANEL_HEIGHT_PX: u32 = 420;
 /// Waveform columns drawn (about one per pixel): each is a vertical min-to-max segment.
 const WAVEFORM_COLUMNS: usize = 1200;
-/// Trace colours, in order (matplotlib's first four).
-const PALETTE: [RGBColor; 4] = [
+/// Font of the tick labels (family, size in pixels).
+pub const AXIS_LABEL_FONT: (&str, u32) = ("sans-serif", 15);
+/// Font of the axis descriptions (family, size in pixels).
+pub const AXIS_DESC_FONT: (&str, u32) = ("sans-serif", 17);
+/// Font of the legend entries (family, size in pixels).
+pub const LEGEND_FONT: (&str, u32) = ("sans-serif", 15);
+/// Trace colours, in order (matplotlib's first four: blue, orange, green, red).
+pub const PALETTE: [RGBColor; 4] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -40,8 +50,10 @@ pub enum PlotError {
     Draw(String),
 }
 
-fn draw_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> PlotError {
-    PlotError::Draw(e.to_string())
+impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for PlotError {
+    fn from(e: DrawingAreaErrorKind<E>) -> Self {
+        Self::Draw(e.to_string())
+    }
 }
 
 /// One clip to draw.
@@ -82,15 +94,15 @@ pub fn draw_figure(
     }
     let height_px = PANEL_HEIGHT_PX * panels.len() as u32 + 40;
     let root = BitMapBackend::new(path, (WIDTH_PX, height_px)).into_drawing_area();
-    root.fill(&WHITE).map_err(draw_err)?;
-    let root = root.titled(title, ("sans-serif", 24)).map_err(draw_err)?;
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 24))?;
     for (area, panel) in root.split_evenly((panels.len(), 1)).iter().zip(panels) {
         match panel {
             Panel::Waveform => draw_waveform_panel(area, traces)?,
             Panel::OnsetEnvelope => draw_envelope_panel(area, traces)?,
         }
     }
-    root.present().map_err(draw_err)
+    Ok(root.present()?)
 }
 
 /// Draws the waveforms of `traces` as min/max bands, with onset and beat markers.
@@ -109,17 +121,17 @@ where
     let mut chart = ChartBuilder::on(area)
         .caption("waveform", ("sans-serif", 18))
         .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..max_duration_s(traces), -y_max..y_max)
-        .map_err(draw_err)?;
+        .x_label_area_size(52)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0.0..max_duration_s(traces), -y_max..y_max)?;
     chart
         .configure_mesh()
         .light_line_style(WHITE)
         .x_desc("time (s)")
         .y_desc("amplitude (full scale = 1)")
-        .draw()
-        .map_err(draw_err)?;
+        .label_style(AXIS_LABEL_FONT)
+        .axis_desc_style(AXIS_DESC_FONT)
+        .draw()?;
     for (trace, &colour) in traces.iter().zip(PALETTE.iter().cycle()) {
         draw_markers(&mut chart, trace, colour, (-y_max, y_max))?;
         let columns = min_max_columns(
@@ -133,8 +145,7 @@ where
                 columns
                     .into_iter()
                     .map(|(t, low, high)| PathElement::new(vec![(t, low), (t, high)], style)),
-            )
-            .map_err(draw_err)?
+            )?
             .label(trace.label)
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 16, y + 5)], colour.filled()));
     }
@@ -157,17 +168,17 @@ where
     let mut chart = ChartBuilder::on(area)
         .caption("onset strength", ("sans-serif", 18))
         .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..max_duration_s(traces), 0.0..y_max)
-        .map_err(draw_err)?;
+        .x_label_area_size(52)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0.0..max_duration_s(traces), 0.0..y_max)?;
     chart
         .configure_mesh()
         .light_line_style(WHITE)
         .x_desc("time (s)")
         .y_desc("onset strength (mean dB rise per mel band)")
-        .draw()
-        .map_err(draw_err)?;
+        .label_style(AXIS_LABEL_FONT)
+        .axis_desc_style(AXIS_DESC_FONT)
+        .draw()?;
     for (trace, &colour) in traces.iter().zip(PALETTE.iter().cycle()) {
         draw_markers(&mut chart, trace, colour, (0.0, y_max))?;
         let sample_rate_hz = trace.features.sample_rate_hz;
@@ -178,8 +189,7 @@ where
             .enumerate()
             .map(|(t, &v)| (frame_time_s(t, sample_rate_hz), v));
         chart
-            .draw_series(LineSeries::new(points, colour.stroke_width(2)))
-            .map_err(draw_err)?
+            .draw_series(LineSeries::new(points, colour.stroke_width(2)))?
             .label(trace.label)
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
@@ -210,8 +220,7 @@ where
                 .onset_times_s
                 .iter()
                 .map(|&t| line(t, onset_style)),
-        )
-        .map_err(draw_err)?
+        )?
         .label(format!("{}: onsets (librosa)", trace.label))
         .legend(move |(x, y)| PathElement::new(vec![(x + 8, y - 6), (x + 8, y + 6)], onset_style));
     let beat_style = colour.mix(0.35).stroke_width(6);
@@ -222,8 +231,7 @@ where
                 .beat_times_s
                 .iter()
                 .map(|&t| line(t, beat_style)),
-        )
-        .map_err(draw_err)?
+        )?
         .label(format!("{}: beats", trace.label))
         .legend(move |(x, y)| PathElement::new(vec![(x + 8, y - 6), (x + 8, y + 6)], beat_style));
     Ok(())
@@ -237,9 +245,10 @@ where
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperRight)
         .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(draw_err)
+        .border_style(BLACK.mix(0.5))
+        .label_font(LEGEND_FONT)
+        .draw()?;
+    Ok(())
 }
 
 fn max_duration_s(traces: &[ClipTrace<'_>]) -> f64 {
@@ -273,7 +282,7 @@ fn min_max_columns(samples: &[f32], sample_rate_hz: u32, columns: usize) -> Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared::features::ClipAnalyzer;
+    use crate::features::ClipAnalyzer;
 
     fn tap(at_s: f32) -> Vec<f32> {
         (0..44_100)
