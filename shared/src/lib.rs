@@ -10,11 +10,14 @@
 //! - [`reference`]: a reference tap loaded from a WAV and precomputed for the rewards.
 //! - [`reward`]: the paper's reward, eq. 1-5, as pure functions (`RewardFunction`), in soundtap's and the
 //!   paper code's reading.
+//! - `plot` (cargo feature `plot`): PNG figures of clips, waveforms and onset-strength envelopes.
 
 pub mod config;
 pub mod features;
 pub mod msg;
 pub mod obs;
+#[cfg(feature = "plot")]
+pub mod plot;
 pub mod policy;
 pub mod reference;
 pub mod reward;
