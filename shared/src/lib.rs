@@ -10,8 +10,10 @@
 //! - [`reference`]: a reference tap loaded from a WAV and precomputed for the rewards.
 //! - [`reward`]: the paper's reward, eq. 1-5, as pure functions (`RewardFunction`), in soundtap's and the
 //!   paper code's reading.
+//! - [`alloc_count`]: the counting global allocator of the tests that prove code allocates nothing.
 //! - `plot` (cargo feature `plot`): PNG figures of clips, waveforms and onset-strength envelopes.
 
+pub mod alloc_count;
 pub mod config;
 pub mod features;
 pub mod msg;

@@ -2,55 +2,11 @@
 //! allocates nothing. A counting `#[global_allocator]` (this test binary only) counts the
 //! allocations of the current thread, so parallel tests do not disturb each other.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
+use shared::alloc_count::{CountingAllocator, allocations_in};
 use shared::features::{ClipAnalyzer, ClipFeatures, Dtw, window_rms_dbfs};
 
-struct CountingAllocator;
-
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count_one() {
-    // `try_with` because the allocator can run while this thread's locals are torn down.
-    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-}
-
-// SAFETY: every call is forwarded unchanged to the system allocator; counting has no effect on
-// the memory handed out.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
-
-fn allocations() -> u64 {
-    ALLOCATIONS.with(Cell::get)
-}
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// A 1 s clip: low noise and one decaying 400 Hz tap at 0.3 s.
 fn tap_clip() -> Vec<f32> {
@@ -71,16 +27,17 @@ fn tap_clip() -> Vec<f32> {
 #[test]
 fn window_rms_dbfs_allocates_nothing_over_many_calls() {
     let clip = tap_clip();
-    let before = allocations();
-    let mut sum_dbfs = 0.0;
-    for _ in 0..200 {
-        for window in clip.chunks_exact(882) {
-            sum_dbfs += window_rms_dbfs(std::hint::black_box(window));
+    let (sum_dbfs, allocations) = allocations_in(|| {
+        let mut sum_dbfs = 0.0;
+        for _ in 0..200 {
+            for window in clip.chunks_exact(882) {
+                sum_dbfs += window_rms_dbfs(std::hint::black_box(window));
+            }
         }
-    }
-    let after = allocations();
+        sum_dbfs
+    });
     assert!(sum_dbfs < 0.0);
-    assert_eq!(after - before, 0, "10000 window_rms_dbfs calls allocated");
+    assert_eq!(allocations, 0, "10000 window_rms_dbfs calls allocated");
 }
 
 #[test]
@@ -92,12 +49,12 @@ fn episode_analysis_and_dtw_allocate_nothing_with_prebuilt_scratch() {
     let mut dtw = Dtw::new(reference.len(), reference.len());
     // The counter starts only after a first, warm-up episode.
     analyzer.analyze_into(&clip, &mut features).unwrap();
-    let before = allocations();
-    for _ in 0..5 {
-        analyzer.analyze_into(&clip, &mut features).unwrap();
-        dtw.align(&features.onset_env, &reference).unwrap();
-    }
-    let after = allocations();
+    let ((), allocations) = allocations_in(|| {
+        for _ in 0..5 {
+            analyzer.analyze_into(&clip, &mut features).unwrap();
+            dtw.align(&features.onset_env, &reference).unwrap();
+        }
+    });
     assert_eq!(features.beat_count(), 1);
-    assert_eq!(after - before, 0, "5 episode analyses allocated");
+    assert_eq!(allocations, 0, "5 episode analyses allocated");
 }

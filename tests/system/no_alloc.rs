@@ -1,9 +1,6 @@
 //! The real-time paths allocate nothing: a `SerialHand` exchange on the emulator's pty and the
-//! audio callback's `CaptureWriter`. A counting global allocator counts, per thread, the
-//! allocations made while a measurement is armed.
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+//! audio callback's `CaptureWriter`. `shared::alloc_count`'s counting global allocator counts, per
+//! thread, the allocations made while a measurement runs.
 
 use integration_tests::emulator::{Emulator, EmulatorConfig};
 use rt_controller::audio::cpal_source::CaptureWriter;
@@ -11,54 +8,14 @@ use rt_controller::audio::ring::block_ring;
 use rt_controller::clock::{Clock, MonotonicClock};
 use rt_controller::hand::Hand;
 use rt_controller::hand::serial::SerialHand;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-struct CountingAllocator;
-
-fn note_allocation() {
-    let _ = ARMED.try_with(|armed| {
-        if armed.get() {
-            ALLOCATIONS.with(|n| n.set(n.get() + 1));
-        }
-    });
-}
-
-// SAFETY: every call is forwarded unchanged to the system allocator.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_allocation();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+use shared::alloc_count::{CountingAllocator, allocations_in as counted_allocations};
 
 #[global_allocator]
-static COUNTING: CountingAllocator = CountingAllocator;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// Allocations made by this thread while `f` runs.
 fn allocations_in(f: impl FnOnce()) -> u64 {
-    ALLOCATIONS.with(|n| n.set(0));
-    ARMED.with(|a| a.set(true));
-    f();
-    ARMED.with(|a| a.set(false));
-    ALLOCATIONS.with(Cell::get)
+    counted_allocations(f).1
 }
 
 #[test]
