@@ -19,6 +19,7 @@ use iceoryx2::node::Node;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::service::Service;
 use shared::msg::services::{self, ServiceError, TRANSITIONS_BUFFER_DEFAULT};
 use shared::msg::{EpisodeSummary, Heartbeat, Transition, WeightsHeader};
@@ -170,6 +171,18 @@ impl<S: Service> LearnerIpc<S> {
             .map_err(|e| transfer_error("sending weights")(&e))
     }
 
+    /// Connects subscribers that joined since the last send and hands them the newest weights
+    /// (the service's history), so a controller started after the learner's last publish still
+    /// gets the current policy.
+    pub fn connect_late_subscribers(&self) -> Result<(), IpcError> {
+        self.weights
+            .update_connections()
+            .map_err(|e| transfer_error("connecting weights subscribers")(&e))?;
+        self.status
+            .update_connections()
+            .map_err(|e| transfer_error("connecting status subscribers")(&e))
+    }
+
     /// Publishes one heartbeat.
     pub fn publish_heartbeat(&self, heartbeat: Heartbeat) -> Result<(), IpcError> {
         self.status
@@ -237,6 +250,26 @@ mod tests {
         let header = *sample.user_header();
         assert_eq!(header.version, 4);
         validate_weights(&header, sample.payload(), &layout).unwrap();
+        assert_eq!(sample.payload(), weights.params());
+    }
+
+    #[test]
+    fn a_controller_that_joins_after_the_publish_gets_the_newest_weights() {
+        let prefix = prefix("late");
+        let layout = PolicyLayout::new(6, Activation::Relu);
+        let weights = PolicyWeights::initial(layout, 3).unwrap();
+        let sut = LearnerIpc::<ipc::Service>::open(&prefix, layout.n_params()).unwrap();
+        sut.publish_weights(&weights, 1, 5).unwrap();
+        let node = services::node::<ipc::Service>("test-controller").unwrap();
+        let subscriber = services::weights(&node, &prefix)
+            .unwrap()
+            .subscriber_builder()
+            .create()
+            .unwrap();
+        assert!(subscriber.receive().unwrap().is_none());
+        sut.connect_late_subscribers().unwrap();
+        let sample = subscriber.receive().unwrap().expect("the history sample");
+        assert_eq!(sample.user_header().version, 1);
         assert_eq!(sample.payload(), weights.params());
     }
 

@@ -161,6 +161,7 @@ pub fn serve<S: Service>(
 
     while !stop.load(Ordering::Relaxed) && options.max_updates.is_none_or(|n| session_updates < n) {
         ipc.wait(WAIT)?;
+        ipc.connect_late_subscribers()?;
         let version = trainer.counters().policy_version;
         ipc.drain_transitions(|t| collector.push(t, version))?;
         ipc.drain_episodes(|e| {
