@@ -7,6 +7,8 @@
 //!   [`model::ActorCritic`] (burn, `flex` backend), the [`normalizer::ObsNormalizer`], GAE
 //!   ([`gae::compute_gae`]) and [`adam::FusedAdam`] (global gradient clipping as in PyTorch's
 //!   `clip_grad_norm_`, see [`grad_clip`], then Adam, in one pass).
+//! - [`bc::fit`] clones the warm start's demonstrations into the actor and critic
+//!   ([`trainer::Trainer::clone_demonstrations`]) before the first PPO update.
 //! - [`export::export`] turns the actor and normaliser into `shared::policy::PolicyWeights`, the
 //!   flat layout the controller runs; [`ipc::LearnerIpc`] moves transitions, episode summaries,
 //!   weights and heartbeats over iceoryx2; [`server::serve`] is the online loop around all of it.
@@ -18,6 +20,7 @@
 //!   and benchmarks.
 
 pub mod adam;
+pub mod bc;
 pub mod checkpoint;
 pub mod clock;
 pub mod episode;

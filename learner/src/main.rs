@@ -127,6 +127,10 @@ fn run_serve(args: &ServeArgs) -> Result<()> {
         obs_dim: settings
             .as_ref()
             .map_or(PAPER_DIM, |s| s.observation.layout().dim()),
+        warm_start: settings
+            .as_ref()
+            .map(|s| s.warm_start.clone())
+            .filter(|w| w.enabled),
     };
     let stop = Arc::new(AtomicBool::new(false));
     {

@@ -12,7 +12,7 @@
 //! Each reason is counted in [`DropCounts`], per episode. An update starts once the rollout holds
 //! at least `n_steps` transitions; episodes are never split.
 
-use shared::msg::Transition;
+use shared::msg::{EpisodeFlags, Transition};
 use thiserror::Error;
 
 use crate::episode::EpisodeAssembler;
@@ -88,7 +88,7 @@ impl Rollout {
     /// Adds an episode after checking that it is complete, in order, clean and of the right
     /// observation length.
     pub fn push_episode(&mut self, episode: Vec<Transition>) -> Result<(), EpisodeError> {
-        check_episode(&episode, self.obs_dim)?;
+        check_episode(&episode, self.obs_dim, EpisodeFlags::CLEAN)?;
         self.n_transitions += episode.len();
         self.episodes.push(episode);
         Ok(())
@@ -115,8 +115,14 @@ impl Rollout {
     }
 }
 
-/// Checks one episode for [`Rollout::push_episode`].
-fn check_episode(episode: &[Transition], obs_dim: usize) -> Result<(), EpisodeError> {
+/// Checks one episode for [`Rollout::push_episode`] (`flags` = `CLEAN`) or for the
+/// demonstrations (`flags` = `CLEAN_DEMONSTRATION`): complete, in order, carrying exactly
+/// `flags` and of the right observation length.
+fn check_episode(
+    episode: &[Transition],
+    obs_dim: usize,
+    flags: EpisodeFlags,
+) -> Result<(), EpisodeError> {
     let first = episode.first().ok_or(EpisodeError::Empty)?;
     for (index, t) in episode.iter().enumerate() {
         let last = index + 1 == episode.len();
@@ -128,7 +134,7 @@ fn check_episode(episode: &[Transition], obs_dim: usize) -> Result<(), EpisodeEr
                 n_steps: t.n_steps,
             });
         }
-        if t.flags != 0 {
+        if t.flags != flags.0 {
             return Err(EpisodeError::Flagged {
                 episode: t.episode,
                 flags: t.flags,
@@ -173,6 +179,7 @@ pub struct RolloutCollector {
     max_policy_lag: u64,
     dropped: DropCounts,
     accepted_episodes: u64,
+    demonstrations: Vec<Vec<Transition>>,
 }
 
 impl RolloutCollector {
@@ -184,6 +191,7 @@ impl RolloutCollector {
             max_policy_lag,
             dropped: DropCounts::default(),
             accepted_episodes: 0,
+            demonstrations: Vec::new(),
         }
     }
 
@@ -195,7 +203,20 @@ impl RolloutCollector {
         };
         let version = t.policy_version;
         let lag_ok = version <= current_version && current_version - version <= self.max_policy_lag;
-        if episode.iter().any(|s| s.flags != 0) {
+        if episode
+            .iter()
+            .all(|s| s.episode_flags().is_clean_demonstration())
+        {
+            match check_episode(
+                &episode,
+                self.rollout.obs_dim(),
+                EpisodeFlags::CLEAN_DEMONSTRATION,
+            ) {
+                Ok(()) => self.demonstrations.push(episode),
+                Err(EpisodeError::ObsLen { .. }) => self.dropped.malformed += 1,
+                Err(_) => self.dropped.incomplete += 1,
+            }
+        } else if episode.iter().any(|s| s.flags != 0) {
             self.dropped.flagged += 1;
         } else if !lag_ok {
             self.dropped.stale += 1;
@@ -221,6 +242,11 @@ impl RolloutCollector {
     /// Transitions waiting in the current rollout.
     pub fn n_transitions(&self) -> usize {
         self.rollout.n_transitions()
+    }
+
+    /// The warm start's demonstrations once `n` have arrived, taken out of the collector.
+    pub fn take_demonstrations_if(&mut self, n: usize) -> Option<Vec<Vec<Transition>>> {
+        (n > 0 && self.demonstrations.len() >= n).then(|| std::mem::take(&mut self.demonstrations))
     }
 
     /// The rollout once it holds at least `n_steps` transitions; a new empty one takes its place.

@@ -16,6 +16,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use iceoryx2::service::Service;
+use shared::config::WarmStartSettings;
 use shared::config::ppo::PpoSettings;
 use shared::msg::{Heartbeat, Phase, ProcessRole};
 use shared::policy::{PolicyError, PolicyFile, PolicyFileError};
@@ -49,6 +50,9 @@ pub struct ServeOptions {
     pub max_updates: Option<u64>,
     /// Observation length of a fresh run.
     pub obs_dim: usize,
+    /// The warm start to clone the demonstrations by, once `demo_episodes` have arrived;
+    /// `None` when it is off.
+    pub warm_start: Option<WarmStartSettings>,
 }
 
 /// A failure of the training loop.
@@ -181,6 +185,23 @@ pub fn serve<S: Service>(
             last_heartbeat_ns = now;
         }
 
+        if let Some(warm) = &options.warm_start
+            && let Some(demos) = collector.take_demonstrations_if(warm.demo_episodes as usize)
+        {
+            ipc.publish_heartbeat(heartbeat(&trainer, &collector, Phase::Updating))?;
+            let stats = trainer.clone_demonstrations(&demos, warm);
+            tracing::info!(
+                demonstrations = demos.len(),
+                transitions = stats.transitions,
+                epochs = stats.epochs,
+                action_rmse_rad = stats.action_rmse_rad,
+                value_rmse = stats.value_rmse,
+                policy_version = trainer.counters().policy_version,
+                "cloned the warm start's demonstrations"
+            );
+            publish(&ipc, &trainer, run_dir)?;
+            checkpoint::save(&trainer, &checkpoints)?;
+        }
         while let Some(rollout) = collector.take_if_ready(settings.n_steps) {
             ipc.publish_heartbeat(heartbeat(&trainer, &collector, Phase::Updating))?;
             let stats = trainer.update(&rollout);

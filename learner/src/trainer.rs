@@ -1,17 +1,21 @@
 //! The learner's whole training state: [`Trainer`] (model, Adam state, observation normaliser,
-//! shuffling RNG and counters) and its one operation, [`Trainer::update`] on a [`Rollout`].
+//! shuffling RNG and counters) and its operations, [`Trainer::update`] on a [`Rollout`] and
+//! [`Trainer::clone_demonstrations`] for the warm start.
 //!
 //! Everything a bit-exact resume needs lives here, so a checkpoint is this struct written out
 //! ([`crate::checkpoint`]). Updates take plain rollouts, so training online (from iceoryx2) and
 //! offline (from episode logs) run the same code.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use shared::config::WarmStartSettings;
 use shared::config::ppo::PpoSettings;
+use shared::msg::Transition;
 
 use crate::adam::{AdamConfig, FusedAdam};
+use crate::bc::{self, BcBatch, BcConfig, BcStats};
 use crate::model::{ActorCritic, ActorCriticConfig};
 use crate::normalizer::ObsNormalizer;
 use crate::ppo::{self, PpoBatch, UpdateStats};
@@ -100,6 +104,43 @@ impl Trainer {
         self.counters.updates += 1;
         self.counters.policy_version += 1;
         self.counters.transitions += batch.len as u64;
+        stats
+    }
+
+    /// Clones the warm start's demonstrations into the actor and critic ([`bc::fit`]), after
+    /// updating the normaliser from them, and sets the action's log standard deviation to
+    /// `warm.log_std`; the policy version then advances by one. Its own Adam state is
+    /// discarded afterwards, so PPO's optimiser starts fresh.
+    pub fn clone_demonstrations(
+        &mut self,
+        demos: &[Vec<Transition>],
+        warm: &WarmStartSettings,
+    ) -> BcStats {
+        self.normalizer
+            .update(demos.iter().flatten().map(|t| t.observation()));
+        let batch = BcBatch::prepare(
+            demos,
+            &self.normalizer,
+            self.settings.gamma as f32,
+            &self.device,
+        );
+        let config = BcConfig {
+            epochs: warm.bc_epochs,
+            learning_rate: warm.bc_learning_rate,
+            minibatch_size: self.settings.minibatch_size,
+            vf_coef: self.settings.vf_coef,
+        };
+        let (model, stats) = bc::fit(
+            self.model.clone(),
+            &mut adam(&self.settings),
+            &batch,
+            &config,
+            &mut self.rng,
+        );
+        self.model = model;
+        self.model.log_std =
+            Param::from_tensor(Tensor::<1>::full([1], warm.log_std as f32, &self.device));
+        self.counters.policy_version += 1;
         stats
     }
 

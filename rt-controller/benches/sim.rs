@@ -7,9 +7,9 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use rt_controller::audio::AudioSource;
 use rt_controller::hand::Hand;
+use rt_controller::script::{ScriptedTap, TapKind};
 use rt_controller::sim::SimRig;
 use rt_controller::sim::episode::run_open_loop;
-use rt_controller::sim::script::{ScriptedTap, TapKind};
 use shared::config::sim::SimSettings;
 use std::hint::black_box;
 

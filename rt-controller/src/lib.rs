@@ -13,6 +13,10 @@
 //! - [`episode_log`]: the run's append-only episode log.
 //! - [`shutdown`] and [`realtime`]: the stop flag on SIGINT/SIGTERM, optional SCHED_FIFO and
 //!   mlockall.
+//! - [`script`]: [`script::ScriptedTap`], the open-loop scripted tap (baseline and warm-start
+//!   plan).
+//! - [`warm_start`]: calibrating the script to the reference on the rig, and its
+//!   demonstrations for the learner.
 //! - [`sim`]: the simulated finger, pad, room and microphone behind the same traits.
 //! - [`cli`]: the subcommands behind `main.rs` (figures come from `shared::plot`).
 #![cfg_attr(
@@ -36,5 +40,7 @@ pub mod policy_slot;
 pub mod realtime;
 pub mod safety;
 pub mod score;
+pub mod script;
 pub mod shutdown;
 pub mod sim;
+pub mod warm_start;

@@ -2,7 +2,8 @@
 //!
 //! - [`train`]: training episodes published for the learner; [`tap`]: a trained policy
 //!   judged against a reference. Both run a [`session::Session`] on a [`rig::Rig`] and keep
-//!   their files in a [`run_dir::RunDir`].
+//!   their files in a [`run_dir::RunDir`]; [`warm_start`] is the warm start `train` begins
+//!   with.
 //! - [`inspect`]: a WAV's sound features as text, JSON or a PNG plot; [`dtw`]: the normalised
 //!   DTW distance between two WAVs' onset envelopes. Both read files through
 //!   [`AnalysedClip::from_file`], which loads a WAV as mono 44.1 kHz (saying what it downmixed or
@@ -27,6 +28,7 @@ pub mod simulate;
 pub mod synthesize;
 pub mod tap;
 pub mod train;
+pub mod warm_start;
 
 use std::path::Path;
 

@@ -3,7 +3,7 @@
 //! | file | content |
 //! | --- | --- |
 //! | `controller.toml` | the resolved settings the controller ran with, every key written out |
-//! | `reference.wav` | the reference tap as given (or the bundled one) |
+//! | `reference.wav` | the reference tap the run imitates: as given (or the bundled one), or as the simulated microphone hears it (`sim.reference_through_mic`) |
 //! | `episodes.log` | the episode log (`crate::episode_log`): every transition and summary |
 //!
 //! The learner may share the directory: these names are the controller's own. A directory
@@ -15,6 +15,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use shared::config::Settings;
+use shared::features::SAMPLE_RATE_HZ;
+
+use crate::sim::episode::to_i16;
+use crate::sim::wav::write_mono_i16;
 
 /// File of the resolved settings.
 pub const SETTINGS_FILE: &str = "controller.toml";
@@ -59,6 +63,14 @@ impl RunDir {
     pub fn write_reference(&self, wav_bytes: &[u8]) -> anyhow::Result<PathBuf> {
         let path = self.path.join(REFERENCE_FILE);
         std::fs::write(&path, wav_bytes).with_context(|| format!("writing {}", path.display()))?;
+        Ok(path)
+    }
+
+    /// Writes `samples` (mono, 44.1 kHz) as a 16-bit WAV to [`REFERENCE_FILE`].
+    pub fn write_reference_samples(&self, samples: &[f32]) -> anyhow::Result<PathBuf> {
+        let path = self.path.join(REFERENCE_FILE);
+        write_mono_i16(&path, &to_i16(samples), SAMPLE_RATE_HZ)
+            .with_context(|| format!("writing {}", path.display()))?;
         Ok(path)
     }
 

@@ -84,6 +84,32 @@ pub fn load_reference(path: &Path, settings: &Settings) -> anyhow::Result<Refere
     Ok(tap)
 }
 
+/// The reference as the rig's microphone hears it: with a simulated microphone and
+/// `sim.reference_through_mic`, its level moves by the session's microphone offset
+/// ([`Rig::simulated_mic_level_offset_db`]; samples clipped to full scale); otherwise as it
+/// is. Also returns the offset applied (dB), if any.
+pub fn reference_heard_on(
+    rig: &Rig,
+    settings: &Settings,
+    reference: ReferenceTap,
+) -> anyhow::Result<(ReferenceTap, Option<f64>)> {
+    let offset_db = match rig.simulated_mic_level_offset_db {
+        Some(offset_db) if settings.sim.reference_through_mic && offset_db != 0.0 => offset_db,
+        _ => return Ok((reference, None)),
+    };
+    let gain = 10f64.powf(offset_db / 20.0) as f32;
+    let samples: Vec<f32> = reference
+        .samples()
+        .iter()
+        .map(|x| (x * gain).clamp(-1.0, 1.0))
+        .collect();
+    let control = &settings.control;
+    let heard =
+        ReferenceTap::from_samples(&samples, control.control_hz, control.episode_duration_s)
+            .context("moving the reference to the simulated microphone's level")?;
+    Ok((heard, Some(offset_db)))
+}
+
 /// The control loop of a command, on any rig.
 pub type RigLoop = ControlLoop<Box<dyn Hand>, Box<dyn AudioSource>, RigClock>;
 

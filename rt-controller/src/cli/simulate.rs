@@ -4,8 +4,8 @@
 
 use std::path::PathBuf;
 
+use crate::script::{ScriptedTap, TapKind};
 use crate::sim::episode::{record_scripted, to_i16};
-use crate::sim::script::{ScriptedTap, TapKind};
 use crate::sim::{SAMPLE_RATE_HZ, wav};
 use anyhow::Context;
 use clap::Args;

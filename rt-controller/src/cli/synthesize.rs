@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use crate::sim::script::TapKind;
+use crate::script::TapKind;
 use crate::sim::{SAMPLE_RATE_HZ, reference, wav};
 use anyhow::Context;
 use clap::Args;

@@ -3,8 +3,8 @@
 //!
 //! Each of `--episodes` episodes takes the policy's mean action (no sampling) on the rig
 //! (`--hand`, `--audio`; the simulator by default, its noise on, seeded by `--seed`). An
-//! episode is judged by [`judge`]: the beat count right, the mean absolute error of the matched
-//! onsets at most [`SUCCESS_ONSET_ERROR_MS`], the peak level within [`SUCCESS_PEAK_ERROR_DB`].
+//! episode is judged by [`EpisodeSummary::judge`]: the beat count right, the mean absolute error of the matched
+//! onsets at most [`shared::msg::SUCCESS_ONSET_ERROR_MS`], the peak level within [`shared::msg::SUCCESS_PEAK_ERROR_DB`].
 //!
 //! Output: one line per episode, then the summary. With `--json` the episode lines go to
 //! stderr and stdout holds one JSON object, its last line, with exactly `success_rate`,
@@ -21,7 +21,9 @@ use shared::msg::EpisodeSummary;
 use shared::policy::{ActionMode, PolicyFile};
 
 use super::rig::Rig;
-use super::session::{DeviceArgs, Played, Session, SettingsArgs, describe, load_reference};
+use super::session::{
+    DeviceArgs, Played, Session, SettingsArgs, describe, load_reference, reference_heard_on,
+};
 use crate::clock::MonotonicClock;
 use crate::control::LoopConfig;
 use crate::ipc::publisher::Outbox;
@@ -29,11 +31,6 @@ use crate::policy_slot::PolicySlot;
 use crate::shutdown::{StopFlag, install_signal_handler};
 use crate::sim::episode::to_i16;
 use crate::sim::wav::write_mono_i16;
-
-/// Largest mean absolute onset error of a successful episode (ms).
-pub const SUCCESS_ONSET_ERROR_MS: f32 = 5.0;
-/// Largest peak level error of a successful episode (dB, either way).
-pub const SUCCESS_PEAK_ERROR_DB: f32 = 2.0;
 
 /// Options of `tap`.
 #[derive(Debug, Clone, clap::Args)]
@@ -50,9 +47,15 @@ pub struct TapArgs {
     /// Print the summary as one JSON object, the last line on stdout.
     #[arg(long)]
     pub json: bool,
-    /// Seed of the simulated world.
+    /// Seed of the simulated world: the training run's seed evaluates on the rig it trained on.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Simulated episodes already played on this rig: the world moves on by this many (the
+    /// pad's drift walks on) before the first evaluation episode, so evaluating after
+    /// `train --seed S --episodes N` with `--seed S --after-episodes N` plays the rig as
+    /// training left it, with fresh episode noise.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub after_episodes: u64,
     /// Wait for Enter before each episode.
     #[arg(long)]
     pub wait_key: bool,
@@ -65,27 +68,6 @@ pub struct TapArgs {
     /// The hand and the microphone.
     #[command(flatten)]
     pub devices: DeviceArgs,
-}
-
-/// How one episode matched the reference.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Judgement {
-    /// The episode's beat count equals the reference's.
-    pub beat_count_ok: bool,
-    /// Beat count right, onset error at most 5 ms, peak error at most 2 dB.
-    pub success: bool,
-}
-
-/// Judges one episode (a NaN onset error, nothing matched, is no success).
-pub fn judge(summary: &EpisodeSummary) -> Judgement {
-    let beat_count_ok = summary.beat_count == summary.reference_beat_count;
-    let success = beat_count_ok
-        && summary.onset_error_ms <= SUCCESS_ONSET_ERROR_MS
-        && summary.peak_error_db.abs() <= SUCCESS_PEAK_ERROR_DB;
-    Judgement {
-        beat_count_ok,
-        success,
-    }
 }
 
 /// Means over the episodes played.
@@ -119,8 +101,8 @@ impl TapSummary {
             .filter(|v| v.is_finite())
             .collect();
         Self {
-            success_rate: share(&|e| judge(e).success),
-            beat_count_accuracy: share(&|e| judge(e).beat_count_ok),
+            success_rate: share(&|e| e.judge().success),
+            beat_count_accuracy: share(&|e| e.judge().beat_count_ok),
             onset_error_ms: (!onset.is_empty())
                 .then(|| onset.iter().sum::<f64>() / onset.len() as f64),
             peak_error_db: mean(&|e| e.peak_error_db.abs()),
@@ -168,6 +150,16 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapSummary> {
         &settings,
         args.seed,
     )?;
+    if let Some(world) = &rig.world {
+        world.skip_episodes(args.after_episodes);
+    }
+    let (reference, heard_offset_db) = reference_heard_on(&rig, &settings, reference)?;
+    if let Some(offset_db) = heard_offset_db {
+        eprintln!(
+            "the simulated microphone hears the reference {offset_db:+.1} dB from the WAV's \
+             level (sim.reference_through_mic)"
+        );
+    }
     let config = LoopConfig::from_settings(
         &settings,
         &reference,
@@ -226,7 +218,7 @@ fn play(
         if let Some(dir) = &args.save_wav {
             save_clip(dir, report.summary.episode, session)?;
         }
-        let judgement = judge(&report.summary);
+        let judgement = report.summary.judge();
         let line = format!(
             "{}, {}",
             describe(&report),
@@ -290,16 +282,6 @@ mod tests {
             dtw_norm: dtw,
             ..EpisodeSummary::default()
         }
-    }
-
-    #[test]
-    fn success_needs_the_beat_count_the_onset_and_the_peak() {
-        assert!(judge(&episode(1, 5.0, -2.0, 0.0)).success);
-        assert!(!judge(&episode(2, 1.0, 0.0, 0.0)).success);
-        assert!(!judge(&episode(1, 5.1, 0.0, 0.0)).success);
-        assert!(!judge(&episode(1, 1.0, 2.1, 0.0)).success);
-        let unmatched = judge(&episode(1, f32::NAN, 0.0, 0.0));
-        assert!(unmatched.beat_count_ok && !unmatched.success);
     }
 
     #[test]

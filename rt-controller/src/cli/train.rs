@@ -32,10 +32,14 @@ use indicatif::{ProgressBar, ProgressStyle};
 use shared::config::Settings;
 use shared::msg::EpisodeFlags;
 use shared::policy::{ActionMode, PolicyFile, PolicyLayout, PolicyWeights};
+use shared::reference::ReferenceTap;
 
 use super::rig::{Rig, RigClock};
 use super::run_dir::RunDir;
-use super::session::{DeviceArgs, Played, Session, SettingsArgs, describe, load_reference};
+use super::session::{
+    DeviceArgs, Played, Session, SettingsArgs, describe, load_reference, reference_heard_on,
+};
+use super::warm_start::{self, WarmStart};
 use crate::clock::{Clock, MonotonicClock, unix_time_s};
 use crate::control::{EpisodeReport, LoopConfig};
 use crate::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
@@ -43,6 +47,7 @@ use crate::ipc::weights::WeightsSubscriber;
 use crate::policy_slot::PolicySlot;
 use crate::realtime::{lock_memory, set_fifo_priority};
 use crate::shutdown::{StopFlag, install_signal_handler};
+use crate::warm_start::{CalibrationError, Calibrator};
 
 /// The reference played when `--reference` is not given: the project's synthesised human
 /// single tap (`references/single_tap.wav`).
@@ -181,6 +186,14 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         &settings,
         args.seed,
     )?;
+    let (reference, heard_offset_db) = reference_heard_on(&rig, &settings, reference)?;
+    if let Some(offset_db) = heard_offset_db {
+        run_dir.write_reference_samples(reference.samples())?;
+        println!(
+            "the simulated microphone hears the reference {offset_db:+.1} dB from the WAV's \
+             level (sim.reference_through_mic)"
+        );
+    }
     // iceoryx2 warns on stdout when it runs without a config file, which is the normal case.
     set_log_level(LogLevel::Error);
     let ipc_settings = &settings.ipc;
@@ -251,11 +264,12 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         rollout_steps: settings.ppo.n_steps as u64,
         stop: stop.clone(),
     });
+    let warm = warm_start_of(args, &settings, &reference, &progress)?;
     let played = play_episodes(
         &mut session,
         &mut weights,
         &outbox,
-        (args.episodes, lockstep),
+        (args.episodes, lockstep, warm),
         &mut progress,
     );
     let shutdown = session.shutdown();
@@ -267,6 +281,32 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
     summary.episodes_dropped = stats.dropped.episodes;
     progress.finish(&summary);
     Ok(summary)
+}
+
+/// The run's warm start: with `warm_start.enabled`, unless `--policy` gives weights to start
+/// from; a reference the script cannot be fitted to is said and skipped.
+fn warm_start_of(
+    args: &TrainArgs,
+    settings: &Settings,
+    reference: &ReferenceTap,
+    progress: &Progress,
+) -> anyhow::Result<Option<WarmStart>> {
+    if !settings.warm_start.enabled || args.policy.is_some() {
+        return Ok(None);
+    }
+    match Calibrator::new(reference, &settings.control) {
+        Ok(calibrator) => Ok(Some(WarmStart {
+            calibrator,
+            settings: settings.warm_start.clone(),
+        })),
+        Err(CalibrationError::Features(e)) => {
+            Err(e).context("analysing the reference for the warm start")
+        }
+        Err(reason) => {
+            progress.note(&format!("warm start skipped: {reason}"));
+            Ok(None)
+        }
+    }
 }
 
 /// Asks for SCHED_FIFO and locked memory; says what the system refused.
@@ -324,51 +364,94 @@ impl Lockstep {
     }
 }
 
-/// Plays episodes until `episodes` are done or a stop is requested, waiting for the learner
-/// between rollouts in lockstep mode.
+/// Plays one episode at a time within a run's episode budget, counting them in the summary.
+pub struct EpisodePlayer<'a> {
+    weights: &'a mut WeightsSubscriber<ipc::Service>,
+    episodes: Option<u64>,
+    summary: TrainSummary,
+}
+
+impl EpisodePlayer<'_> {
+    /// True while the budget has episodes left and no stop was requested.
+    pub fn may_play(&self) -> bool {
+        !self.summary.stopped && self.episodes.is_none_or(|n| self.summary.episodes < n)
+    }
+
+    /// Plays one episode (swapping in newer weights first) and reports it; `None` when no
+    /// episode was played: the reset failed (counted, try again) or a stop was requested.
+    pub fn play_one(
+        &mut self,
+        session: &mut Session,
+        progress: &mut Progress,
+    ) -> anyhow::Result<Option<EpisodeReport>> {
+        match session.play(Some(&mut *self.weights))? {
+            Played::Episode(report) => {
+                self.summary.episodes += 1;
+                if !EpisodeFlags(report.summary.flags).faults().is_clean() {
+                    self.summary.flagged += 1;
+                }
+                progress.episode(&report);
+                self.summary.stopped |= report.stopped;
+                Ok(Some(report))
+            }
+            Played::ResetFailed(failure) => {
+                self.summary.reset_failures += 1;
+                progress.note(&format!("reset failed: {failure}; trying again"));
+                Ok(None)
+            }
+            Played::Stopped => {
+                self.summary.stopped = true;
+                Ok(None)
+            }
+        }
+    }
+}
+
+/// Plays episodes until `episodes` are done or a stop is requested: first the warm start (if
+/// any), then the policy, waiting for the learner between rollouts in lockstep mode.
 fn play_episodes(
     session: &mut Session,
     weights: &mut WeightsSubscriber<ipc::Service>,
     outbox: &Outbox,
-    (episodes, lockstep): (Option<u64>, Option<Lockstep>),
+    (episodes, lockstep, warm_start): (Option<u64>, Option<Lockstep>, Option<WarmStart>),
     progress: &mut Progress,
 ) -> anyhow::Result<TrainSummary> {
-    let mut summary = TrainSummary::default();
-    let mut clean_steps_since_swap = 0_u64;
     if let Some(lockstep) = &lockstep {
         progress.note("lockstep: waiting for the learner's first policy");
         lockstep.wait_for_newer_policy(session, weights, 0)?;
     }
-    while episodes.is_none_or(|n| summary.episodes < n) {
+    let mut player = EpisodePlayer {
+        weights,
+        episodes,
+        summary: TrainSummary::default(),
+    };
+    if let Some(warm) = warm_start {
+        let version = session.control.policy().version();
+        let outcome = warm_start::run(session, &mut player, progress, warm)?;
+        if let Some(lockstep) = &lockstep
+            && outcome.demonstrations > 0
+            && player.may_play()
+        {
+            progress.note("lockstep: waiting for the learner's clone of the demonstrations");
+            lockstep.wait_for_newer_policy(session, player.weights, version)?;
+        }
+    }
+    let mut clean_steps_since_swap = 0_u64;
+    while player.may_play() {
         let version_before = session.control.policy().version();
-        match session.play(Some(&mut *weights))? {
-            Played::Episode(report) => {
-                summary.episodes += 1;
-                if EpisodeFlags(report.summary.flags).is_clean() {
-                    clean_steps_since_swap += u64::from(report.recorded_steps);
-                } else {
-                    summary.flagged += 1;
-                }
-                progress.episode(&report);
-                if report.stopped {
-                    summary.stopped = true;
-                    break;
-                }
-            }
-            Played::ResetFailed(failure) => {
-                summary.reset_failures += 1;
-                progress.note(&format!("reset failed: {failure}; trying again"));
-            }
-            Played::Stopped => {
-                summary.stopped = true;
-                break;
-            }
+        if let Some(report) = player.play_one(session, progress)?
+            && EpisodeFlags(report.summary.flags).is_clean()
+        {
+            clean_steps_since_swap += u64::from(report.recorded_steps);
+        }
+        if !player.may_play() {
+            break;
         }
         if let Some(lockstep) = &lockstep
             && clean_steps_since_swap >= lockstep.rollout_steps
             && session.control.policy().version() == version_before
         {
-            lockstep.wait_for_newer_policy(session, weights, version_before)?;
+            lockstep.wait_for_newer_policy(session, player.weights, version_before)?;
         }
         let version = session.control.policy().version();
         if version != version_before {
@@ -377,11 +460,11 @@ fn play_episodes(
         }
         progress.listeners(outbox, session.control.policy().version());
     }
-    Ok(summary)
+    Ok(player.summary)
 }
 
 /// Progress output: a bar on a terminal, else plain lines on stdout.
-struct Progress {
+pub struct Progress {
     bar: Option<ProgressBar>,
     prefix: String,
     told_no_listener: bool,
@@ -409,14 +492,16 @@ impl Progress {
         }
     }
 
-    fn note(&self, line: &str) {
+    /// Prints a line above the bar.
+    pub fn note(&self, line: &str) {
         match &self.bar {
             Some(bar) => bar.println(line),
             None => println!("{line}"),
         }
     }
 
-    fn episode(&self, report: &EpisodeReport) {
+    /// Shows one played episode.
+    pub fn episode(&self, report: &EpisodeReport) {
         let line = describe(report);
         match &self.bar {
             Some(bar) => {

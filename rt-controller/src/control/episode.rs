@@ -228,6 +228,9 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         }
         let score = episode_scorer.score_episode(self.clip.episode_samples());
         flags = flags.with(score.flags);
+        if let Some(script) = &self.script {
+            flags = flags.with(script.flags());
+        }
 
         let mut summary = EpisodeSummary {
             run_id: self.config.run_id,

@@ -30,8 +30,10 @@ pub mod scoring;
 pub mod settings;
 pub mod window;
 
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
+use rand_distr::StandardNormal;
 use shared::config::ActionMode as ActionMeaning;
 use shared::msg::{EpisodeFlags, OBS_MAX, Phase, Transition};
 use shared::obs::{ObsError, ObsInput, ObservationBuilder, ObservationLayout};
@@ -47,6 +49,8 @@ use crate::safety::{SafetyError, SafetyGuard, SafetyLimits, WatchdogLimits};
 use schedule::{Schedule, ScheduleError};
 use scoring::StepScorer;
 use window::{ClipError, ClipSpec, EpisodeClip};
+
+use crate::script::{OpenLoopPolicy, ScriptedTap};
 
 pub use episode::{EpisodeReport, Hooks, ResetFailure, ResetReport, ResetSpec, SwapReport};
 pub use settings::SettingsError;
@@ -156,6 +160,30 @@ pub struct StepReport {
     pub commanded_rad: f32,
 }
 
+/// An episode the warm start's script plays instead of the policy ([`ControlLoop::set_script`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScriptedEpisode {
+    /// The script: its target at each step's time into the episode is the step's action.
+    pub script: ScriptedTap,
+    /// Standard deviation of the noise added to the played target (rad); the transition's
+    /// `action` keeps the clean target.
+    pub noise_rad: f32,
+    /// A demonstration for behaviour cloning ([`EpisodeFlags::DEMONSTRATION`]) rather than a
+    /// calibration probe.
+    pub demonstration: bool,
+}
+
+impl ScriptedEpisode {
+    /// The flags every episode played by this script carries.
+    pub fn flags(&self) -> EpisodeFlags {
+        if self.demonstration {
+            EpisodeFlags::CLEAN_DEMONSTRATION
+        } else {
+            EpisodeFlags::SCRIPTED
+        }
+    }
+}
+
 /// The real-time controller: one finger, one microphone, one clock, one policy.
 #[derive(Debug)]
 pub struct ControlLoop<H: Hand, A: AudioSource, C: Clock> {
@@ -180,6 +208,7 @@ pub struct ControlLoop<H: Hand, A: AudioSource, C: Clock> {
     flags: EpisodeFlags,
     audio_overruns_at_start: u64,
     rejected_weights: u32,
+    script: Option<ScriptedEpisode>,
 }
 
 impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
@@ -246,6 +275,7 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             flags: EpisodeFlags::CLEAN,
             audio_overruns_at_start: 0,
             rejected_weights: 0,
+            script: None,
             policy,
             config,
         })
@@ -310,23 +340,34 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             ref_onset: &self.config.reference.onset,
         };
         let obs_len = self.obs_builder.build(&input, &mut self.obs).unwrap_or(0);
-        let sample = self.obs.get(..obs_len).and_then(|obs| {
-            self.policy
-                .current()
-                .act(
-                    obs,
-                    &mut self.scratch,
-                    self.config.action_mode,
-                    &mut self.rng,
-                )
-                .ok()
-        });
-        // A failed forward pass becomes a NaN action: the guard holds the last target and
-        // counts it, and the episode is flagged.
-        let (action, log_prob) = sample.map_or((f32::NAN, 0.0), |s| (s.action, s.log_prob));
-        let target_rad = match self.config.action_meaning {
-            ActionMeaning::Absolute => action,
-            ActionMeaning::Delta => self.guard.last_target_rad() + action,
+        let (action, log_prob, target_rad) = match &self.script {
+            Some(scripted) => {
+                let t_s = f64::from(step) * f64::from(self.period_s);
+                let clean_rad = scripted.script.target_rad(t_s) as f32;
+                let noise: f32 = self.rng.sample(StandardNormal);
+                (clean_rad, 0.0, clean_rad + scripted.noise_rad * noise)
+            }
+            None => {
+                let sample = self.obs.get(..obs_len).and_then(|obs| {
+                    self.policy
+                        .current()
+                        .act(
+                            obs,
+                            &mut self.scratch,
+                            self.config.action_mode,
+                            &mut self.rng,
+                        )
+                        .ok()
+                });
+                // A failed forward pass becomes a NaN action: the guard holds the last target
+                // and counts it, and the episode is flagged.
+                let (action, log_prob) = sample.map_or((f32::NAN, 0.0), |s| (s.action, s.log_prob));
+                let target_rad = match self.config.action_meaning {
+                    ActionMeaning::Absolute => action,
+                    ActionMeaning::Delta => self.guard.last_target_rad() + action,
+                };
+                (action, log_prob, target_rad)
+            }
         };
         let commanded_rad = self.guard.filter(target_rad);
         self.guard.check_hand_link(now_ns);
@@ -387,6 +428,17 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         {
             self.flags = self.flags.with(EpisodeFlags::AUDIO_GAP);
         }
+    }
+
+    /// Plays the following episodes with `script` instead of the policy, until set to `None`.
+    /// Call between episodes.
+    pub fn set_script(&mut self, script: Option<ScriptedEpisode>) {
+        self.script = script;
+    }
+
+    /// The script playing the episodes, if any.
+    pub fn script(&self) -> Option<&ScriptedEpisode> {
+        self.script.as_ref()
     }
 
     /// The policy slot (current and pending weights).

@@ -112,6 +112,11 @@ pub(crate) struct Acoustics {
 }
 
 impl Acoustics {
+    /// Level of the session's microphone set-up against the nominal one (dB).
+    pub(crate) fn mic_level_offset_db(&self) -> f64 {
+        self.mic_params.level_offset_db
+    }
+
     /// The scale from the bank's sum to reference units, found by striking the nominal pad.
     pub(crate) fn nominal_norm(settings: &SimSettings) -> f64 {
         let nominal = SimSettings {

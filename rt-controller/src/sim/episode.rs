@@ -11,8 +11,8 @@ use crate::audio::{AudioError, AudioSource};
 use crate::clock::Clock;
 use crate::hand::{FingerState, Hand, HandError};
 
-use super::script::{OpenLoopPolicy, ScriptedTap, TapKind};
 use super::{SimError, SimRig};
+use crate::script::{OpenLoopPolicy, ScriptedTap, TapKind};
 
 /// How long past the episode's end the runner may keep draining, to cover the input latency
 /// (s); it stops as soon as the clip's last sample has arrived.

@@ -21,7 +21,7 @@
 //!
 //! Modules: `finger` (joint), `link` (latencies, sensors), `pad` (impact sound), `motor`,
 //! `room` (room and microphone), `ambience` and `transient` (background), `recorder` (converter
-//! and faults), `fault` (the log), `acoustics` (the chain), [`script`] (the open-loop baseline),
+//! and faults), `fault` (the log), `acoustics` (the chain), [`crate::script`] (the open-loop baseline),
 //! [`episode`] (a simple episode runner), [`reference`] (human reference synthesis),
 //! [`calibration`] (comparison with real recordings).
 
@@ -39,7 +39,6 @@ mod pad;
 mod recorder;
 pub mod reference;
 mod room;
-pub mod script;
 mod stream;
 mod timebase;
 mod transient;
@@ -89,6 +88,20 @@ impl SimWorld {
     /// silences pad, room and motor. Time goes on; audio already captured stays deliverable.
     pub fn begin_episode(&self) {
         self.world.borrow_mut().begin_episode();
+    }
+
+    /// Level of this session's microphone set-up (gain and distance) against the nominal one
+    /// (dB): what a reference recorded at the nominal set-up must be moved by to sound as it
+    /// would through this session's microphone.
+    pub fn mic_level_offset_db(&self) -> f64 {
+        self.world.borrow().mic_level_offset_db()
+    }
+
+    /// Moves the world on by `episodes` episodes without playing them: the pad's drift walks
+    /// on as if they had been played, so the next episode is the one after them (as a `tap`
+    /// evaluation after `episodes` training episodes on the same rig).
+    pub fn skip_episodes(&self, episodes: u64) {
+        self.world.borrow_mut().skip_episodes(episodes);
     }
 
     /// Forces `kind` at capture time `at_ns` (one of [`FaultKind::INJECTABLE`]); false when
@@ -360,9 +373,9 @@ mod tests {
         CALIBRATION_SPEED_RAD_S, calibration_clips, calibration_world, record_scripted,
         run_open_loop, to_i16,
     };
-    use super::script::{ScriptedTap, TapKind};
     use super::*;
     use crate::clock::Clock;
+    use crate::script::{ScriptedTap, TapKind};
     use shared::config::sim::Span;
 
     const GOLDEN_CRC: u32 = 1_155_138_237;

@@ -14,9 +14,9 @@ use shared::config::sim::SimSettings;
 use super::acoustics::{AcousticSession, Acoustics, SubstepDrive};
 use super::fault::FaultLog;
 use super::recorder::{Recorder, RecorderParams};
-use super::script::TapKind;
 use super::stream::{Draw, Stream, stream_rng};
 use super::timebase::{FS, SAMPLE_RATE_HZ, SUBSTEP_SAMPLES};
+use crate::script::TapKind;
 
 /// Contact time of a human fingertip tap (ms).
 pub const HUMAN_CONTACT_MS: f64 = 2.5;

@@ -181,6 +181,9 @@ impl Room {
 pub(crate) struct MicParams {
     /// Gain from reference units to full scale, including distance (linear).
     pub gain: f64,
+    /// Level of this microphone set-up against the nominal one (dB): the gain's offset plus
+    /// the 1/r law of the distance.
+    pub level_offset_db: f64,
     /// Acoustic delay from pad to capsule (samples).
     pub propagation_samples: f64,
     /// Spectral tilt (dB per decade).
@@ -199,6 +202,7 @@ impl MicParams {
         Self {
             gain: libm::pow(10.0, (reference_peak_dbfs + gain_db) / 20.0) * NOMINAL_DISTANCE_M
                 / distance_m,
+            level_offset_db: gain_db + 20.0 * libm::log10(NOMINAL_DISTANCE_M / distance_m),
             propagation_samples: distance_m / SOUND_M_S * FS,
             tilt_db_per_decade: draw.span(mic.tilt_db_per_decade),
             highpass_hz: mic.highpass_hz,

@@ -141,6 +141,21 @@ impl World {
             .for_episode(self.settings.finger.dynamics_episode_frac, pad, &mut rng)
     }
 
+    /// Level of the session's microphone set-up against the nominal one (dB).
+    pub(crate) fn mic_level_offset_db(&self) -> f64 {
+        self.acoustics.mic_level_offset_db()
+    }
+
+    /// Counts `episodes` episodes as played: the pad drift walks through each of them, so the
+    /// next [`Self::begin_episode`] draws what it would after them.
+    pub(crate) fn skip_episodes(&mut self, episodes: u64) {
+        for _ in 0..episodes {
+            self.episode += 1;
+            self.finger_params =
+                self.draw_episode_finger(self.episode, self.finger_params.pad_angle_rad);
+        }
+    }
+
     /// Starts the next episode: re-draws the per-episode values, puts the finger at rest
     /// (zero velocity, no stall, pending commands dropped) and silences pad, room and motor.
     /// Time goes on; audio captured before stays deliverable.

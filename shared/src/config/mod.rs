@@ -11,6 +11,8 @@
 //! - [`RewardSettings`] (`[reward]`): [`RewardMode`], the weights and scales of eq. 1-5.
 //! - [`IpcSettings`] (`[ipc]`): service prefix, transitions buffer, heartbeat.
 //! - [`sim::SimSettings`] (`[sim]`): the simulated world and its domain randomisation.
+//! - [`WarmStartSettings`] (`[warm_start]`): calibration probes, demonstrations and behaviour
+//!   cloning before PPO.
 //! - [`ConfigError`] and [`check_range`], the one range check every section uses.
 //!
 //! # Files
@@ -25,6 +27,7 @@ mod observation;
 pub mod ppo;
 mod reward;
 pub mod sim;
+mod warm_start;
 
 use std::path::Path;
 
@@ -38,6 +41,7 @@ pub use control::{
 pub use ipc::IpcSettings;
 pub use observation::{LOOKAHEAD_STEPS_MAX, ObservationMode, ObservationSettings};
 pub use reward::{PAPER_HIT_THRESHOLD_DBFS, RewardMode, RewardSettings};
+pub use warm_start::WarmStartSettings;
 
 /// An invalid or unreadable settings file.
 #[derive(Debug, Error, PartialEq)]
@@ -122,6 +126,8 @@ pub struct Settings {
     pub ppo: ppo::PpoSettings,
     /// `[sim]`: the simulated finger, pad, room and microphone.
     pub sim: sim::SimSettings,
+    /// `[warm_start]`.
+    pub warm_start: WarmStartSettings,
 }
 
 impl Settings {
@@ -137,6 +143,7 @@ impl Settings {
             ipc: IpcSettings::default(),
             ppo: ppo::PpoSettings::paper(),
             sim: sim::SimSettings::paper(),
+            warm_start: WarmStartSettings::paper(),
         }
     }
 
@@ -175,7 +182,16 @@ impl Settings {
         self.ipc.validate()?;
         self.ipc.validate_against(&self.control)?;
         self.ppo.validate()?;
-        self.sim.validate()
+        self.sim.validate()?;
+        self.warm_start.validate()?;
+        if self.warm_start.enabled && self.control.action_mode != ActionMode::Absolute {
+            return Err(ConfigError::Inconsistent(format!(
+                "`warm_start.enabled` = true needs `control.action_mode` = \"absolute\" (got {:?}): \
+                 the demonstrations are joint targets",
+                self.control.action_mode
+            )));
+        }
+        Ok(())
     }
 }
 

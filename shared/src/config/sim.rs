@@ -393,6 +393,11 @@ impl Default for FaultSim {
 pub struct SimSettings {
     /// Draws every [`Span`] per session when true; uses the nominal values when false.
     pub randomize: bool,
+    /// Hears the reference WAV through the session's microphone set-up: its level moves by the
+    /// session's gain and distance against the nominal set-up (where the bundled references
+    /// were made), as a reference recorded on the rig's own microphone would. False compares
+    /// with the WAV's own level, which a randomised gain can put out of the finger's reach.
+    pub reference_through_mic: bool,
     /// Joint, controller, sensors and latencies.
     pub finger: FingerSim,
     /// Fingertip-pad impact.
@@ -416,6 +421,7 @@ impl Default for SimSettings {
     fn default() -> Self {
         Self {
             randomize: true,
+            reference_through_mic: true,
             finger: FingerSim::default(),
             contact: ContactSim::default(),
             pad: PadSim::default(),

@@ -42,3 +42,57 @@ pub struct EpisodeSummary {
     /// Explicit padding so the layout has no hidden bytes.
     pub pad: u32,
 }
+
+/// Largest mean absolute onset error of a successful episode (ms).
+pub const SUCCESS_ONSET_ERROR_MS: f32 = 5.0;
+/// Largest peak level error of a successful episode (dB, either way).
+pub const SUCCESS_PEAK_ERROR_DB: f32 = 2.0;
+
+/// How one episode matched the reference ([`EpisodeSummary::judge`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Judgement {
+    /// The episode's beat count equals the reference's.
+    pub beat_count_ok: bool,
+    /// Beat count right, onset error at most [`SUCCESS_ONSET_ERROR_MS`], peak error at most
+    /// [`SUCCESS_PEAK_ERROR_DB`].
+    pub success: bool,
+}
+
+impl EpisodeSummary {
+    /// Judges the episode (a NaN onset error, nothing matched, is no success).
+    pub fn judge(&self) -> Judgement {
+        let beat_count_ok = self.beat_count == self.reference_beat_count;
+        let success = beat_count_ok
+            && self.onset_error_ms <= SUCCESS_ONSET_ERROR_MS
+            && self.peak_error_db.abs() <= SUCCESS_PEAK_ERROR_DB;
+        Judgement {
+            beat_count_ok,
+            success,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(beats: u32, onset_error_ms: f32, peak_error_db: f32) -> EpisodeSummary {
+        EpisodeSummary {
+            beat_count: beats,
+            reference_beat_count: 1,
+            onset_error_ms,
+            peak_error_db,
+            ..EpisodeSummary::default()
+        }
+    }
+
+    #[test]
+    fn success_needs_the_beat_count_the_onset_and_the_peak() {
+        assert!(episode(1, 5.0, -2.0).judge().success);
+        assert!(!episode(2, 1.0, 0.0).judge().success);
+        assert!(!episode(1, 5.1, 0.0).judge().success);
+        assert!(!episode(1, 1.0, 2.1).judge().success);
+        let unmatched = episode(1, f32::NAN, 0.0).judge();
+        assert!(unmatched.beat_count_ok && !unmatched.success);
+    }
+}

@@ -24,10 +24,29 @@ impl EpisodeFlags {
     pub const SAFETY_TRIP: Self = Self(1 << 4);
     /// The episode was cut short (shutdown, reset failure).
     pub const TRUNCATED: Self = Self(1 << 5);
+    /// The warm start's script played the episode, not the policy (a calibration probe); PPO
+    /// never trains on it.
+    pub const SCRIPTED: Self = Self(1 << 6);
+    /// A warm-start demonstration: the script played it (with [`Self::SCRIPTED`]) and each
+    /// transition's `action` is the script's clean target, for behaviour cloning only.
+    pub const DEMONSTRATION: Self = Self(1 << 7);
+    /// Both flags of a demonstration, as a clean demonstration carries them.
+    pub const CLEAN_DEMONSTRATION: Self = Self((1 << 6) | (1 << 7));
 
     /// True when no flag is set.
     pub fn is_clean(self) -> bool {
         self.0 == 0
+    }
+
+    /// The fault flags alone: `self` without [`Self::SCRIPTED`] and [`Self::DEMONSTRATION`].
+    #[must_use]
+    pub fn faults(self) -> Self {
+        Self(self.0 & !Self::CLEAN_DEMONSTRATION.0)
+    }
+
+    /// True for a demonstration without any fault flag.
+    pub fn is_clean_demonstration(self) -> bool {
+        self == Self::CLEAN_DEMONSTRATION
     }
 
     /// True when every flag of `other` is set in `self`.

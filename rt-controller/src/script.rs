@@ -37,15 +37,21 @@ impl std::str::FromStr for TapKind {
     }
 }
 
-/// The scripted tap: stroke start times, speed and geometry.
+/// Most strokes a script holds.
+pub const MAX_STROKES: usize = 4;
+
+/// The scripted tap: stroke start times, speeds and geometry.
+///
+/// It is also the warm start's plan (`crate::warm_start`), which moves each stroke's start and
+/// speed until the rig's tap sounds like the reference.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScriptedTap {
-    /// Stroke start times (s); only the first `strokes` are used.
-    pub starts_s: [f64; 2],
-    /// Number of strokes (1 or 2).
+    /// Stroke start times (s), increasing; only the first `strokes` are used.
+    pub starts_s: [f64; MAX_STROKES],
+    /// Ramp speed of each stroke's target towards the pad (rad/s); only the first `strokes`.
+    pub speeds_rad_s: [f64; MAX_STROKES],
+    /// Number of strokes (1 to [`MAX_STROKES`]).
     pub strokes: usize,
-    /// Ramp speed of the target towards the pad (rad/s).
-    pub speed_rad_s: f64,
     /// Rest angle (rad).
     pub rest_rad: f64,
     /// Where the ramp stops (rad).
@@ -64,17 +70,23 @@ impl ScriptedTap {
     pub const DEFAULT_DWELL_S: f64 = 0.06;
     /// Default speed (rad/s).
     pub const DEFAULT_SPEED_RAD_S: f64 = 7.0;
+    /// Slowest ramp a stroke may have (rad/s).
+    pub const MIN_SPEED_RAD_S: f64 = 0.1;
 
     /// The default script of `kind` at `speed_rad_s`.
     pub fn new(kind: TapKind, speed_rad_s: f64) -> Self {
         let first = Self::FIRST_START_S;
+        let mut starts_s = [first; MAX_STROKES];
+        for (k, start) in starts_s.iter_mut().enumerate() {
+            *start = first + k as f64 * Self::DOUBLE_SPACING_S;
+        }
         Self {
-            starts_s: [first, first + Self::DOUBLE_SPACING_S],
+            starts_s,
+            speeds_rad_s: [speed_rad_s.max(Self::MIN_SPEED_RAD_S); MAX_STROKES],
             strokes: match kind {
                 TapKind::Single => 1,
                 TapKind::Double => 2,
             },
-            speed_rad_s: speed_rad_s.max(0.1),
             rest_rad: crate::sim::ANGLE_MIN_RAD,
             reach_rad: crate::sim::ANGLE_MAX_RAD,
             dwell_s: Self::DEFAULT_DWELL_S,
@@ -84,17 +96,25 @@ impl ScriptedTap {
 
 impl OpenLoopPolicy for ScriptedTap {
     fn target_rad(&self, t_s: f64) -> f64 {
-        let go_s = (self.reach_rad - self.rest_rad).max(0.0) / self.speed_rad_s;
         let current = self
             .starts_s
             .iter()
+            .zip(&self.speeds_rad_s)
             .take(self.strokes)
-            .filter(|&&s| s <= t_s)
-            .fold(None, |_, &s| Some(s));
-        match current {
-            Some(s) if t_s - s < go_s => self.rest_rad + self.speed_rad_s * (t_s - s),
-            Some(s) if t_s - s < go_s + self.dwell_s => self.reach_rad,
-            _ => self.rest_rad,
+            .filter(|&(&start, _)| start <= t_s)
+            .last();
+        let Some((&start, &speed)) = current else {
+            return self.rest_rad;
+        };
+        let speed = speed.max(Self::MIN_SPEED_RAD_S);
+        let go_s = (self.reach_rad - self.rest_rad).max(0.0) / speed;
+        let t = t_s - start;
+        if t < go_s {
+            self.rest_rad + speed * t
+        } else if t < go_s + self.dwell_s {
+            self.reach_rad
+        } else {
+            self.rest_rad
         }
     }
 }
@@ -125,6 +145,17 @@ mod tests {
         };
         assert_eq!(count(TapKind::Single), 1);
         assert_eq!(count(TapKind::Double), 2);
+    }
+
+    #[test]
+    fn each_stroke_ramps_at_its_own_speed() {
+        let mut sut = ScriptedTap::new(TapKind::Double, 4.0);
+        sut.speeds_rad_s[1] = 2.0;
+        let second = sut.starts_s[1];
+        assert!((sut.target_rad(second + 0.05) - (sut.rest_rad + 0.1)).abs() < 1e-9);
+        assert!(
+            (sut.target_rad(ScriptedTap::FIRST_START_S + 0.05) - (sut.rest_rad + 0.2)).abs() < 1e-9
+        );
     }
 
     #[test]

@@ -1,0 +1,103 @@
+//! The `[warm_start]` section: how soundtap starts PPO from a calibrated scripted tap instead of
+//! from random weights.
+//!
+//! The controller first fits the scripted tap (`rt-controller`'s `warm_start` module) to the
+//! reference on the rig itself: every calibration probe plays the script, measures when and how
+//! loud each stroke sounded, and moves each stroke's start and speed towards the reference's
+//! onset and peak. It then plays demonstrations of the fitted script; the learner clones them
+//! into the actor (and fits the critic to their returns) and publishes that policy, which PPO
+//! refines. Off in paper mode, where PPO starts from random weights as in the paper.
+
+use serde::{Deserialize, Serialize};
+
+use super::{ConfigError, check_range};
+
+/// `[warm_start]`: calibration probes, demonstrations and behaviour cloning.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WarmStartSettings {
+    /// Starts PPO from the calibrated script when true; from random weights when false.
+    pub enabled: bool,
+    /// Most calibration probes before the demonstrations (episodes); calibration stops earlier
+    /// once two probes in a row match the reference.
+    pub max_calibration_episodes: u32,
+    /// Demonstrations of the fitted script the actor is cloned from (episodes).
+    pub demo_episodes: u32,
+    /// Standard deviation of the noise on the demonstrated targets (rad), so the clone also
+    /// sees states next to the script's and learns to come back.
+    pub demo_noise_rad: f64,
+    /// Passes of behaviour cloning over the demonstrations (epochs).
+    pub bc_epochs: u32,
+    /// Adam step size of behaviour cloning.
+    pub bc_learning_rate: f64,
+    /// Log standard deviation of the action after cloning (log rad): how far PPO explores
+    /// around the clone.
+    pub log_std: f64,
+}
+
+impl Default for WarmStartSettings {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            max_calibration_episodes: 12,
+            demo_episodes: 6,
+            demo_noise_rad: 0.01,
+            bc_epochs: 200,
+            bc_learning_rate: 1e-3,
+            log_std: -3.5,
+        }
+    }
+}
+
+impl WarmStartSettings {
+    /// The paper's start: random weights, no warm start.
+    pub fn paper() -> Self {
+        Self {
+            enabled: false,
+            ..Self::default()
+        }
+    }
+
+    /// Checks every field's range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check_range(
+            "warm_start.max_calibration_episodes",
+            self.max_calibration_episodes,
+            1,
+            200,
+        )?;
+        check_range("warm_start.demo_episodes", self.demo_episodes, 1, 200)?;
+        check_range("warm_start.demo_noise_rad", self.demo_noise_rad, 0.0, 0.2)?;
+        check_range("warm_start.bc_epochs", self.bc_epochs, 1, 10_000)?;
+        check_range(
+            "warm_start.bc_learning_rate",
+            self.bc_learning_rate,
+            1e-6,
+            1e-1,
+        )?;
+        check_range("warm_start.log_std", self.log_std, -7.0, 1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_validate_and_paper_turns_it_off() {
+        assert!(WarmStartSettings::default().validate().is_ok());
+        assert!(!WarmStartSettings::paper().enabled);
+    }
+
+    #[test]
+    fn zero_demonstrations_are_out_of_range() {
+        let sut = WarmStartSettings {
+            demo_episodes: 0,
+            ..WarmStartSettings::default()
+        };
+        assert_eq!(
+            sut.validate().unwrap_err().to_string(),
+            "`warm_start.demo_episodes` = 0 is out of range: allowed [1, 200]"
+        );
+    }
+}
