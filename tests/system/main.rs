@@ -5,6 +5,7 @@ mod cpal_capture;
 mod hand_conformance;
 mod hand_faults;
 mod no_alloc;
+mod train_e2e;
 mod train_ipc;
 mod train_serial;
 
