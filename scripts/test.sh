@@ -14,3 +14,6 @@ cargo clippy --workspace --all-targets --release -- -D warnings
 
 echo "== cargo test"
 cargo test --workspace --release
+
+echo "== learning-benchmark: unit tests of its parsing (the benchmark itself is not run)"
+scripts/learning-benchmark --self-test
