@@ -136,3 +136,55 @@ pub fn fit(
     };
     (model, stats)
 }
+
+#[cfg(test)]
+mod tests {
+    use shared::config::WarmStartSettings;
+    use shared::config::ppo::PpoSettings;
+    use shared::msg::EpisodeFlags;
+
+    use crate::episode::tests::episode;
+    use crate::trainer::Trainer;
+
+    /// Demonstrations of a ramp target over the episode phase (obs = [phase, 1]).
+    fn demos(n: u32) -> Vec<Vec<shared::msg::Transition>> {
+        (0..n)
+            .map(|e| {
+                let mut ep = episode(e, 50, 1);
+                for t in &mut ep {
+                    let phase = t.step as f32 / 50.0;
+                    t.obs[0] = phase;
+                    t.obs[1] = 1.0;
+                    t.action = 0.087 + (phase - 0.2).clamp(0.0, 0.2) * 4.8;
+                    t.reward = 0.5;
+                    t.flags = EpisodeFlags::CLEAN_DEMONSTRATION.0;
+                }
+                ep
+            })
+            .collect()
+    }
+
+    #[test]
+    fn cloning_fits_the_targets_sets_the_log_std_and_advances_the_version() {
+        let settings = PpoSettings {
+            minibatch_size: 50,
+            ..PpoSettings::default()
+        };
+        let warm = WarmStartSettings {
+            bc_epochs: 150,
+            log_std: -3.0,
+            ..WarmStartSettings::default()
+        };
+        let mut sut = Trainer::new(&settings, 2);
+        let demos = demos(4);
+        let stats = sut.clone_demonstrations(&demos, &warm);
+        assert_eq!(stats.transitions, 200);
+        assert!(stats.action_rmse_rad < 0.02, "{stats:?}");
+        assert!(stats.value_rmse < 2.0, "{stats:?}");
+        assert_eq!(sut.counters().policy_version, 2);
+        assert_eq!(sut.counters().updates, 0);
+        assert!((sut.log_std() + 3.0).abs() < 1e-6);
+        let mid = &demos[0][25];
+        assert!((sut.action_mean(mid.observation()) - mid.action).abs() < 0.03);
+    }
+}

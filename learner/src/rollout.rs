@@ -269,6 +269,28 @@ mod tests {
     }
 
     #[test]
+    fn demonstrations_are_kept_apart_and_released_once_all_arrived() {
+        let mut sut = RolloutCollector::new(2, 1);
+        for e in 0..2 {
+            let mut ep = episode(e, 5, 1);
+            ep.iter_mut()
+                .for_each(|t| t.flags = EpisodeFlags::CLEAN_DEMONSTRATION.0);
+            feed(&mut sut, &ep, 1);
+        }
+        let mut probe = episode(2, 5, 1);
+        probe
+            .iter_mut()
+            .for_each(|t| t.flags = EpisodeFlags::SCRIPTED.0);
+        feed(&mut sut, &probe, 1);
+        assert_eq!(sut.n_transitions(), 0);
+        assert_eq!(sut.dropped().flagged, 1);
+        assert!(sut.take_demonstrations_if(3).is_none());
+        let demos = sut.take_demonstrations_if(2).expect("both demonstrations");
+        assert_eq!(demos.len(), 2);
+        assert!(sut.take_demonstrations_if(2).is_none());
+    }
+
+    #[test]
     fn episodes_within_the_lag_are_kept_and_older_ones_dropped_and_counted() {
         let mut sut = RolloutCollector::new(2, 1);
         feed(&mut sut, &episode(0, 5, 7), 7);

@@ -271,7 +271,106 @@ fn pair(reference: &[StrokeSound], heard: &[StrokeSound]) -> Vec<Option<usize>> 
 
 #[cfg(test)]
 mod tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
     use super::*;
+
+    /// One second of low noise with a decaying 600 Hz tap of `amplitude` at `at_s`.
+    fn tap_clip(at_s: f64, amplitude: f32) -> Vec<f32> {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        (0..44_100)
+            .map(|i| {
+                let t = i as f64 / 44_100.0 - at_s;
+                let tap = if t >= 0.0 {
+                    amplitude
+                        * (-(t as f32) / 0.03).exp()
+                        * (std::f32::consts::TAU * 600.0 * t as f32).sin()
+                } else {
+                    0.0
+                };
+                tap + 1e-3 * rng.random_range(-1.0f32..1.0)
+            })
+            .collect()
+    }
+
+    fn calibrator(reference_at_s: f64) -> Calibrator {
+        let reference =
+            ReferenceTap::from_samples(&tap_clip(reference_at_s, 0.5), 50, 1.0).unwrap();
+        Calibrator::new(&reference, &ControlSettings::default()).unwrap()
+    }
+
+    #[test]
+    fn the_first_script_aims_one_stroke_per_reference_beat_ahead_of_it() {
+        let sut = calibrator(0.3);
+        assert_eq!(sut.script().strokes, 1);
+        assert!((sut.script().starts_s[0] - (0.3 - INITIAL_LEAD_S)).abs() < 0.002);
+    }
+
+    #[test]
+    fn a_late_soft_probe_moves_the_stroke_earlier_and_faster() {
+        let mut sut = calibrator(0.3);
+        let before = *sut.script();
+        let summary = EpisodeSummary {
+            beat_count: 1,
+            reference_beat_count: 1,
+            onset_error_ms: 23.2,
+            peak_error_db: -6.0,
+            ..EpisodeSummary::default()
+        };
+        let outcome = sut.observe(&tap_clip(0.32, 0.25), &summary, 0.7).unwrap();
+        assert!(!outcome.success);
+        assert_eq!(outcome.paired, 1);
+        assert!(
+            (outcome.worst_attack_error_ms - 20.0).abs() < 1.0,
+            "{outcome:?}"
+        );
+        assert!(
+            (outcome.worst_level_error_db + 6.0).abs() < 0.5,
+            "{outcome:?}"
+        );
+        let after = sut.script();
+        let expected_speed = (before.speeds_rad_s[0] * 10f64.powf(6.0 / 24.0)).min(8.0);
+        assert!(
+            (after.speeds_rad_s[0] - expected_speed).abs() < 0.2,
+            "{after:?}"
+        );
+        let travel_change_s =
+            (0.7 - after.rest_rad) * (1.0 / after.speeds_rad_s[0] - 1.0 / before.speeds_rad_s[0]);
+        let expected_start = before.starts_s[0] - 0.020 - travel_change_s;
+        assert!(
+            (after.starts_s[0] - expected_start).abs() < 0.001,
+            "{after:?}"
+        );
+    }
+
+    #[test]
+    fn two_matching_probes_in_a_row_finish_and_leave_the_script_alone() {
+        let mut sut = calibrator(0.3);
+        let before = *sut.script();
+        let summary = EpisodeSummary {
+            beat_count: 1,
+            reference_beat_count: 1,
+            onset_error_ms: 0.0,
+            peak_error_db: 0.5,
+            ..EpisodeSummary::default()
+        };
+        sut.observe(&tap_clip(0.301, 0.5), &summary, 0.7).unwrap();
+        assert!(!sut.is_done());
+        sut.observe(&tap_clip(0.301, 0.5), &summary, 0.7).unwrap();
+        assert!(sut.is_done());
+        assert_eq!(*sut.script(), before);
+    }
+
+    #[test]
+    fn a_reference_without_a_beat_cannot_be_fitted() {
+        let silence = vec![0.0f32; 44_100];
+        let reference = ReferenceTap::from_samples(&silence, 50, 1.0).unwrap();
+        assert_eq!(
+            Calibrator::new(&reference, &ControlSettings::default()).unwrap_err(),
+            CalibrationError::NoBeat
+        );
+    }
 
     fn stroke(attack_s: f64) -> StrokeSound {
         StrokeSound {
