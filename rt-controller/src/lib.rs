@@ -9,8 +9,8 @@
 //! - [`score`]: the scoring hooks built on `shared` ([`score::AmplitudeScorer`],
 //!   [`score::ClipScorer`]).
 //! - [`policy_slot`]: [`policy_slot::PolicySlot`], the policy double buffer.
-//! - [`ipc`]: the publisher thread and the weights subscriber (iceoryx2).
-//! - [`episode_log`]: the run's append-only episode log.
+//! - [`ipc`]: the publisher thread (which also writes the episode log, `shared::episode_log`) and
+//!   the weights subscriber (iceoryx2).
 //! - [`shutdown`] and [`realtime`]: the stop flag on SIGINT/SIGTERM, optional SCHED_FIFO and
 //!   mlockall.
 //! - [`sim`]: the simulated finger, pad, room and microphone behind the same traits.
@@ -29,7 +29,6 @@ pub mod audio;
 pub mod cli;
 pub mod clock;
 pub mod control;
-pub mod episode_log;
 pub mod hand;
 pub mod ipc;
 pub mod policy_slot;

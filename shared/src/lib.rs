@@ -1,6 +1,8 @@
 //! What both soundtap processes speak.
 //!
 //! - [`config`]: the one `Settings` tree (TOML, validated once), with the `default` and `paper` presets.
+//! - [`episode_log`]: the run's episode log file (every transition and summary), written by the
+//!   controller and read back for offline training.
 //! - [`msg`]: the `#[repr(C)]` payloads that cross iceoryx2 (transitions, weights header, heartbeat) and the
 //!   service names with their QoS ([`msg::services`]).
 //! - [`features`]: librosa-matching sound features (onset strength, onsets, beats, RMS, DTW).
@@ -15,6 +17,7 @@
 
 pub mod alloc_count;
 pub mod config;
+pub mod episode_log;
 pub mod features;
 pub mod msg;
 pub mod obs;

@@ -4,7 +4,7 @@
 //! | --- | --- |
 //! | `controller.toml` | the resolved settings the controller ran with, every key written out |
 //! | `reference.wav` | the reference tap as given (or the bundled one) |
-//! | `episodes.log` | the episode log (`crate::episode_log`): every transition and summary |
+//! | `episodes.log` | the episode log (`shared::episode_log`): every transition and summary |
 //!
 //! The learner may share the directory: these names are the controller's own. A directory
 //! that already holds an episode log gets `episodes-2.log`, `episodes-3.log`, ... so a

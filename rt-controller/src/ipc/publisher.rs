@@ -33,13 +33,13 @@ use std::thread::{JoinHandle, Thread};
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
+use shared::episode_log::{EpisodeLogWriter, LogError, LogRecord};
 use shared::msg::services::{self, ServiceError};
 use shared::msg::{EpisodeSummary, Transition};
 use thiserror::Error;
 
 use super::queue::{DropCounts, OutboundQueue, Outgoing, QueueFull, StatusBoard};
 use crate::clock::Clock;
-use crate::episode_log::{EpisodeLogWriter, LogError, LogRecord};
 
 /// Longest the thread sleeps between looks at the queue when nobody wakes it.
 const IDLE_WAIT: Duration = Duration::from_millis(5);
@@ -425,9 +425,9 @@ impl Worker {
 mod tests {
     use super::*;
     use crate::clock::{MonotonicClock, SimClock};
-    use crate::episode_log::EpisodeLogReader;
     use iceoryx2::port::listener::Listener;
     use iceoryx2::port::subscriber::Subscriber;
+    use shared::episode_log::EpisodeLogReader;
     use shared::msg::{Heartbeat, Phase, ProcessRole};
 
     type Local = local::Service;

@@ -1,7 +1,8 @@
 //! The run's episode log: every episode's transitions and summary, appended to one file by
 //! [`EpisodeLogWriter`] and read back by [`EpisodeLogReader`], which stops at a damaged tail.
 //!
-//! Written from the non-real-time side (the publisher thread), never from the step.
+//! The controller writes it from its non-real-time publisher thread, never from the step; the
+//! learner reads it for offline training. Both take the format from here, so they cannot disagree.
 //!
 //! # File format (version 1, little-endian)
 //! | part | bytes | content |
@@ -18,7 +19,7 @@
 //! ([`TailDefect`]).
 //!
 //! # Record types
-//! [`shared::msg::Transition`] and [`shared::msg::EpisodeSummary`] are `#[repr(C)]` iceoryx2
+//! [`crate::msg::Transition`] and [`crate::msg::EpisodeSummary`] are `#[repr(C)]` iceoryx2
 //! payloads without serde, so the log stores serde mirrors of them, [`TransitionRecord`] and
 //! [`SummaryRecord`], with conversions both ways. The mirrors drop the padding and keep only
 //! the used part of the observation.
@@ -27,8 +28,8 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
+use crate::msg::{EpisodeSummary, OBS_MAX, Transition};
 use serde::{Deserialize, Serialize};
-use shared::msg::{EpisodeSummary, OBS_MAX, Transition};
 use thiserror::Error;
 
 /// The file's first eight bytes.
@@ -336,6 +337,17 @@ pub enum TailDefect {
     Undecodable,
 }
 
+impl std::fmt::Display for TailDefect {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Truncated => "the file ends inside a record",
+            Self::BadLength => "a record's length field is out of range",
+            Self::BadChecksum => "a record's checksum does not match its bytes",
+            Self::Undecodable => "a record with a valid checksum does not decode",
+        })
+    }
+}
+
 /// Everything a reader recovered from a log.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LogContents {
@@ -586,6 +598,15 @@ mod tests {
         let got = EpisodeLogReader::parse(&bytes).unwrap();
         assert_eq!(got.tail, Some(TailDefect::Undecodable));
         assert_eq!(got.skipped_bytes, 11);
+    }
+
+    #[test]
+    fn a_tail_defect_says_what_is_wrong() {
+        assert_eq!(
+            TailDefect::Truncated.to_string(),
+            "the file ends inside a record"
+        );
+        assert!(TailDefect::BadChecksum.to_string().contains("checksum"));
     }
 
     #[test]
