@@ -72,6 +72,16 @@ impl EpisodeAssembler {
         self.finish_if_done()
     }
 
+    /// Ends the stream (the end of a log file): an episode still being assembled can no longer
+    /// complete, so it is dropped and counted as a gap.
+    pub fn end_stream(&mut self) {
+        if !self.current.is_empty() {
+            self.current.clear();
+            self.dropped.gap += 1;
+        }
+        self.skipping = None;
+    }
+
     /// Starts an episode with `t`, or drops it when `t` is not its first step.
     fn begin(&mut self, t: Transition) -> Option<Vec<Transition>> {
         let key = (t.run_id, t.episode);
@@ -211,6 +221,25 @@ pub(crate) mod tests {
         ep[4].done = 0;
         assert!(feed(&mut sut, &ep).is_empty());
         assert_eq!(sut.dropped(), gaps(1));
+    }
+
+    #[test]
+    fn an_episode_open_at_the_end_of_the_stream_is_dropped_once() {
+        let mut sut = EpisodeAssembler::new();
+        let ep = episode(0, 5, 1);
+        assert!(feed(&mut sut, &ep[..3]).is_empty());
+        sut.end_stream();
+        sut.end_stream();
+        assert_eq!(sut.dropped(), gaps(1));
+        assert_eq!(feed(&mut sut, &ep), vec![ep]);
+    }
+
+    #[test]
+    fn a_stream_that_ends_between_episodes_drops_nothing() {
+        let mut sut = EpisodeAssembler::new();
+        feed(&mut sut, &episode(0, 5, 1));
+        sut.end_stream();
+        assert_eq!(sut.dropped(), gaps(0));
     }
 
     #[test]

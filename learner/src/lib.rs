@@ -10,6 +10,10 @@
 //! - [`export::export`] turns the actor and normaliser into `shared::policy::PolicyWeights`, the
 //!   flat layout the controller runs; [`ipc::LearnerIpc`] moves transitions, episode summaries,
 //!   weights and heartbeats over iceoryx2; [`server::serve`] is the online loop around all of it.
+//! - [`offline::OfflineTraining`] trains on the controller's episode logs instead, replaying them
+//!   through the same collector and update.
+//! - [`session::TrainingSession`] is what both share: the run directory, the trainer, an update
+//!   with its `policy.bin`, metrics row and checkpoints.
 //! - [`checkpoint`] saves and restores a trainer bit-exactly; [`metrics`] writes `updates.csv`
 //!   (CleanRL's metric names) and `episodes.csv`; [`clock`] is the one time source.
 //! - [`report::generate`] turns a finished run directory into the paper's figures (learning
@@ -28,9 +32,11 @@ pub mod ipc;
 pub mod metrics;
 pub mod model;
 pub mod normalizer;
+pub mod offline;
 pub mod ppo;
 pub mod report;
 pub mod rollout;
 pub mod server;
+pub mod session;
 pub mod synthetic;
 pub mod trainer;

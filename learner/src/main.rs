@@ -1,12 +1,17 @@
 //! `learner`: the command line of soundtap's PPO process.
 //!
 //! `learner serve --run-dir DIR [--config FILE] [--preset default|paper] [--prefix P] [--resume DIR]
-//! [--updates N] [--obs-dim N]` trains from the controller's transitions and publishes weights; a
-//! progress bar counts updates. Ctrl-C (or SIGTERM) saves a checkpoint and exits 0.
+//! [--updates N]` trains from the controller's transitions and publishes weights; a progress bar
+//! counts updates. Ctrl-C (or SIGTERM) saves a checkpoint and exits 0.
+//!
+//! `learner offline --log FILE... --run-dir DIR [--config FILE] [--preset default|paper]
+//! [--resume DIR] [--passes N]` trains the same way from the controller's episode logs, with a
+//! progress bar over the updates the logs give.
 //!
 //! `learner report RUN_DIR [--out DIR]` draws the learning curve and the reference/generated
 //! overlays and writes `report.md` (see `learner::report` for the files it reads).
 
+use std::num::NonZeroU32;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -15,8 +20,10 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use iceoryx2::prelude::ipc;
 use indicatif::{ProgressBar, ProgressStyle};
+use learner::offline::{OfflineOptions, OfflineTraining};
 use learner::report::{ReportOptions, generate};
-use learner::server::{Progress, ServeOptions, serve};
+use learner::server::{ServeOptions, serve};
+use learner::session::{Progress, SessionOptions, SessionSummary};
 use shared::config::Settings;
 use shared::obs::PAPER_DIM;
 
@@ -32,11 +39,42 @@ struct Cli {
 enum Command {
     /// Train online: receive transitions over iceoryx2, run PPO updates, publish weights.
     Serve(ServeArgs),
+    /// Train from the controller's episode logs (episodes.log in its run directory), with the same
+    /// update as `serve`.
+    ///
+    /// Reads every log given, in order. A damaged tail (a controller killed mid-write) is reported
+    /// with a warning and skipped; the records before it are used. The transitions are grouped
+    /// into episodes as `serve` groups them, and run through the same PPO update: flagged and
+    /// incomplete episodes are dropped and counted (the dropped/* columns of updates.csv), and
+    /// an update starts whenever whole episodes hold ppo.n_steps transitions.
+    ///
+    /// Episodes of every policy version are used: logged data comes from older policies by
+    /// definition, so ppo.max_policy_lag does not apply. PPO's ratio is taken against the
+    /// behaviour log-probability stored in the log, so its clipping bounds how far an update
+    /// moves from the policy that played; losses/clipfrac and losses/approx_kl show how far off
+    /// policy the data has become.
+    ///
+    /// The run directory receives what `serve` writes: settings.toml, updates.csv, episodes.csv
+    /// (each logged episode once), policy.bin after every update, and checkpoints. Ctrl-C stops
+    /// before the next update and saves a checkpoint.
+    #[command(after_long_help = OFFLINE_EXAMPLES)]
+    Offline(OfflineArgs),
     /// Figures (learning curve, waveform and onset overlays) and a markdown summary of a run.
     Report(ReportArgs),
 }
 
-/// Which built-in PPO settings to start from.
+/// Examples at the end of `learner offline --help`.
+const OFFLINE_EXAMPLES: &str = "Examples:
+  # Train on one controller run, with the settings it ran with:
+  learner offline --log runs/A/episodes.log --config runs/A/controller.toml --run-dir runs/A-offline
+
+  # Two runs, each read four times over:
+  learner offline --log runs/A/episodes.log runs/B/episodes.log --passes 4 --run-dir runs/AB
+
+  # Continue that run on a newer log:
+  learner offline --log runs/C/episodes.log --resume runs/AB --run-dir runs/AB";
+
+/// Which built-in settings to start from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Preset {
     /// The project's defaults (CleanRL where the paper leaves a choice).
@@ -45,27 +83,49 @@ enum Preset {
     Paper,
 }
 
+/// Where a training session writes and what it starts from (`serve` and `offline`).
 #[derive(Debug, clap::Args)]
-struct ServeArgs {
+struct SessionArgs {
     /// Run directory: settings, CSV metrics, checkpoints and the policy file go here.
     #[arg(long)]
     run_dir: PathBuf,
-    /// Settings file (TOML, the controller's settings tree): the learner reads `[ppo]` and the
-    /// observation layout from it; keys it leaves out take the default preset's values.
+    /// Settings file (TOML, the controller's settings tree, e.g. its run directory's
+    /// controller.toml): the learner reads `[ppo]` and the observation layout from it; keys it
+    /// leaves out take the default preset's values.
     #[arg(long, conflicts_with = "preset")]
     config: Option<PathBuf>,
-    /// A built-in preset instead of a file (the controller must use the same).
+    /// A built-in preset instead of a file (it must match the controller's settings).
     #[arg(long, value_enum)]
     preset: Option<Preset>,
-    /// Prefix of the iceoryx2 service names (the controller must use the same).
-    #[arg(long, default_value = "soundtap")]
-    prefix: String,
     /// Continue from a checkpoint directory, or from the newest checkpoint of a run directory.
     #[arg(long)]
     resume: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+struct ServeArgs {
+    #[command(flatten)]
+    session: SessionArgs,
+    /// Prefix of the iceoryx2 service names (the controller must use the same).
+    #[arg(long, default_value = "soundtap")]
+    prefix: String,
     /// Stop after this many updates.
     #[arg(long)]
     updates: Option<u64>,
+}
+
+#[derive(Debug, clap::Args)]
+struct OfflineArgs {
+    /// Episode logs written by `rt-controller train` (RUN_DIR/episodes.log, episodes-2.log, ...),
+    /// read in the order given.
+    #[arg(long = "log", value_name = "FILE", required = true, num_args = 1..)]
+    logs: Vec<PathBuf>,
+    #[command(flatten)]
+    session: SessionArgs,
+    /// How many times to read the logs through (more passes train more on the same episodes,
+    /// further off policy).
+    #[arg(long, value_name = "N", default_value = "1")]
+    passes: NonZeroU32,
 }
 
 #[derive(Debug, clap::Args)]
@@ -91,6 +151,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Serve(args) => run_serve(&args),
+        Command::Offline(args) => run_offline(&args),
         Command::Report(args) => run_report(&args),
     };
     match result {
@@ -102,71 +163,149 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-/// The whole settings tree from the config file or the preset (the default preset for a fresh run);
-/// `None` for a resumed run given neither, which keeps its checkpoint's settings.
-fn resolve_settings(args: &ServeArgs) -> Result<Option<Settings>> {
-    let settings = match (&args.config, args.preset) {
-        (None, None) if args.resume.is_some() => return Ok(None),
-        (None, None) => Settings::default(),
-        (Some(path), _) => Settings::load(path)?,
-        (None, Some(Preset::Default)) => Settings::default(),
-        (None, Some(Preset::Paper)) => Settings::paper(),
+impl SessionArgs {
+    /// The whole settings tree from the config file or the preset (the default preset for a fresh
+    /// run); `None` for a resumed run given neither, which keeps its checkpoint's settings.
+    fn settings(&self) -> Result<Option<Settings>> {
+        let settings = match (&self.config, self.preset) {
+            (None, None) if self.resume.is_some() => return Ok(None),
+            (None, None) => Settings::default(),
+            (Some(path), _) => Settings::load(path)?,
+            (None, Some(Preset::Default)) => Settings::default(),
+            (None, Some(Preset::Paper)) => Settings::paper(),
+        };
+        settings.validate().context("invalid settings")?;
+        Ok(Some(settings))
+    }
+
+    /// The session these arguments describe.
+    fn options(&self) -> Result<SessionOptions> {
+        let settings = self.settings()?;
+        Ok(SessionOptions {
+            run_dir: self.run_dir.clone(),
+            settings: settings.as_ref().map(|s| s.ppo.clone()),
+            resume: self.resume.clone(),
+            obs_dim: settings
+                .as_ref()
+                .map_or(PAPER_DIM, |s| s.observation.layout().dim()),
+        })
+    }
+}
+
+/// A flag that Ctrl-C (or SIGTERM) sets.
+fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let handler_stop = Arc::clone(&stop);
+    ctrlc::set_handler(move || handler_stop.store(true, Ordering::Relaxed))
+        .context("cannot install the Ctrl-C handler")?;
+    Ok(stop)
+}
+
+/// A progress bar over updates, of `len` updates (with the time left) when known.
+fn update_bar(len: Option<u64>) -> Result<ProgressBar> {
+    let (bar, template) = match len {
+        Some(n) => (
+            ProgressBar::new(n),
+            "{spinner} updates {pos}/{len} [{elapsed_precise}, {eta_precise} left] {msg}",
+        ),
+        None => (
+            ProgressBar::no_length(),
+            "{spinner} updates {pos} [{elapsed_precise}] {msg}",
+        ),
     };
-    settings.validate().context("invalid settings")?;
-    Ok(Some(settings))
+    bar.set_style(ProgressStyle::with_template(template).context("bad progress template")?);
+    Ok(bar)
+}
+
+/// Moves the bar to the update `p` reports and shows its key numbers.
+fn show_update(bar: &ProgressBar, p: &Progress) {
+    let s = &p.row.stats;
+    bar.set_position(p.session_updates);
+    bar.set_message(format!(
+        "v{} episodes {} return {:.3} pg {:.4} vf {:.4} ent {:.3} kl {:.4}",
+        p.row.policy_version,
+        p.episodes_received,
+        s.mean_episode_return,
+        s.policy_loss,
+        s.value_loss,
+        s.entropy,
+        s.approx_kl
+    ));
 }
 
 fn run_serve(args: &ServeArgs) -> Result<()> {
-    let settings = resolve_settings(args)?;
     let options = ServeOptions {
-        run_dir: args.run_dir.clone(),
+        session: args.session.options()?,
         prefix: args.prefix.clone(),
-        settings: settings.as_ref().map(|s| s.ppo.clone()),
-        resume: args.resume.clone(),
         max_updates: args.updates,
-        obs_dim: settings
-            .as_ref()
-            .map_or(PAPER_DIM, |s| s.observation.layout().dim()),
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = Arc::clone(&stop);
-        ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))
-            .context("cannot install the Ctrl-C handler")?;
-    }
-    let bar = match args.updates {
-        Some(n) => ProgressBar::new(n),
-        None => ProgressBar::no_length(),
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} updates {pos}/{len} [{elapsed_precise}] {msg}")
-            .context("bad progress template")?,
-    );
+    let stop = stop_flag()?;
+    let bar = update_bar(args.updates)?;
     bar.set_message("waiting for transitions");
-    let mut on_update = |p: &Progress| {
-        let s = &p.row.stats;
-        bar.set_position(p.session_updates);
-        bar.set_message(format!(
-            "v{} episodes {} return {:.3} pg {:.4} vf {:.4} ent {:.3} kl {:.4}",
-            p.row.policy_version,
-            p.episodes_received,
-            s.mean_episode_return,
-            s.policy_loss,
-            s.value_loss,
-            s.entropy,
-            s.approx_kl
-        ));
-    };
-    let summary = serve::<ipc::Service>(&options, &stop, &mut on_update)
-        .with_context(|| format!("learner serve in {}", args.run_dir.display()))?;
+    let summary = serve::<ipc::Service>(&options, &stop, &mut |p| show_update(&bar, p))
+        .with_context(|| format!("learner serve in {}", args.session.run_dir.display()))?;
     bar.finish_and_clear();
+    print_end(&summary.session);
+    Ok(())
+}
+
+fn run_offline(args: &OfflineArgs) -> Result<()> {
+    let run_dir = &args.session.run_dir;
+    let context = || format!("learner offline into {}", run_dir.display());
+    let options = OfflineOptions {
+        logs: args.logs.clone(),
+        session: args.session.options()?,
+        passes: args.passes,
+    };
+    let training = OfflineTraining::open(&options).with_context(context)?;
+    for report in training.reports() {
+        eprintln!(
+            "read {}: {} transitions, {} episode summaries",
+            report.path.display(),
+            report.transitions,
+            report.summaries
+        );
+    }
+    let plan = *training.plan();
+    let d = plan.dropped;
+    eprintln!(
+        "{} updates over {} pass(es); dropped episodes: {} flagged, {} incomplete, {} malformed",
+        plan.updates, args.passes, d.flagged, d.incomplete, d.malformed
+    );
+    if d.malformed > 0 {
+        eprintln!(
+            "warning: {} episodes have another observation length than the model's {}; give the \
+             controller's settings with --config (its run directory's controller.toml)",
+            d.malformed,
+            training.obs_dim()
+        );
+    }
+    let stop = stop_flag()?;
+    let bar = update_bar(Some(plan.updates))?;
+    let summary = training
+        .run(&stop, &mut |p| show_update(&bar, p))
+        .with_context(context)?;
+    bar.finish_and_clear();
+    if summary.stopped_early {
+        eprintln!("stopped before the logs were used up");
+    } else if summary.left_over_transitions > 0 {
+        eprintln!(
+            "{} transitions left over at the end (fewer than ppo.n_steps), not trained on",
+            summary.left_over_transitions
+        );
+    }
+    print_end(&summary.session);
+    Ok(())
+}
+
+/// The last line of a training session.
+fn print_end(summary: &SessionSummary) {
     eprintln!(
         "{} updates this session, policy version {}, checkpoint {}",
         summary.session_updates,
         summary.policy_version,
         summary.checkpoint.display()
     );
-    Ok(())
 }
 
 fn run_report(args: &ReportArgs) -> Result<()> {

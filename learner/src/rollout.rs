@@ -5,9 +5,12 @@
 //! - every step carries a clean flag word (`Transition::flags == 0`): flagged episodes (recorder
 //!   dropout, hand fault, …) never enter an update;
 //! - its observation length is the model's;
-//! - its policy version is within `max_policy_lag` of the version the learner last published
-//!   (`current - policy_version <= max_policy_lag`; a version newer than the current one comes from
-//!   another learner's lineage and is stale too).
+//! - online ([`RolloutCollector::new`]), its policy version is within `max_policy_lag` of the
+//!   version the learner last published (`current - policy_version <= max_policy_lag`; a version
+//!   newer than the current one comes from another learner's lineage and is stale too). Offline
+//!   ([`RolloutCollector::keeping_every_version`]) every version is kept: logged episodes come
+//!   from older policies by definition, and PPO's ratio is taken against the behaviour policy's
+//!   logged log-probability either way.
 //!
 //! Each reason is counted in [`DropCounts`], per episode. An update starts once the rollout holds
 //! at least `n_steps` transitions; episodes are never split.
@@ -170,14 +173,26 @@ impl DropCounts {
 pub struct RolloutCollector {
     assembler: EpisodeAssembler,
     rollout: Rollout,
-    max_policy_lag: u64,
+    /// `None`: every policy version is kept.
+    max_policy_lag: Option<u64>,
     dropped: DropCounts,
     accepted_episodes: u64,
 }
 
 impl RolloutCollector {
-    /// A collector for observations of length `obs_dim`.
+    /// A collector for observations of length `obs_dim` that drops episodes played more than
+    /// `max_policy_lag` versions ago (online training).
     pub fn new(obs_dim: usize, max_policy_lag: u64) -> Self {
+        Self::with_lag_limit(obs_dim, Some(max_policy_lag))
+    }
+
+    /// A collector for observations of length `obs_dim` that keeps episodes of every policy
+    /// version (offline training from logs).
+    pub fn keeping_every_version(obs_dim: usize) -> Self {
+        Self::with_lag_limit(obs_dim, None)
+    }
+
+    fn with_lag_limit(obs_dim: usize, max_policy_lag: Option<u64>) -> Self {
         Self {
             assembler: EpisodeAssembler::new(),
             rollout: Rollout::new(obs_dim),
@@ -194,7 +209,9 @@ impl RolloutCollector {
             return;
         };
         let version = t.policy_version;
-        let lag_ok = version <= current_version && current_version - version <= self.max_policy_lag;
+        let lag_ok = self.max_policy_lag.is_none_or(|max_lag| {
+            version <= current_version && current_version - version <= max_lag
+        });
         if episode.iter().any(|s| s.flags != 0) {
             self.dropped.flagged += 1;
         } else if !lag_ok {
@@ -208,6 +225,13 @@ impl RolloutCollector {
         }
     }
 
+    /// Ends the transition stream (the end of a log file): an episode still being assembled is
+    /// dropped and counted as incomplete.
+    pub fn end_stream(&mut self) {
+        self.assembler.end_stream();
+        self.dropped.incomplete = self.assembler.dropped().total();
+    }
+
     /// Episodes dropped so far, by reason.
     pub fn dropped(&self) -> DropCounts {
         self.dropped
@@ -216,6 +240,11 @@ impl RolloutCollector {
     /// Episodes accepted into rollouts so far.
     pub fn accepted_episodes(&self) -> u64 {
         self.accepted_episodes
+    }
+
+    /// Episodes accepted or dropped so far.
+    pub fn episodes_seen(&self) -> u64 {
+        self.accepted_episodes + self.dropped.total()
     }
 
     /// Transitions waiting in the current rollout.
@@ -261,6 +290,20 @@ mod tests {
         feed(&mut sut, &episode(1, 5, 4), 4);
         assert_eq!(sut.n_transitions(), 5);
         assert_eq!(sut.dropped().stale, 1);
+    }
+
+    #[test]
+    fn an_offline_collector_keeps_every_version_and_still_drops_flagged_episodes() {
+        let mut sut = RolloutCollector::keeping_every_version(2);
+        feed(&mut sut, &episode(0, 5, 0), 9);
+        feed(&mut sut, &episode(1, 5, 30), 9);
+        let mut flagged = episode(2, 5, 1);
+        flagged[0].flags = shared::msg::EpisodeFlags::HAND_FAULT.0;
+        feed(&mut sut, &flagged, 9);
+        assert_eq!(sut.n_transitions(), 10);
+        assert_eq!(sut.dropped().stale, 0);
+        assert_eq!(sut.dropped().flagged, 1);
+        assert_eq!((sut.accepted_episodes(), sut.episodes_seen()), (2, 3));
     }
 
     #[test]

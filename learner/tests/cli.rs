@@ -1,5 +1,5 @@
 //! The `learner` command line refuses bad input with a clear message and a non-zero exit, before
-//! it opens any service.
+//! it opens any service or touches a run directory.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -18,6 +18,14 @@ fn serve(run_dir: &Path, extra: &[&str]) -> Output {
         .arg(run_dir)
         .args(["--prefix", &format!("test-{}-cli", std::process::id())])
         .args(extra)
+        .output()
+        .unwrap()
+}
+
+fn offline(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_learner"))
+        .arg("offline")
+        .args(args)
         .output()
         .unwrap()
 }
@@ -103,4 +111,38 @@ fn resuming_with_other_settings_names_the_first_difference() {
     ));
     assert!(err.contains("does not match"), "{err}");
     assert!(err.contains("ppo.activation"), "{err}");
+}
+
+#[test]
+fn offline_needs_a_log_and_a_positive_number_of_passes() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let run_dir = run_dir.to_str().unwrap();
+    let err = stderr_of(&offline(&["--run-dir", run_dir]));
+    assert!(err.contains("--log <FILE>"), "{err}");
+    let err = stderr_of(&offline(&[
+        "--log",
+        "episodes.log",
+        "--run-dir",
+        run_dir,
+        "--passes",
+        "0",
+    ]));
+    assert!(err.contains("--passes"), "{err}");
+    assert!(!Path::new(run_dir).exists());
+}
+
+#[test]
+fn offline_help_explains_damaged_tails_and_the_use_of_old_episodes() {
+    let output = offline(&["--help"]);
+    assert!(output.status.success());
+    let help = String::from_utf8_lossy(&output.stdout);
+    for phrase in [
+        "damaged tail",
+        "max_policy_lag",
+        "behaviour log-probability",
+        "Examples:",
+    ] {
+        assert!(help.contains(phrase), "{phrase} missing from:\n{help}");
+    }
 }
