@@ -6,6 +6,7 @@ mod hand_conformance;
 mod hand_faults;
 mod no_alloc;
 mod train_ipc;
+mod train_offline;
 mod train_serial;
 
 #[test]
