@@ -23,7 +23,7 @@ use rt_controller::shutdown::StopFlag;
 use rt_controller::sim::{SimMicrophone, sample_at_or_after_ns};
 use shared::config::ObservationSettings;
 use shared::config::sim::Span;
-use shared::msg::{EpisodeFlags, Heartbeat, ProcessRole, Transition, services};
+use shared::msg::{EpisodeFlags, EpisodeSummary, Heartbeat, ProcessRole, Transition, services};
 use shared::obs::{LOOKAHEAD_START, ObservationLayout};
 use shared::policy::{ActionMode, PolicyWeights};
 use support::*;
@@ -53,6 +53,12 @@ fn run_steps<H: Hand>(sut: &mut SimLoop<H>, scorers: &mut (AmplitudeScorer, Clip
     t0_ns
 }
 
+/// Whether `a` and `b` hold the same values, NaN matching NaN: `onset_error_ms` is NaN when no
+/// beat matched the reference's.
+fn same_summary(a: &EpisodeSummary, b: &EpisodeSummary) -> bool {
+    format!("{a:?}") == format!("{b:?}")
+}
+
 fn deterministic() -> Fixture {
     Fixture {
         action_mode: ActionMode::Deterministic,
@@ -64,16 +70,23 @@ fn deterministic() -> Fixture {
 fn an_episode_runs_t_steps_on_absolute_deadlines_then_publishes_them_scored_and_its_summary() {
     let fixture = Fixture::new();
     let outbox = Outbox::detached(4 * 64);
-    let (mut sut, _world) = fixture.started(fixture.initial_policy(), outbox.clone());
+    let (mut sut, world) = fixture.started(fixture.initial_policy(), outbox.clone());
     let mut scorers = fixture.scorers();
     let report = run_episode(&mut sut, &mut scorers, None);
     assert!(report.published);
     assert_eq!(report.recorded_steps, N_STEPS);
+    // The initial policy never reaches the pad: the clip holds only motor sounds, no beat.
+    assert!(world.impacts().is_empty());
+    assert_eq!(report.summary.beat_count, 0);
     assert_eq!(report.trip, None);
 
     let (transitions, summaries) = published(&outbox);
     assert_eq!(transitions.len(), N_STEPS as usize);
-    assert_eq!(summaries, vec![report.summary]);
+    assert!(
+        matches!(summaries.as_slice(), [s] if same_summary(s, &report.summary)),
+        "{summaries:?} published for {:?}",
+        report.summary
+    );
     let summary = report.summary;
     assert_eq!(summary.flags, 0);
     assert_eq!(
