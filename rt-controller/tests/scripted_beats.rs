@@ -9,8 +9,8 @@
 //!   voice, a click, a phone buzz) are left out: such a sound is a real attack, often as loud as
 //!   a soft tap, and the count rightly sees it.
 
+use rt_controller::script::TapKind;
 use rt_controller::sim::episode::record_scripted;
-use rt_controller::sim::script::TapKind;
 use rt_controller::sim::{FaultKind, ImpactEvent, SAMPLE_RATE_HZ};
 use shared::config::sim::SimSettings;
 use shared::features::ClipAnalyzer;

@@ -13,7 +13,7 @@ use integration_tests::learner::Received;
 use integration_tests::observer::{Observer, files_naming, nodes_still_listed, services_under};
 use integration_tests::{controller_binary, learner_binary, unique_prefix};
 use rt_controller::clock::{Clock, MonotonicClock};
-use rt_controller::episode_log::{EpisodeLogReader, LogRecord};
+use shared::episode_log::{EpisodeLogReader, LogRecord};
 use shared::msg::Transition;
 
 const S: u64 = 1_000_000_000;
