@@ -101,8 +101,7 @@ impl OpenLoopPolicy for ScriptedTap {
             .iter()
             .zip(&self.speeds_rad_s)
             .take(self.strokes)
-            .filter(|&(&start, _)| start <= t_s)
-            .last();
+            .rfind(|&(&start, _)| start <= t_s);
         let Some((&start, &speed)) = current else {
             return self.rest_rad;
         };
