@@ -14,6 +14,15 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
+/// Writes `dir/policy-only.toml`, the default settings with the warm start off, and returns
+/// its path: for tests of the transport and the logs, where the policy plays from the first
+/// episode.
+pub fn policy_only_config(dir: &Path) -> PathBuf {
+    let path = dir.join("policy-only.toml");
+    std::fs::write(&path, "[warm_start]\nenabled = false\n").expect("writing policy-only.toml");
+    path
+}
+
 /// A service prefix no other test process uses: `test-<pid>-<name>`.
 pub fn unique_prefix(name: &str) -> String {
     format!("test-{}-{name}", std::process::id())

@@ -17,9 +17,9 @@ use shared::episode_log::{EpisodeLogReader, LogRecord};
 use shared::msg::Transition;
 
 const S: u64 = 1_000_000_000;
-/// Settings both processes read: a rollout of two 50-step episodes, a small network.
-const CONFIG: &str =
-    "[ppo]\nn_steps = 100\nminibatch_size = 50\nupdate_epochs = 2\nhidden = [32, 32]\n";
+/// Settings both processes read: no warm start, a rollout of two 50-step episodes, a small
+/// network.
+const CONFIG: &str = "[warm_start]\nenabled = false\n[ppo]\nn_steps = 100\nminibatch_size = 50\nupdate_epochs = 2\nhidden = [32, 32]\n";
 /// The test stops both processes once an episode played by this version has arrived, so at
 /// least `STOP_AT_VERSION - 1` updates have happened.
 const STOP_AT_VERSION: u64 = 5;

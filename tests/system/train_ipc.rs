@@ -9,7 +9,7 @@ use std::process::Command;
 
 use integration_tests::child::Running;
 use integration_tests::learner::{Received, TestLearner};
-use integration_tests::{controller_binary, unique_prefix};
+use integration_tests::{controller_binary, policy_only_config, unique_prefix};
 use rt_controller::cli::train::initial_layout;
 use rt_controller::clock::{Clock, MonotonicClock};
 use shared::config::Settings;
@@ -26,6 +26,8 @@ fn train(prefix: &str, run_dir: &Path, extra: &[&str]) -> Command {
     command
         .args(["train", "--prefix", prefix, "--run-dir"])
         .arg(run_dir)
+        .arg("--config")
+        .arg(policy_only_config(run_dir))
         .args(extra);
     command
 }

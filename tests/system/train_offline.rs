@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use integration_tests::{controller_binary, learner_binary, unique_prefix};
+use integration_tests::{controller_binary, learner_binary, policy_only_config, unique_prefix};
 use shared::episode_log::{EpisodeLogReader, LogRecord};
 use shared::policy::PolicyFile;
 
@@ -23,7 +23,12 @@ fn controller_log(dir: &Path) -> PathBuf {
     let run_dir = dir.join("controller");
     let output = Command::new(controller_binary())
         .args(["train", "--episodes", EPISODES, "--prefix"])
-        .arg(unique_prefix("offline"))
+        .arg(unique_prefix(&format!(
+            "offline-{}",
+            dir.file_name().unwrap_or_default().to_string_lossy()
+        )))
+        .arg("--config")
+        .arg(policy_only_config(dir))
         .arg("--run-dir")
         .arg(&run_dir)
         .output()
