@@ -171,7 +171,7 @@ mod tests {
             ..PpoSettings::default()
         };
         let warm = WarmStartSettings {
-            bc_epochs: 150,
+            bc_epochs: 500,
             log_std: -3.0,
             ..WarmStartSettings::default()
         };
