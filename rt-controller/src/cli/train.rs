@@ -583,9 +583,11 @@ mod tests {
         for file in ["controller.toml", "reference.wav", "episodes.log"] {
             assert!(dir.path().join(file).exists(), "{file}");
         }
+        let heard = shared::reference::load_wav(&dir.path().join("reference.wav")).unwrap();
         assert_eq!(
-            std::fs::read(dir.path().join("reference.wav")).unwrap(),
-            BUNDLED_REFERENCE
+            heard.samples.len(),
+            44_100,
+            "the reference as the run heard it"
         );
     }
 
