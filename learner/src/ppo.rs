@@ -13,7 +13,7 @@
 //!   a one-sample minibatch is left unnormalised.
 //! - Logged losses are those of the last minibatch, `clipfrac` is the mean over all minibatches, and
 //!   `approx_kl` is the `(ratio - 1) - log ratio` estimator (CleanRL).
-//! - With `target_kl`, the remaining epochs are skipped once the last minibatch's `approx_kl`
+//! - With a positive `target_kl`, the remaining epochs are skipped once the last minibatch's `approx_kl`
 //!   exceeds it (CleanRL's check, once per epoch).
 
 use burn::module::Module;
@@ -328,8 +328,9 @@ pub fn update(
             last = Some(losses);
         }
         stats.epochs += 1;
-        if let (Some(target), Some(l)) = (settings.target_kl, last.as_ref())
-            && f64::from(scalar(&l.approx_kl)) > target
+        if let Some(l) = last.as_ref()
+            && settings.target_kl > 0.0
+            && f64::from(scalar(&l.approx_kl)) > settings.target_kl
         {
             break;
         }
@@ -556,7 +557,7 @@ mod tests {
     #[test]
     fn kl_early_stop_ends_the_update_after_the_first_epoch() {
         let settings = PpoSettings {
-            target_kl: Some(1e-9),
+            target_kl: 1e-9,
             learning_rate: 0.01,
             ..settings()
         };

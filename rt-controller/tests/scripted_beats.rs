@@ -115,7 +115,7 @@ fn nominal_world_counts_every_scripted_tap_beside_its_impact() {
 
 #[test]
 fn randomised_world_counts_one_beat_per_audible_tap() {
-    let clips = sweep(&SimSettings::default());
+    let clips = sweep(&SimSettings::drawn_rigs());
     let (external, judged): (Vec<&Clip>, Vec<&Clip>) = clips.iter().partition(|c| c.external_sound);
     let wrong: Vec<&Clip> = judged
         .iter()

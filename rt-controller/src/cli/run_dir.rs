@@ -3,7 +3,7 @@
 //! | file | content |
 //! | --- | --- |
 //! | `controller.toml` | the resolved settings the controller ran with, every key written out |
-//! | `reference.wav` | the reference tap the run imitates: as given (or the bundled one), or as the simulated microphone hears it (`sim.reference_through_mic`) |
+//! | `reference.wav` | the reference tap the run imitates: as given (or the bundled one), or as the simulated rig hears it (`sim.reference_through_rig`) |
 //! | `episodes.log` | the episode log (`shared::episode_log`): every transition and summary |
 //!
 //! The learner may share the directory: these names are the controller's own. A directory

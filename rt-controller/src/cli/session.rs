@@ -44,16 +44,33 @@ pub struct SettingsArgs {
     /// A built-in preset instead of a file [default: default].
     #[arg(long, value_enum)]
     pub preset: Option<Preset>,
+    /// Draws the simulated rig (hand, pad, room, microphone) from the settings' spans for the
+    /// seed instead of using the nominal rig (sets `sim.draw_rig`).
+    #[arg(long)]
+    pub draw_rig: bool,
+    /// Recorder gain over the nominal rig's at which the reference was recorded (dB; sets
+    /// `sim.reference_gain_db`): the simulated rig hears the reference this much quieter.
+    #[arg(long, value_name = "DB", allow_negative_numbers = true)]
+    pub reference_gain_db: Option<f64>,
 }
 
 impl SettingsArgs {
-    /// The settings file, the preset, or the default preset; validated.
+    /// The settings file, the preset, or the default preset, with the flags' overrides;
+    /// validated.
     pub fn load(&self) -> anyhow::Result<Settings> {
-        match (&self.config, self.preset) {
-            (Some(path), _) => Ok(Settings::load(path)?),
-            (None, Some(Preset::Paper)) => Ok(Settings::paper()),
-            (None, Some(Preset::Default) | None) => Ok(Settings::default()),
+        let mut settings = match (&self.config, self.preset) {
+            (Some(path), _) => Settings::load(path)?,
+            (None, Some(Preset::Paper)) => Settings::paper(),
+            (None, Some(Preset::Default) | None) => Settings::default(),
+        };
+        settings.sim.draw_rig |= self.draw_rig;
+        if let Some(gain_db) = self.reference_gain_db {
+            settings.sim.reference_gain_db = gain_db;
         }
+        settings
+            .validate()
+            .context("the settings with the command's flags")?;
+        Ok(settings)
     }
 }
 
@@ -85,18 +102,24 @@ pub fn load_reference(path: &Path, settings: &Settings) -> anyhow::Result<Refere
 }
 
 /// The reference as the rig's microphone hears it: with a simulated microphone and
-/// `sim.reference_through_mic`, its level moves by the session's microphone offset
-/// ([`Rig::simulated_mic_level_offset_db`]; samples clipped to full scale); otherwise as it
+/// `sim.reference_through_rig`, its level moves by the session's human-tap offset
+/// ([`Rig::simulated_reference_offset_db`]) less the gain it was recorded at
+/// (`sim.reference_gain_db`; samples clipped to full scale); otherwise as it
 /// is. Also returns the offset applied (dB), if any.
 pub fn reference_heard_on(
     rig: &Rig,
     settings: &Settings,
     reference: ReferenceTap,
 ) -> anyhow::Result<(ReferenceTap, Option<f64>)> {
-    let offset_db = match rig.simulated_mic_level_offset_db {
-        Some(offset_db) if settings.sim.reference_through_mic && offset_db != 0.0 => offset_db,
+    let offset_db = match rig.simulated_reference_offset_db {
+        Some(rig_db) if settings.sim.reference_through_rig => {
+            rig_db - settings.sim.reference_gain_db
+        }
         _ => return Ok((reference, None)),
     };
+    if offset_db == 0.0 {
+        return Ok((reference, None));
+    }
     let gain = 10f64.powf(offset_db / 20.0) as f32;
     let samples: Vec<f32> = reference
         .samples()
@@ -108,6 +131,14 @@ pub fn reference_heard_on(
         ReferenceTap::from_samples(&samples, control.control_hz, control.episode_duration_s)
             .context("moving the reference to the simulated microphone's level")?;
     Ok((heard, Some(offset_db)))
+}
+
+/// The line saying how far [`reference_heard_on`] moved the reference's level.
+pub fn heard_offset_note(offset_db: f64) -> String {
+    format!(
+        "the simulated rig (its pad, room and microphone) hears the reference {offset_db:+.1} dB \
+         from the WAV's level (sim.reference_through_rig)"
+    )
 }
 
 /// The control loop of a command, on any rig.
@@ -308,8 +339,8 @@ mod tests {
     #[test]
     fn the_paper_preset_gives_the_paper_settings() {
         let sut = SettingsArgs {
-            config: None,
             preset: Some(Preset::Paper),
+            ..SettingsArgs::default()
         };
         assert_eq!(sut.load().unwrap(), Settings::paper());
     }
@@ -318,10 +349,32 @@ mod tests {
     fn a_missing_settings_file_is_an_error_naming_it() {
         let sut = SettingsArgs {
             config: Some(PathBuf::from("/nonexistent/soundtap.toml")),
-            preset: None,
+            ..SettingsArgs::default()
         };
         let message = format!("{:#}", sut.load().unwrap_err());
         assert!(message.contains("/nonexistent/soundtap.toml"), "{message}");
+    }
+
+    #[test]
+    fn the_rig_and_reference_gain_flags_override_the_preset() {
+        let sut = SettingsArgs {
+            draw_rig: true,
+            reference_gain_db: Some(3.0),
+            ..SettingsArgs::default()
+        };
+        let settings = sut.load().unwrap();
+        assert!(settings.sim.draws_rig());
+        assert_eq!(settings.sim.reference_gain_db, 3.0);
+    }
+
+    #[test]
+    fn a_reference_gain_out_of_range_is_an_error_naming_the_key() {
+        let sut = SettingsArgs {
+            reference_gain_db: Some(90.0),
+            ..SettingsArgs::default()
+        };
+        let message = format!("{:#}", sut.load().unwrap_err());
+        assert!(message.contains("sim.reference_gain_db"), "{message}");
     }
 
     #[test]

@@ -24,8 +24,11 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = ScriptedTap::DEFAULT_SPEED_RAD_S)]
     speed: f64,
     /// Use the nominal world (randomisation, transients and faults off).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "draw_rig")]
     paper: bool,
+    /// Draw the rig (hand, pad, room, microphone) for the seed instead of the nominal rig.
+    #[arg(long)]
+    draw_rig: bool,
     /// Output WAV file.
     #[arg(long)]
     out: PathBuf,
@@ -35,6 +38,8 @@ pub struct SimulateArgs {
 pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let settings = if args.paper {
         SimSettings::paper()
+    } else if args.draw_rig {
+        SimSettings::drawn_rigs()
     } else {
         SimSettings::default()
     };

@@ -22,7 +22,8 @@ use shared::policy::{ActionMode, PolicyFile};
 
 use super::rig::Rig;
 use super::session::{
-    DeviceArgs, Played, Session, SettingsArgs, describe, load_reference, reference_heard_on,
+    DeviceArgs, Played, Session, SettingsArgs, describe, heard_offset_note, load_reference,
+    reference_heard_on,
 };
 use crate::clock::MonotonicClock;
 use crate::control::LoopConfig;
@@ -155,10 +156,7 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapSummary> {
     }
     let (reference, heard_offset_db) = reference_heard_on(&rig, &settings, reference)?;
     if let Some(offset_db) = heard_offset_db {
-        eprintln!(
-            "the simulated microphone hears the reference {offset_db:+.1} dB from the WAV's \
-             level (sim.reference_through_mic)"
-        );
+        eprintln!("{}", heard_offset_note(offset_db));
     }
     let config = LoopConfig::from_settings(
         &settings,

@@ -37,7 +37,8 @@ use shared::reference::ReferenceTap;
 use super::rig::{Rig, RigClock};
 use super::run_dir::RunDir;
 use super::session::{
-    DeviceArgs, Played, Session, SettingsArgs, describe, load_reference, reference_heard_on,
+    DeviceArgs, Played, Session, SettingsArgs, describe, heard_offset_note, load_reference,
+    reference_heard_on,
 };
 use super::warm_start::{self, WarmStart};
 use crate::clock::{Clock, MonotonicClock, unix_time_s};
@@ -189,10 +190,7 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
     let (reference, heard_offset_db) = reference_heard_on(&rig, &settings, reference)?;
     if let Some(offset_db) = heard_offset_db {
         run_dir.write_reference_samples(reference.samples())?;
-        println!(
-            "the simulated microphone hears the reference {offset_db:+.1} dB from the WAV's \
-             level (sim.reference_through_mic)"
-        );
+        println!("{}", heard_offset_note(offset_db));
     }
     // iceoryx2 warns on stdout when it runs without a config file, which is the normal case.
     set_log_level(LogLevel::Error);

@@ -45,7 +45,7 @@ pub(crate) struct AcousticSession {
 impl AcousticSession {
     /// Draws the session from `seed`.
     pub(crate) fn draw(settings: &SimSettings, seed: u64) -> Self {
-        let r = settings.randomize;
+        let r = settings.draws_rig();
         let mut pad_rng = stream_rng(seed, Stream::SessionPad, 0);
         let mut pad_draw = Draw::new(&mut pad_rng, r);
         let contact = ContactParams::draw(&settings.contact, &settings.pad, &mut pad_draw);
@@ -112,11 +112,6 @@ pub(crate) struct Acoustics {
 }
 
 impl Acoustics {
-    /// Level of the session's microphone set-up against the nominal one (dB).
-    pub(crate) fn mic_level_offset_db(&self) -> f64 {
-        self.mic_params.level_offset_db
-    }
-
     /// The scale from the bank's sum to reference units, found by striking the nominal pad.
     pub(crate) fn nominal_norm(settings: &SimSettings) -> f64 {
         let nominal = SimSettings {

@@ -90,11 +90,11 @@ impl SimWorld {
         self.world.borrow_mut().begin_episode();
     }
 
-    /// Level of this session's microphone set-up (gain and distance) against the nominal one
-    /// (dB): what a reference recorded at the nominal set-up must be moved by to sound as it
-    /// would through this session's microphone.
-    pub fn mic_level_offset_db(&self) -> f64 {
-        self.world.borrow().mic_level_offset_db()
+    /// How much louder this session hears a human tap than the nominal world where the
+    /// bundled references were made (dB): its pad, room and microphone together. A reference
+    /// WAV moved by this much sounds as a person's tap on this session's pad would.
+    pub fn human_tap_level_offset_db(&self) -> f64 {
+        self.world.borrow().human_tap_level_offset_db()
     }
 
     /// Moves the world on by `episodes` episodes without playing them: the pad's drift walks
@@ -416,7 +416,7 @@ mod tests {
 
     #[test]
     fn same_seed_gives_the_same_bytes_and_another_seed_differs() {
-        let settings = SimSettings::default();
+        let settings = SimSettings::drawn_rigs();
         let a = record_scripted(&settings, 7, TapKind::Single, 7.0)
             .unwrap()
             .0
@@ -436,7 +436,7 @@ mod tests {
     #[test]
     fn a_scripted_episode_matches_its_golden_hash() {
         let (recording, _) =
-            record_scripted(&SimSettings::default(), 42, TapKind::Double, 7.0).unwrap();
+            record_scripted(&SimSettings::drawn_rigs(), 42, TapKind::Double, 7.0).unwrap();
         assert_eq!(
             crc(&recording.samples),
             GOLDEN_CRC,
@@ -599,7 +599,7 @@ mod tests {
     #[test]
     fn an_episode_does_not_depend_on_what_earlier_episodes_did() {
         let second_episode = |first: TapKind| {
-            let mut rig = ready(&SimSettings::default(), 21);
+            let mut rig = ready(&SimSettings::drawn_rigs(), 21);
             run(&mut rig, first, 7.0);
             rig.world.begin_episode();
             run(&mut rig, TapKind::Single, 7.0)

@@ -9,7 +9,7 @@
 //! (`SimSettings::paper()`); there are no faults. The bundled `references/*.wav` are
 //! `rt-controller synthesize-reference --kind single|double --seed 1`.
 
-use shared::config::sim::SimSettings;
+use shared::config::sim::{SimSettings, Span};
 
 use super::acoustics::{AcousticSession, Acoustics, SubstepDrive};
 use super::fault::FaultLog;
@@ -22,8 +22,11 @@ use crate::script::TapKind;
 pub const HUMAN_CONTACT_MS: f64 = 2.5;
 /// Share of the human pulse spent rising.
 pub const HUMAN_RISE_FRACTION: f64 = 0.28;
-/// Normal fingertip speed of a firm human tap (m/s).
-pub const HUMAN_SPEED_M_S: f64 = 0.75;
+/// Normal fingertip speed of a firm human tap (m/s): the bundled single tap then peaks near
+/// -3.7 dBFS at nominal gain, as loud as the real human taps (`../shared/refs`, peaks -1.4 to
+/// 0 dBFS) are once their session's hot recorder gain (`sim::episode::CALIBRATION_GAIN_DB`)
+/// is taken off.
+pub const HUMAN_SPEED_M_S: f64 = 0.62;
 /// How long the fingertip rests on the pad after a tap (s).
 pub const HUMAN_DWELL_S: f64 = 0.015;
 /// When the first tap sounds (s).
@@ -36,11 +39,7 @@ pub const SECOND_TAP_SPEED: f64 = 0.9;
 /// One second of a synthesised human `kind` tap for `seed`, as int16 samples at 44.1 kHz.
 pub fn synthesize(kind: TapKind, seed: u64) -> Vec<i16> {
     let settings = SimSettings::paper();
-    let mut session = AcousticSession::draw(&settings, seed);
-    let mut contact = session.contact();
-    contact.contact_time_s = HUMAN_CONTACT_MS * 1e-3;
-    contact.rise_fraction = HUMAN_RISE_FRACTION;
-    session.set_contact(contact);
+    let session = human_session(&settings, seed);
     let mut acoustics = Acoustics::new(&settings, &session, seed, 0);
     let mut rng = stream_rng(seed, Stream::SessionFaults, 0);
     let mut params = RecorderParams::draw(
@@ -51,7 +50,65 @@ pub fn synthesize(kind: TapKind, seed: u64) -> Vec<i16> {
     params.latency_s = 0.0;
     let mut recorder = Recorder::new(params, 0, stream_rng(seed, Stream::EpisodeFaults, 0));
     let mut log = FaultLog::with_capacity(64);
-    let taps: Vec<(f64, f64)> = match kind {
+    let len = SAMPLE_RATE_HZ as usize;
+    let mut out = Vec::with_capacity(len + 1024);
+    render_human(&mut acoustics, &human_taps(kind), |first, block| {
+        recorder.push(first, block, &mut log);
+        while recorder.ring().pop_available(u64::MAX, &mut |_, b| {
+            out.extend(b.iter().map(|x| (x * 32_768.0).round() as i16));
+        }) {}
+        out.len() < len
+    });
+    out.truncate(len);
+    out
+}
+
+/// How much louder (dB) the session `seed` of `settings` hears a human single tap than the
+/// nominal world (`SimSettings::paper`) where the bundled references were made: its pad's modes, its room and
+/// its microphone's gain, distance and tilt, measured on the sound before the converter (so
+/// a hot session does not clip the figure). A reference tapped by a person on this session's
+/// pad and recorded on its microphone sounds this much louder than the WAV; the finger's own
+/// reach (speed, alignment, contact) is not part of it. Transients and the per-episode gain
+/// wobble are left out.
+pub fn human_tap_level_offset_db(settings: &SimSettings, seed: u64) -> f64 {
+    if !settings.draws_rig() {
+        return 0.0;
+    }
+    let mut quiet = settings.clone();
+    quiet.ambience.transient_rate_per_s = Span::fixed(0.0);
+    quiet.mic.gain_episode_db = 0.0;
+    let mut nominal = SimSettings::paper();
+    nominal.ambience.transient_rate_per_s = Span::fixed(0.0);
+    human_tap_peak_db(&quiet, seed) - human_tap_peak_db(&nominal, seed)
+}
+
+/// Peak (dBFS, before the converter) of a human single tap through `settings`' session `seed`.
+fn human_tap_peak_db(settings: &SimSettings, seed: u64) -> f64 {
+    let session = human_session(settings, seed);
+    let mut acoustics = Acoustics::new(settings, &session, seed, 0);
+    let mut peak = 0.0f32;
+    let mut rendered = 0u64;
+    render_human(&mut acoustics, &human_taps(TapKind::Single), |_, block| {
+        peak = block.iter().fold(peak, |m, x| m.max(x.abs()));
+        rendered += SUBSTEP_SAMPLES as u64;
+        rendered < u64::from(SAMPLE_RATE_HZ)
+    });
+    20.0 * f64::from(peak.max(f32::MIN_POSITIVE)).log10()
+}
+
+/// The session `seed` of `settings` with the human fingertip's contact in place of the robot's.
+fn human_session(settings: &SimSettings, seed: u64) -> AcousticSession {
+    let mut session = AcousticSession::draw(settings, seed);
+    let mut contact = session.contact();
+    contact.contact_time_s = HUMAN_CONTACT_MS * 1e-3;
+    contact.rise_fraction = HUMAN_RISE_FRACTION;
+    session.set_contact(contact);
+    session
+}
+
+/// A human `kind` tap's impacts: (time (s), normal speed (m/s)).
+fn human_taps(kind: TapKind) -> Vec<(f64, f64)> {
+    match kind {
         TapKind::Single => vec![(FIRST_ONSET_S, HUMAN_SPEED_M_S)],
         TapKind::Double => vec![
             (FIRST_ONSET_S, HUMAN_SPEED_M_S),
@@ -60,12 +117,20 @@ pub fn synthesize(kind: TapKind, seed: u64) -> Vec<i16> {
                 HUMAN_SPEED_M_S * SECOND_TAP_SPEED,
             ),
         ],
-    };
-    let len = SAMPLE_RATE_HZ as usize;
-    let mut out = Vec::with_capacity(len + 1024);
+    }
+}
+
+/// Drives `acoustics` with the fingertip `taps` (each resting on the pad for
+/// [`HUMAN_DWELL_S`]), one substep at a time from sample 0, handing each rendered block to
+/// `sink` with its first sample until `sink` returns false.
+fn render_human(
+    acoustics: &mut Acoustics,
+    taps: &[(f64, f64)],
+    mut sink: impl FnMut(u64, &[f32; SUBSTEP_SAMPLES]) -> bool,
+) {
     let mut block = [0.0f32; SUBSTEP_SAMPLES];
     let mut substep = 0u64;
-    while out.len() < len {
+    loop {
         let first = substep * SUBSTEP_SAMPLES as u64;
         let start = first as f64;
         let end = start + SUBSTEP_SAMPLES as f64;
@@ -84,14 +149,11 @@ pub fn synthesize(kind: TapKind, seed: u64) -> Vec<i16> {
             ..SubstepDrive::default()
         };
         acoustics.render(first, &drive, &mut block);
-        recorder.push(first, &block, &mut log);
-        while recorder.ring().pop_available(u64::MAX, &mut |_, b| {
-            out.extend(b.iter().map(|x| (x * 32_768.0).round() as i16));
-        }) {}
+        if !sink(first, &block) {
+            break;
+        }
         substep += 1;
     }
-    out.truncate(len);
-    out
 }
 
 #[cfg(test)]
@@ -139,5 +201,32 @@ mod tests {
             synthesize(TapKind::Single, 3),
             synthesize(TapKind::Single, 4)
         );
+    }
+
+    #[test]
+    fn the_nominal_rig_hears_a_human_tap_at_the_bundled_level() {
+        assert_eq!(human_tap_level_offset_db(&SimSettings::paper(), 5), 0.0);
+        assert_eq!(human_tap_level_offset_db(&SimSettings::default(), 5), 0.0);
+    }
+
+    #[test]
+    fn a_randomised_session_moves_the_human_tap_by_its_pad_room_and_microphone() {
+        let settings = SimSettings::drawn_rigs();
+        let offsets: Vec<f64> = (1..=6)
+            .map(|seed| human_tap_level_offset_db(&settings, seed))
+            .collect();
+        assert!(offsets.iter().all(|o| o.abs() < 20.0), "{offsets:?}");
+        assert!(offsets.iter().any(|o| o.abs() > 1.0), "{offsets:?}");
+    }
+
+    #[test]
+    fn a_hotter_microphone_hears_the_human_tap_that_much_louder() {
+        let at_gain = |gain_db: f64| {
+            let mut settings = SimSettings::drawn_rigs();
+            settings.mic.gain_db = Span::fixed(gain_db);
+            human_tap_level_offset_db(&settings, 1)
+        };
+        let moved_db = at_gain(6.0) - at_gain(0.0);
+        assert!((moved_db - 6.0).abs() < 0.01, "{moved_db}");
     }
 }

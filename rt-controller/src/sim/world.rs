@@ -55,7 +55,7 @@ pub(crate) struct World {
 impl World {
     /// A world whose sample 0 is captured at `origin_ns`; settings must be valid.
     pub(crate) fn new(settings: &SimSettings, seed: u64, origin_ns: u64) -> Self {
-        let r = settings.randomize;
+        let r = settings.draws_rig();
         let mut finger_rng = stream_rng(seed, Stream::SessionFinger, 0);
         let mut draw = Draw::new(&mut finger_rng, r);
         let mut contact_rng = stream_rng(seed, Stream::SessionPad, 1);
@@ -141,9 +141,10 @@ impl World {
             .for_episode(self.settings.finger.dynamics_episode_frac, pad, &mut rng)
     }
 
-    /// Level of the session's microphone set-up against the nominal one (dB).
-    pub(crate) fn mic_level_offset_db(&self) -> f64 {
-        self.acoustics.mic_level_offset_db()
+    /// How much louder this session hears a human tap than the nominal world (dB,
+    /// [`super::reference::human_tap_level_offset_db`]).
+    pub(crate) fn human_tap_level_offset_db(&self) -> f64 {
+        super::reference::human_tap_level_offset_db(&self.settings, self.seed)
     }
 
     /// Counts `episodes` episodes as played: the pad drift walks through each of them, so the

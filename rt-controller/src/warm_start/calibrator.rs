@@ -5,9 +5,11 @@
 //! the beats heard (in order when the counts agree, else each reference beat with the nearest
 //! unused one) and each paired stroke is corrected:
 //! - **timing**: the start moves by the attack's error against the reference's attack (both
-//!   timed to the sample, [`super::measure`]), plus a frame offset: once the attacks agree
-//!   within 2 ms but the librosa beat still falls in another frame than the reference's, the
-//!   attack aimed at moves by 4 ms towards the reference's frame (at most ±12 ms);
+//!   timed to the sample, [`super::measure`]) plus a frame offset. The offset starts at the
+//!   middle of the window of attacks that keep the reference's beat in its frame
+//!   ([`super::aim`]); once the attacks agree within 2 ms but the librosa beat still falls in
+//!   another frame than the reference's, it moves by 4 ms towards the reference's frame (at
+//!   most ±12 ms);
 //! - **level**: the speed scales by `10^(ΔdB / (20 α))` with the assumed loudness exponent
 //!   `α` = 1.2 (loudness ~ speed^α), within `[0.5, control.velocity_limit_rad_s]` rad/s; the
 //!   start then also moves by the change of the travel time to the pad, `d (1/v' - 1/v)`,
@@ -23,6 +25,7 @@ use shared::msg::EpisodeSummary;
 use shared::reference::ReferenceTap;
 use thiserror::Error;
 
+use super::aim::frame_centre_offsets_s;
 use super::measure::{StrokeSound, measure_strokes};
 use crate::script::{MAX_STROKES, ScriptedTap};
 
@@ -112,17 +115,31 @@ impl Calibrator {
             reach_rad: control.angle_max_rad,
             dwell_s: ScriptedTap::DEFAULT_DWELL_S,
         };
-        for (start, stroke) in script.starts_s.iter_mut().zip(&strokes) {
-            *start = (stroke.attack_s - INITIAL_LEAD_S).max(0.0);
-        }
         let max_len = reference.samples().len() + reference.samples_per_step();
+        let mut analyzer = ClipAnalyzer::new(rate, max_len)?;
+        let mut features = ClipFeatures::with_capacity(max_len);
+        let frame_offsets_s = frame_centre_offsets_s(
+            reference.samples(),
+            rate,
+            reference.beat_times_s(),
+            &mut analyzer,
+            &mut features,
+        )?;
+        for ((start, stroke), offset_s) in script
+            .starts_s
+            .iter_mut()
+            .zip(&strokes)
+            .zip(&frame_offsets_s)
+        {
+            *start = (stroke.attack_s + offset_s - INITIAL_LEAD_S).max(0.0);
+        }
         Ok(Self {
             script,
             reference: strokes,
-            frame_offsets_s: [0.0; MAX_STROKES],
+            frame_offsets_s,
             max_speed_rad_s,
-            analyzer: ClipAnalyzer::new(rate, max_len)?,
-            features: ClipFeatures::with_capacity(max_len),
+            analyzer,
+            features,
             successes_in_a_row: 0,
         })
     }
@@ -304,7 +321,9 @@ mod tests {
     fn the_first_script_aims_one_stroke_per_reference_beat_ahead_of_it() {
         let sut = calibrator(0.3);
         assert_eq!(sut.script().strokes, 1);
-        assert!((sut.script().starts_s[0] - (0.3 - INITIAL_LEAD_S)).abs() < 0.002);
+        let aim_s = sut.frame_offsets_s[0];
+        assert!(aim_s.abs() <= 0.006, "{aim_s}");
+        assert!((sut.script().starts_s[0] - (0.3 + aim_s - INITIAL_LEAD_S)).abs() < 0.002);
     }
 
     #[test]
@@ -337,7 +356,8 @@ mod tests {
         );
         let travel_change_s =
             (0.7 - after.rest_rad) * (1.0 / after.speeds_rad_s[0] - 1.0 / before.speeds_rad_s[0]);
-        let expected_start = before.starts_s[0] - 0.020 - travel_change_s;
+        let expected_start =
+            before.starts_s[0] - (0.020 - sut.frame_offsets_s[0]) - travel_change_s;
         assert!(
             (after.starts_s[0] - expected_start).abs() < 0.001,
             "{after:?}"

@@ -2,6 +2,7 @@
 //! demonstrate it to the learner (`[warm_start]` in the settings; off in paper mode).
 //!
 //! - [`measure`]: [`measure::StrokeSound`], each stroke's attack time (to the sample) and level.
+//! - [`aim`]: [`aim::frame_centre_offsets_s`], where inside its onset frame each stroke should sound.
 //! - [`calibrator`]: [`calibrator::Calibrator`], which moves each stroke's start and speed after
 //!   every probe episode until the rig's tap matches the reference.
 //!
@@ -10,6 +11,7 @@
 //! transitions, flagged `SCRIPTED` (probes: never trained on) or `SCRIPTED | DEMONSTRATION`
 //! (demonstrations: cloned into the actor).
 
+pub mod aim;
 pub mod calibrator;
 pub mod measure;
 

@@ -52,8 +52,8 @@ pub struct PpoSettings {
     pub norm_adv: bool,
     /// Clip the value loss around the rollout's values with `clip_coef` (CleanRL `clip_vloss`).
     pub clip_vloss: bool,
-    /// Stop the epochs of an update early once the approximate KL exceeds this (none = never).
-    pub target_kl: Option<f64>,
+    /// Stop the epochs of an update early once the approximate KL exceeds this (0 = never).
+    pub target_kl: f64,
     /// Bootstrap the last step of an episode from the critic instead of treating it as terminal
     /// (the paper's code); the value of the episode's last observation stands in for the next one.
     pub bootstrap_last_value: bool,
@@ -70,7 +70,7 @@ impl Default for PpoSettings {
     fn default() -> Self {
         Self {
             seed: 1,
-            learning_rate: 3e-4,
+            learning_rate: 3e-5,
             adam_eps: 1e-5,
             hidden: [128, 128],
             activation: Activation::Tanh,
@@ -87,7 +87,7 @@ impl Default for PpoSettings {
             max_grad_norm: 0.5,
             norm_adv: true,
             clip_vloss: false,
-            target_kl: None,
+            target_kl: 0.01,
             bootstrap_last_value: false,
             normalize_obs: true,
             max_policy_lag: 1,
@@ -118,7 +118,7 @@ impl PpoSettings {
             max_grad_norm: 0.5,
             norm_adv: true,
             clip_vloss: false,
-            target_kl: None,
+            target_kl: 0.0,
             bootstrap_last_value: true,
             normalize_obs: false,
             max_policy_lag: 0,
@@ -142,9 +142,7 @@ impl PpoSettings {
         check_range("ppo.vf_coef", self.vf_coef, 0.0, 100.0)?;
         check_range("ppo.ent_coef", self.ent_coef, 0.0, 100.0)?;
         check_range("ppo.max_grad_norm", self.max_grad_norm, 1e-6, 1e6)?;
-        if let Some(kl) = self.target_kl {
-            check_range("ppo.target_kl", kl, 1e-9, 100.0)?;
-        }
+        check_range("ppo.target_kl", self.target_kl, 0.0, 100.0)?;
         check_range("ppo.max_policy_lag", self.max_policy_lag, 0, 1_000_000)?;
         check_range(
             "ppo.checkpoint_every_updates",
@@ -227,9 +225,9 @@ mod tests {
     }
 
     #[test]
-    fn non_positive_target_kl_is_rejected() {
+    fn negative_target_kl_is_rejected() {
         let sut = PpoSettings {
-            target_kl: Some(0.0),
+            target_kl: -0.01,
             ..PpoSettings::default()
         };
         let err = sut.validate().unwrap_err();

@@ -1,10 +1,10 @@
 //! Settings of the simulated world (`sim.*`): [`SimSettings`] and its sections.
 //!
 //! Every physical quantity that domain randomisation may vary is a [`Span`]: a `nominal` value
-//! and the `[min, max]` range it is drawn from. With `randomize = true` (the default) each span
-//! is drawn uniformly per session (run); with `randomize = false` every span takes its nominal
-//! value. A few quantities are re-drawn per episode around the session value (the `*_episode_*`
-//! fields). Stochastic *events* (transients, dropouts, clicks, mains hum) happen at their
+//! and the `[min, max]` range it is drawn from. With `randomize = true` and `draw_rig = true`
+//! each span is drawn uniformly per session (run); otherwise every span takes its nominal value.
+//! With `randomize = true` (the default) a few quantities are re-drawn per episode around the
+//! session value (the `*_episode_*` fields). Stochastic *events* (transients, dropouts, clicks, mains hum) happen at their
 //! configured rates in both cases; [`SimSettings::paper`] also sets those rates to zero.
 //!
 //! Sections: [`FingerSim`] (joint, controller, sensors, latencies), [`ContactSim`] (impact
@@ -391,13 +391,25 @@ impl Default for FaultSim {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimSettings {
-    /// Draws every [`Span`] per session when true; uses the nominal values when false.
+    /// Varies the world when true: the per-episode draws (pad drift, dynamics, latency jitter,
+    /// gain), and with [`Self::draw_rig`] the session's rig too; every span at its nominal
+    /// value when false.
     pub randomize: bool,
-    /// Hears the reference WAV through the session's microphone set-up: its level moves by the
-    /// session's gain and distance against the nominal set-up (where the bundled references
-    /// were made), as a reference recorded on the rig's own microphone would. False compares
-    /// with the WAV's own level, which a randomised gain can put out of the finger's reach.
-    pub reference_through_mic: bool,
+    /// Draws the session's rig (finger, contact, pad, room, microphone, ambience, motor and
+    /// fault rates) from the spans per seed, so each seed is another hand on another pad;
+    /// false keeps the rig at its nominal values, one lab's calibrated set-up, while episodes
+    /// still vary. Only with [`Self::randomize`].
+    pub draw_rig: bool,
+    /// Hears the reference WAV as a person's tap on the session's rig: its level moves by how
+    /// much louder the session's pad, room and microphone make a human tap than the nominal
+    /// world (where the bundled references were made), as a reference tapped on the rig's own
+    /// pad and recorded on its microphone would. False compares with the WAV's own level, which
+    /// a randomised pad or gain can put out of the finger's reach.
+    pub reference_through_rig: bool,
+    /// Recorder gain over the nominal rig's at which the reference WAV was recorded (dB): with
+    /// `reference_through_rig` the simulated rig hears the reference moved by minus this. 0 for
+    /// the bundled references (made at nominal gain); a hot recording session is positive.
+    pub reference_gain_db: f64,
     /// Joint, controller, sensors and latencies.
     pub finger: FingerSim,
     /// Fingertip-pad impact.
@@ -417,11 +429,13 @@ pub struct SimSettings {
 }
 
 impl Default for SimSettings {
-    /// A realistic world with domain randomisation on.
+    /// A realistic world: the nominal rig, episodes varied, noise and faults on.
     fn default() -> Self {
         Self {
             randomize: true,
-            reference_through_mic: true,
+            draw_rig: false,
+            reference_through_rig: true,
+            reference_gain_db: 0.0,
             finger: FingerSim::default(),
             contact: ContactSim::default(),
             pad: PadSim::default(),
@@ -435,6 +449,19 @@ impl Default for SimSettings {
 }
 
 impl SimSettings {
+    /// The default world with a rig drawn per seed (domain randomisation of the session).
+    pub fn drawn_rigs() -> Self {
+        Self {
+            draw_rig: true,
+            ..Self::default()
+        }
+    }
+
+    /// Whether the session's rig is drawn from the spans (`randomize` and `draw_rig`).
+    pub fn draws_rig(&self) -> bool {
+        self.randomize && self.draw_rig
+    }
+
     /// The nominal, fault-free world: randomisation off, no transients, no mains hum, no
     /// dropouts or CRC clicks. Room floor, static lines and motor noise stay on.
     pub fn paper() -> Self {
@@ -451,6 +478,7 @@ impl SimSettings {
 
     /// Checks every value against its physical or documented range; errors name `sim.<key>`.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        check_range("sim.reference_gain_db", self.reference_gain_db, -40.0, 40.0)?;
         self.validate_finger()?;
         self.validate_contact()?;
         self.validate_pad()?;

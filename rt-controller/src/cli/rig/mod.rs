@@ -77,9 +77,9 @@ pub struct Rig {
     pub world: Option<SimWorld>,
     /// What the rig is, in words, for the run's log.
     pub description: String,
-    /// With a simulated microphone, the level of its session's set-up against the nominal one
-    /// (dB, [`SimWorld::mic_level_offset_db`]); `None` with a real microphone.
-    pub simulated_mic_level_offset_db: Option<f64>,
+    /// With a simulated microphone, how much louder its session hears a human tap than the
+    /// nominal world (dB, [`SimWorld::human_tap_level_offset_db`]); `None` with a real microphone.
+    pub simulated_reference_offset_db: Option<f64>,
 }
 
 impl std::fmt::Debug for Rig {
@@ -109,7 +109,7 @@ impl Rig {
                     hand: Box::new(sim_hand),
                     audio: Box::new(sim_microphone),
                     clock: RigClock::Sim(sim_clock),
-                    simulated_mic_level_offset_db: Some(world.mic_level_offset_db()),
+                    simulated_reference_offset_db: Some(world.human_tap_level_offset_db()),
                     world: Some(world),
                     description: format!("simulated hand and microphone (seed {seed})"),
                 }
@@ -121,7 +121,7 @@ impl Rig {
                     hand: Box::new(hand),
                     audio: Box::new(TimeShifted::new(sim_microphone, origin_ns)),
                     clock: RigClock::Monotonic(MonotonicClock),
-                    simulated_mic_level_offset_db: Some(world.mic_level_offset_db()),
+                    simulated_reference_offset_db: Some(world.human_tap_level_offset_db()),
                     world: Some(world),
                     description: format!(
                         "Ability Hand on {port_path} with the simulated microphone (seed \
@@ -137,7 +137,7 @@ impl Rig {
                     hand: Box::new(TimeShifted::new(sim_hand, origin_ns)),
                     audio: Box::new(microphone),
                     clock: RigClock::Monotonic(MonotonicClock),
-                    simulated_mic_level_offset_db: None,
+                    simulated_reference_offset_db: None,
                     world: Some(world),
                     description: format!(
                         "simulated hand (seed {seed}) with the microphone {label}; the \
@@ -158,7 +158,7 @@ impl Rig {
                     clock: RigClock::Monotonic(MonotonicClock),
                     world: None,
                     description,
-                    simulated_mic_level_offset_db: None,
+                    simulated_reference_offset_db: None,
                 }
             }
         };
