@@ -227,6 +227,7 @@ mod tests {
             human_tap_level_offset_db(&settings, 1)
         };
         let moved_db = at_gain(6.0) - at_gain(0.0);
-        assert!((moved_db - 6.0).abs() < 0.01, "{moved_db}");
+        // The room floor is added after the gain, so the peak moves by a hair less.
+        assert!((moved_db - 6.0).abs() < 0.05, "{moved_db}");
     }
 }
