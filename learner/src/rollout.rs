@@ -157,7 +157,8 @@ fn check_episode(
 /// Episodes the collector did not keep, by reason.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct DropCounts {
-    /// Played by a policy older than `max_policy_lag` versions (or not of this learner's lineage).
+    /// Played by a policy older than `max_policy_lag` versions (or not of this learner's
+    /// lineage), or by one a clone of the warm start's demonstrations replaced.
     pub stale: u64,
     /// Flagged as corrupted by the controller.
     pub flagged: u64,
@@ -273,6 +274,18 @@ impl RolloutCollector {
         self.rollout.n_transitions()
     }
 
+    /// Drops the rollout collected so far, counting its episodes as stale: they were played
+    /// by a policy that a clone of the warm start's demonstrations has replaced, and their
+    /// log-probabilities say nothing about the clone. Returns the episodes dropped.
+    pub fn discard_rollout(&mut self) -> u64 {
+        let episodes = self.rollout.episodes().len() as u64;
+        let obs_dim = self.rollout.obs_dim();
+        self.rollout = Rollout::new(obs_dim);
+        self.accepted_episodes -= episodes;
+        self.dropped.stale += episodes;
+        episodes
+    }
+
     /// The warm start's demonstrations once `n` have arrived, taken out of the collector.
     pub fn take_demonstrations_if(&mut self, n: usize) -> Option<Vec<Vec<Transition>>> {
         (n > 0 && self.demonstrations.len() >= n).then(|| std::mem::take(&mut self.demonstrations))
@@ -317,6 +330,19 @@ mod tests {
         let demos = sut.take_demonstrations_if(2).expect("both demonstrations");
         assert_eq!(demos.len(), 2);
         assert!(sut.take_demonstrations_if(2).is_none());
+    }
+
+    #[test]
+    fn a_discarded_rollout_counts_its_episodes_as_stale() {
+        let mut sut = RolloutCollector::new(2, 1);
+        feed(&mut sut, &episode(0, 5, 1), 1);
+        feed(&mut sut, &episode(1, 5, 1), 1);
+        assert_eq!(sut.n_transitions(), 10);
+        assert_eq!(sut.discard_rollout(), 2);
+        assert_eq!(sut.n_transitions(), 0);
+        assert_eq!(sut.dropped().stale, 2);
+        assert_eq!(sut.accepted_episodes(), 0);
+        assert_eq!(sut.episodes_seen(), 2);
     }
 
     #[test]

@@ -120,8 +120,10 @@ pub fn serve<S: Service>(
         {
             ipc.publish_heartbeat(heartbeat(session.trainer(), &collector, Phase::Updating))?;
             let (stats, weights) = session.clone_demonstrations(&demos, warm)?;
+            let discarded = collector.discard_rollout();
             tracing::info!(
                 demonstrations = demos.len(),
+                discarded_episodes = discarded,
                 transitions = stats.transitions,
                 epochs = stats.epochs,
                 action_rmse_rad = stats.action_rmse_rad,

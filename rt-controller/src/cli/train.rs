@@ -40,7 +40,7 @@ use super::session::{
     DeviceArgs, Played, Session, SettingsArgs, describe, heard_offset_note, load_reference,
     reference_heard_on,
 };
-use super::warm_start::{self, WarmStart};
+use super::warm_start::{self, MatchWindow, WarmStart};
 use crate::clock::{Clock, MonotonicClock, unix_time_s};
 use crate::control::{EpisodeReport, LoopConfig};
 use crate::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
@@ -423,27 +423,41 @@ fn play_episodes(
         episodes,
         summary: TrainSummary::default(),
     };
-    if let Some(warm) = warm_start {
-        let version = session.control.policy().version();
-        let outcome = warm_start::run(session, &mut player, progress, warm)?;
-        if let Some(lockstep) = &lockstep
-            && outcome.demonstrations > 0
-            && player.may_play()
-        {
-            progress.note("lockstep: waiting for the learner's clone of the demonstrations");
-            lockstep.wait_for_newer_policy(session, player.weights, version)?;
-        }
+    let mut warm_start = warm_start;
+    if let Some(warm) = warm_start.as_mut() {
+        warm_up(session, &mut player, progress, warm, lockstep.as_ref())?;
     }
+    let mut window = MatchWindow::new(
+        warm_start
+            .as_ref()
+            .map_or(0, |w| w.settings.refresh_window_episodes as usize),
+    );
     let mut clean_steps_since_swap = 0_u64;
     while player.may_play() {
         let version_before = session.control.policy().version();
-        if let Some(report) = player.play_one(session, progress)?
-            && EpisodeFlags(report.summary.flags).is_clean()
-        {
-            clean_steps_since_swap += u64::from(report.recorded_steps);
+        if let Some(report) = player.play_one(session, progress)? {
+            window.push(report.summary.judge().success);
+            if EpisodeFlags(report.summary.flags).is_clean() {
+                clean_steps_since_swap += u64::from(report.recorded_steps);
+            }
         }
         if !player.may_play() {
             break;
+        }
+        if let Some(warm) = warm_start.as_mut()
+            && let Some(share) = window.share()
+            && share < warm.settings.refresh_success_below
+        {
+            progress.note(&format!(
+                "warm start: the policy matched the reference in {:.0} % of its last {} \
+                 episodes; fitting the script again",
+                share * 100.0,
+                warm.settings.refresh_window_episodes
+            ));
+            window.clear();
+            warm_up(session, &mut player, progress, warm, lockstep.as_ref())?;
+            clean_steps_since_swap = 0;
+            continue;
         }
         if let Some(lockstep) = &lockstep
             && clean_steps_since_swap >= lockstep.rollout_steps
@@ -459,6 +473,27 @@ fn play_episodes(
         progress.listeners(outbox, session.control.policy().version());
     }
     Ok(player.summary)
+}
+
+/// Runs the warm start and, in lockstep mode, waits for the learner's clone of its
+/// demonstrations.
+fn warm_up(
+    session: &mut Session,
+    player: &mut EpisodePlayer<'_>,
+    progress: &mut Progress,
+    warm: &mut WarmStart,
+    lockstep: Option<&Lockstep>,
+) -> anyhow::Result<()> {
+    let version = session.control.policy().version();
+    let outcome = warm_start::run(session, player, progress, warm)?;
+    if let Some(lockstep) = lockstep
+        && outcome.demonstrations > 0
+        && player.may_play()
+    {
+        progress.note("lockstep: waiting for the learner's clone of the demonstrations");
+        lockstep.wait_for_newer_policy(session, player.weights, version)?;
+    }
+    Ok(())
 }
 
 /// Progress output: a bar on a terminal, else plain lines on stdout.

@@ -1,5 +1,7 @@
 //! The warm start of `train` (`[warm_start]`, see [`crate::warm_start`]): calibration probes
-//! until the scripted tap matches the reference, then the demonstrations the learner clones.
+//! until the scripted tap matches the reference, then the demonstrations the learner clones
+//! ([`run`]); [`MatchWindow`] watches the policy's episodes afterwards, so `train` can run the
+//! warm start again when the policy stops matching (the rig changed under it).
 
 use anyhow::Context;
 use shared::config::WarmStartSettings;
@@ -32,17 +34,19 @@ pub struct WarmStartOutcome {
 }
 
 /// Plays the probes and then the demonstrations through `player`, within its episode budget;
-/// the policy plays again afterwards.
+/// the policy plays again afterwards. Calibration starts from `warm`'s current script, so a
+/// second run refits the last one.
 pub fn run(
     session: &mut Session,
     player: &mut EpisodePlayer<'_>,
     progress: &mut Progress,
-    warm: WarmStart,
+    warm: &mut WarmStart,
 ) -> anyhow::Result<WarmStartOutcome> {
     let WarmStart {
-        mut calibrator,
+        calibrator,
         settings,
     } = warm;
+    calibrator.recalibrate();
     let mut outcome = WarmStartOutcome {
         probes: 0,
         calibrated: false,
@@ -119,6 +123,49 @@ pub fn run(
     Ok(outcome)
 }
 
+/// Whether the policy's last episodes matched the reference: a window of the most recent
+/// `len` of them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MatchWindow {
+    matched: Vec<bool>,
+    next: usize,
+    filled: usize,
+}
+
+impl MatchWindow {
+    /// A window over the last `len` episodes (0: it never fills).
+    pub fn new(len: usize) -> Self {
+        Self {
+            matched: vec![false; len],
+            next: 0,
+            filled: 0,
+        }
+    }
+
+    /// Records one policy episode.
+    pub fn push(&mut self, matched: bool) {
+        let len = self.matched.len();
+        if let Some(slot) = self.matched.get_mut(self.next) {
+            *slot = matched;
+            self.next = (self.next + 1) % len;
+            self.filled = (self.filled + 1).min(len);
+        }
+    }
+
+    /// Share of the window's episodes that matched, once it is full.
+    pub fn share(&self) -> Option<f64> {
+        let len = self.matched.len();
+        (len > 0 && self.filled == len)
+            .then(|| self.matched.iter().filter(|&&m| m).count() as f64 / len as f64)
+    }
+
+    /// Forgets every episode.
+    pub fn clear(&mut self) {
+        self.next = 0;
+        self.filled = 0;
+    }
+}
+
 /// One probe in a line.
 fn describe_probe(probe: u32, outcome: &ProbeOutcome) -> String {
     format!(
@@ -134,4 +181,32 @@ fn describe_probe(probe: u32, outcome: &ProbeOutcome) -> String {
 /// Values rounded to 3 decimals, for display.
 fn rounded<'a>(values: impl Iterator<Item = &'a f64>) -> Vec<f64> {
     values.map(|v| (v * 1e3).round() / 1e3).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_window_has_a_share_only_once_full_and_forgets_the_oldest() {
+        let mut sut = MatchWindow::new(4);
+        for matched in [true, true, false] {
+            sut.push(matched);
+        }
+        assert_eq!(sut.share(), None);
+        sut.push(false);
+        assert_eq!(sut.share(), Some(0.5));
+        sut.push(false);
+        sut.push(false);
+        assert_eq!(sut.share(), Some(0.0));
+        sut.clear();
+        assert_eq!(sut.share(), None);
+    }
+
+    #[test]
+    fn an_empty_window_never_fills() {
+        let mut sut = MatchWindow::new(0);
+        sut.push(true);
+        assert_eq!(sut.share(), None);
+    }
 }

@@ -12,8 +12,12 @@
 //! | `peak_error_db` | clip peak minus reference peak (dBFS) |
 //! | `dtw_norm` | DTW of the raw onset envelopes, cost over path length |
 //!
-//! The end terms' inputs depend on the mode: soundtap scores the beats and `dtw_norm`; paper
-//! scores the onsets and the DTW cost of the clips after [`PaperPreprocess`].
+//! The end terms' inputs depend on the mode. Soundtap scores `dtw_norm` and, for eq. 3, each
+//! beat's attack timed to the sample ([`measure_stroke`]) against the reference beat's attack
+//! moved to the middle of the window that keeps its onset frame ([`frame_centre_offsets_s`]):
+//! librosa's beats come in 11.6 ms frames, which would give the timing term no slope inside a
+//! frame and none towards the frame's middle. Paper scores the onsets and the DTW cost of the
+//! clips after [`PaperPreprocess`].
 //!
 //! A clip that cannot be analysed (a non-finite sample) scores the worst end terms, NaN
 //! metrics and [`EpisodeFlags::AUDIO_DROPOUT`]; so does a clip with a dropout
@@ -25,6 +29,8 @@ use shared::msg::EpisodeFlags;
 use shared::reference::ReferenceTap;
 use shared::reward::{EpisodeInputs, ONSET_DTW_MAX, OnsetMatcher, RewardFunction, RewardWeights};
 
+use super::aim::frame_centre_offsets_s;
+use super::attack::{measure_stroke, measure_strokes};
 use super::dropout::has_dropout;
 use super::paper::PaperPreprocess;
 use crate::control::scoring::{EpisodeScore, EpisodeScorer, RewardParts};
@@ -42,6 +48,8 @@ struct PaperScoring {
 struct ReferenceFeatures {
     envelope: Vec<f64>,
     beats_s: Vec<f64>,
+    /// Each beat's attack (s, to the sample) moved to the middle of its frame window.
+    attack_targets_s: Vec<f64>,
     peak_dbfs: f64,
 }
 
@@ -58,6 +66,7 @@ pub struct ClipScorer {
     features: ClipFeatures,
     dtw: Dtw,
     reference: ReferenceFeatures,
+    generated_attacks_s: Vec<f64>,
     paper: Option<PaperScoring>,
 }
 
@@ -66,8 +75,21 @@ impl ClipScorer {
     pub fn new(settings: &RewardSettings, reference: &ReferenceTap) -> Result<Self, FeatureError> {
         let max_len = reference.samples().len() + reference.samples_per_step();
         let mut analyzer = ClipAnalyzer::new(SAMPLE_RATE_HZ, max_len)?;
-        let features = ClipFeatures::with_capacity(max_len);
+        let mut features = ClipFeatures::with_capacity(max_len);
         let frames = features.onset_env.capacity();
+        let beats_s = reference.beat_times_s();
+        let aim_s = frame_centre_offsets_s(
+            reference.samples(),
+            SAMPLE_RATE_HZ,
+            beats_s,
+            &mut analyzer,
+            &mut features,
+        )?;
+        let attack_targets_s = measure_strokes(reference.samples(), SAMPLE_RATE_HZ, beats_s)
+            .iter()
+            .enumerate()
+            .map(|(k, stroke)| stroke.attack_s + aim_s.get(k).copied().unwrap_or(0.0))
+            .collect();
         let paper = match settings.mode {
             RewardMode::Soundtap => None,
             RewardMode::Paper => {
@@ -93,8 +115,10 @@ impl ClipScorer {
             reference: ReferenceFeatures {
                 envelope: reference.onset_env().to_vec(),
                 beats_s: reference.beat_times_s().to_vec(),
+                attack_targets_s,
                 peak_dbfs: reference.peak_dbfs(),
             },
+            generated_attacks_s: Vec::with_capacity(frames),
             paper,
         })
     }
@@ -114,7 +138,21 @@ impl ClipScorer {
             self.timing_scale_s,
         );
         let (generated_onsets_s, reference_onsets_s, dtw_distance) = match &mut self.paper {
-            None => (beats_s.as_slice(), reference.beats_s.as_slice(), dtw_norm),
+            None => {
+                self.generated_attacks_s.clear();
+                let room = self.generated_attacks_s.capacity();
+                self.generated_attacks_s.extend(
+                    beats_s
+                        .iter()
+                        .take(room)
+                        .map(|&beat_s| measure_stroke(clip, SAMPLE_RATE_HZ, beat_s).attack_s),
+                );
+                (
+                    self.generated_attacks_s.as_slice(),
+                    reference.attack_targets_s.as_slice(),
+                    dtw_norm,
+                )
+            }
             Some(paper) => {
                 paper.generated.process(&mut self.analyzer, clip)?;
                 let cost = self
@@ -218,16 +256,34 @@ mod tests {
 
     #[test]
     fn the_reference_itself_scores_perfectly_in_soundtap_mode() {
-        let mut sut = scorer(&RewardSettings::default());
+        let settings = RewardSettings::default();
+        let mut sut = scorer(&settings);
         let score = sut.score_episode(&clip(0.5, &[0.3]));
         assert_eq!((score.beat_count, score.reference_beat_count), (1, 1));
         assert_eq!(score.onset_error_ms, 0.0);
         assert_eq!(score.peak_error_db, 0.0);
         assert_eq!(score.dtw_norm, 0.0);
         assert_eq!(score.reward_onset, 0.0);
-        assert_eq!(score.reward_timing, 1.0);
         assert_eq!(score.reward_hit, 1.0);
         assert_eq!(score.flags, EpisodeFlags::CLEAN);
+        // Eq. 3 aims at the middle of the beat's frame window, at most half a frame away.
+        let half_frame_s = 0.5 * 512.0 / 44_100.0;
+        let floor = (-half_frame_s / settings.timing_scale_s).exp() as f32;
+        assert!(score.reward_timing >= floor, "{}", score.reward_timing);
+    }
+
+    #[test]
+    fn the_timing_term_rises_as_the_attack_nears_the_middle_of_its_frame_window() {
+        let mut sut = scorer(&RewardSettings::default());
+        let target_s = sut.reference.attack_targets_s[0];
+        let rewards: Vec<f32> = [-0.004, -0.002, 0.0]
+            .iter()
+            .map(|shift_s| {
+                let attack_s = target_s + shift_s;
+                sut.score_episode(&clip(0.5, &[attack_s])).reward_timing
+            })
+            .collect();
+        assert!(rewards.windows(2).all(|w| w[1] > w[0]), "{rewards:?}");
     }
 
     #[test]

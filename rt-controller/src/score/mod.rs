@@ -8,6 +8,8 @@
 //! - [`clip`]: the whole-clip analysis at the episode end (`shared::features::ClipAnalyzer`:
 //!   onset envelope, onsets, beats, peak), DTW against the reference envelope, the end terms of
 //!   `shared::reward::RewardFunction` and the metrics of the episode summary.
+//! - [`attack`]: each beat's attack timed to the sample, and its level.
+//! - [`aim`]: where inside its onset frame each reference beat's attack is best matched.
 //! - [`paper`]: the paper code's preprocessing for eq. 2-3 (samples under the threshold zeroed,
 //!   clips and envelopes max-normalised).
 //! - [`dropout`]: recorder dropouts (runs of digital zeros inside the clip).
@@ -16,7 +18,9 @@
 //! Everything is sized in [`tap_scorers`]: scoring a step and scoring an episode clip up to the
 //! reference's length plus one step allocate nothing.
 
+pub mod aim;
 pub mod amplitude;
+pub mod attack;
 pub mod clip;
 pub mod dropout;
 pub mod paper;

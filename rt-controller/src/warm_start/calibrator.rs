@@ -5,9 +5,9 @@
 //! the beats heard (in order when the counts agree, else each reference beat with the nearest
 //! unused one) and each paired stroke is corrected:
 //! - **timing**: the start moves by the attack's error against the reference's attack (both
-//!   timed to the sample, [`super::measure`]) plus a frame offset. The offset starts at the
+//!   timed to the sample, [`crate::score::attack`]) plus a frame offset. The offset starts at the
 //!   middle of the window of attacks that keep the reference's beat in its frame
-//!   ([`super::aim`]); once the attacks agree within 2 ms but the librosa beat still falls in
+//!   ([`crate::score::aim`]); once the attacks agree within 2 ms but the librosa beat still falls in
 //!   another frame than the reference's, it moves by 4 ms towards the reference's frame (at
 //!   most ±12 ms);
 //! - **level**: the speed scales by `10^(ΔdB / (20 α))` with the assumed loudness exponent
@@ -25,8 +25,8 @@ use shared::msg::EpisodeSummary;
 use shared::reference::ReferenceTap;
 use thiserror::Error;
 
-use super::aim::frame_centre_offsets_s;
-use super::measure::{StrokeSound, measure_strokes};
+use crate::score::aim::frame_centre_offsets_s;
+use crate::score::attack::{StrokeSound, measure_strokes};
 use crate::script::{MAX_STROKES, ScriptedTap};
 
 /// Assumed exponent of loudness against impact speed.
@@ -147,6 +147,12 @@ impl Calibrator {
     /// The script to play next.
     pub fn script(&self) -> &ScriptedTap {
         &self.script
+    }
+
+    /// Starts calibrating again from the current script (after the rig changed): the next
+    /// probes must match anew.
+    pub fn recalibrate(&mut self) {
+        self.successes_in_a_row = 0;
     }
 
     /// True once enough probes in a row have matched the reference.

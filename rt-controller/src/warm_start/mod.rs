@@ -1,18 +1,15 @@
 //! The warm start: before PPO, fit the scripted tap to the reference on the rig and
 //! demonstrate it to the learner (`[warm_start]` in the settings; off in paper mode).
 //!
-//! - [`measure`]: [`measure::StrokeSound`], each stroke's attack time (to the sample) and level.
-//! - [`aim`]: [`aim::frame_centre_offsets_s`], where inside its onset frame each stroke should sound.
 //! - [`calibrator`]: [`calibrator::Calibrator`], which moves each stroke's start and speed after
-//!   every probe episode until the rig's tap matches the reference.
+//!   every probe episode until the rig's tap matches the reference, timing each stroke with
+//!   [`crate::score::attack`] and aiming it with [`crate::score::aim`].
 //!
 //! The `train` command plays the probes and then the demonstrations through the control loop
 //! ([`crate::control::ControlLoop::set_script`]), so the learner gets them as ordinary
 //! transitions, flagged `SCRIPTED` (probes: never trained on) or `SCRIPTED | DEMONSTRATION`
 //! (demonstrations: cloned into the actor).
 
-pub mod aim;
 pub mod calibrator;
-pub mod measure;
 
 pub use calibrator::{CalibrationError, Calibrator, ProbeOutcome};

@@ -33,6 +33,14 @@ pub struct WarmStartSettings {
     /// Log standard deviation of the action after cloning (log rad): how far PPO explores
     /// around the clone.
     pub log_std: f64,
+    /// Policy episodes in the window the refresh watches (0: never refresh). When fewer than
+    /// `refresh_success_below` of a full window matched the reference (the pad moved, say),
+    /// `train` fits the script again from where it was, demonstrates it, and the learner
+    /// clones it again.
+    pub refresh_window_episodes: u32,
+    /// Share of the window's policy episodes that must match the reference, below which the
+    /// warm start runs again.
+    pub refresh_success_below: f64,
 }
 
 impl Default for WarmStartSettings {
@@ -45,6 +53,8 @@ impl Default for WarmStartSettings {
             bc_epochs: 200,
             bc_learning_rate: 1e-3,
             log_std: -3.5,
+            refresh_window_episodes: 25,
+            refresh_success_below: 0.3,
         }
     }
 }
@@ -75,7 +85,19 @@ impl WarmStartSettings {
             1e-6,
             1e-1,
         )?;
-        check_range("warm_start.log_std", self.log_std, -7.0, 1.0)
+        check_range("warm_start.log_std", self.log_std, -7.0, 1.0)?;
+        check_range(
+            "warm_start.refresh_window_episodes",
+            self.refresh_window_episodes,
+            0,
+            10_000,
+        )?;
+        check_range(
+            "warm_start.refresh_success_below",
+            self.refresh_success_below,
+            0.0,
+            1.0,
+        )
     }
 }
 
@@ -87,6 +109,19 @@ mod tests {
     fn presets_validate_and_paper_turns_it_off() {
         assert!(WarmStartSettings::default().validate().is_ok());
         assert!(!WarmStartSettings::paper().enabled);
+    }
+
+    #[test]
+    fn a_refresh_threshold_above_one_is_out_of_range() {
+        let sut = WarmStartSettings {
+            refresh_success_below: 1.5,
+            ..WarmStartSettings::default()
+        };
+        let message = sut.validate().unwrap_err().to_string();
+        assert!(
+            message.contains("warm_start.refresh_success_below"),
+            "{message}"
+        );
     }
 
     #[test]

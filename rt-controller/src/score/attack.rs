@@ -1,5 +1,5 @@
-//! What each stroke of a tap sounded like: [`StrokeSound`], measured by [`measure_strokes`]
-//! around the beats the feature analysis found.
+//! What each stroke of a tap sounded like: [`StrokeSound`], measured by [`measure_stroke`]
+//! (and [`measure_strokes`]) around the beats the feature analysis found.
 //!
 //! The beats' librosa onset times come in frames of 512 samples (11.6 ms at 44.1 kHz), too
 //! coarse to steer a stroke by. Around each beat the attack is timed to the sample instead:
@@ -34,31 +34,35 @@ pub fn measure_strokes(
     sample_rate_hz: u32,
     beat_times_s: &[f64],
 ) -> Vec<StrokeSound> {
-    let rate = f64::from(sample_rate_hz);
-    let index = |t_s: f64| ((t_s * rate).max(0.0) as usize).min(samples.len());
     beat_times_s
         .iter()
-        .map(|&beat_s| {
-            let lo = index(beat_s - SEARCH_BEFORE_S);
-            let window = samples
-                .get(lo..index(beat_s + SEARCH_AFTER_S))
-                .unwrap_or_default();
-            let threshold = ATTACK_FRACTION * peak_magnitude(window);
-            let attack = lo
-                + window
-                    .iter()
-                    .position(|x| x.abs() >= threshold)
-                    .unwrap_or(0);
-            let after = samples
-                .get(attack..index(attack as f64 / rate + PEAK_SPAN_S))
-                .unwrap_or_default();
-            StrokeSound {
-                beat_s,
-                attack_s: attack as f64 / rate,
-                peak_dbfs: amplitude_dbfs(f64::from(peak_magnitude(after))),
-            }
-        })
+        .map(|&beat_s| measure_stroke(samples, sample_rate_hz, beat_s))
         .collect()
+}
+
+/// Measures the stroke behind the beat at `beat_s` in `samples` (mono, `sample_rate_hz`);
+/// allocates nothing.
+pub fn measure_stroke(samples: &[f32], sample_rate_hz: u32, beat_s: f64) -> StrokeSound {
+    let rate = f64::from(sample_rate_hz);
+    let index = |t_s: f64| ((t_s * rate).max(0.0) as usize).min(samples.len());
+    let lo = index(beat_s - SEARCH_BEFORE_S);
+    let window = samples
+        .get(lo..index(beat_s + SEARCH_AFTER_S))
+        .unwrap_or_default();
+    let threshold = ATTACK_FRACTION * peak_magnitude(window);
+    let attack = lo
+        + window
+            .iter()
+            .position(|x| x.abs() >= threshold)
+            .unwrap_or(0);
+    let after = samples
+        .get(attack..index(attack as f64 / rate + PEAK_SPAN_S))
+        .unwrap_or_default();
+    StrokeSound {
+        beat_s,
+        attack_s: attack as f64 / rate,
+        peak_dbfs: amplitude_dbfs(f64::from(peak_magnitude(after))),
+    }
 }
 
 /// Largest magnitude in `samples` (0 for none).
