@@ -5,34 +5,20 @@
 //! x-real-time figure is `1 s / median`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use rt_controller::audio::AudioSource;
-use rt_controller::hand::Hand;
 use rt_controller::script::{ScriptedTap, TapKind};
-use rt_controller::sim::SimRig;
-use rt_controller::sim::episode::run_open_loop;
+use rt_controller::sim::episode::{play_scripted, ready_rig};
 use shared::config::sim::SimSettings;
 use std::hint::black_box;
 
 fn sim_episode_1s(c: &mut Criterion) {
-    let Ok(mut rig) = SimRig::new(&SimSettings::default(), 1) else {
+    let Ok(mut rig) = ready_rig(&SimSettings::default(), 1) else {
         return;
     };
-    let ready = rig.hand.connect(0).and_then(|()| rig.hand.activate(0));
-    if ready.is_err() || rig.microphone.start(0).is_err() {
-        return;
-    }
     let script = ScriptedTap::new(TapKind::Single, ScriptedTap::DEFAULT_SPEED_RAD_S);
     c.bench_function("sim_episode_1s", |b| {
         b.iter(|| {
             rig.world.begin_episode();
-            let recording = run_open_loop(
-                &mut rig.hand,
-                &mut rig.microphone,
-                &mut rig.clock,
-                &script,
-                1.0,
-                50.0,
-            );
+            let recording = play_scripted(&mut rig, &script);
             black_box(recording.map(|r| r.samples.len()).unwrap_or(0))
         });
     });

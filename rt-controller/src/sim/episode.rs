@@ -1,7 +1,7 @@
 //! A simple fixed-step episode runner over the controller traits: [`run_open_loop`] drives an
 //! [`OpenLoopPolicy`] through any [`Hand`], [`AudioSource`] and [`Clock`], and assembles the
-//! clip by capture time into an [`EpisodeRecording`]. [`record_scripted`] runs the scripted tap
-//! in a fresh simulated rig. (The real control loop lives elsewhere; this one only needs to be
+//! clip by capture time into an [`EpisodeRecording`]. [`ready_rig`] starts a simulated rig,
+//! [`play_scripted`] plays a scripted tap on it and [`record_scripted`] does both. (The real control loop lives elsewhere; this one only needs to be
 //! right, not real-time.)
 
 use shared::config::sim::SimSettings;
@@ -102,20 +102,34 @@ pub fn record_scripted(
     kind: TapKind,
     speed_rad_s: f64,
 ) -> Result<(EpisodeRecording, SimRig), EpisodeError> {
+    let mut rig = ready_rig(settings, seed)?;
+    let recording = play_scripted(&mut rig, &ScriptedTap::new(kind, speed_rad_s))?;
+    Ok((recording, rig))
+}
+
+/// A rig of `settings` for `seed` with the hand connected and active and the microphone
+/// started, at time 0.
+pub fn ready_rig(settings: &SimSettings, seed: u64) -> Result<SimRig, EpisodeError> {
     let mut rig = SimRig::new(settings, seed)?;
     rig.hand.connect(0)?;
     rig.hand.activate(0)?;
     rig.microphone.start(0)?;
-    let script = ScriptedTap::new(kind, speed_rad_s);
-    let recording = run_open_loop(
+    Ok(rig)
+}
+
+/// One 1 s episode of `script` on `rig` at 50 Hz, from wherever its world stands.
+pub fn play_scripted(
+    rig: &mut SimRig,
+    script: &ScriptedTap,
+) -> Result<EpisodeRecording, EpisodeError> {
+    run_open_loop(
         &mut rig.hand,
         &mut rig.microphone,
         &mut rig.clock,
-        &script,
+        script,
         1.0,
         50.0,
-    )?;
-    Ok((recording, rig))
+    )
 }
 
 /// The clip as int16 samples (they are exact: the simulator delivers int16 / 32768).
