@@ -40,6 +40,8 @@ fn tap_with_json_prints_the_five_means_as_its_last_line_and_saves_the_clips() {
     let policy = policy_file(dir.path());
     let wavs = dir.path().join("clips");
     let wavs_arg = wavs.display().to_string();
+    let rows = dir.path().join("eval.jsonl");
+    let rows_arg = rows.display().to_string();
     let output = run(&[
         "tap",
         "--policy",
@@ -51,6 +53,8 @@ fn tap_with_json_prints_the_five_means_as_its_last_line_and_saves_the_clips() {
         "--json",
         "--save-wav",
         &wavs_arg,
+        "--jsonl",
+        &rows_arg,
     ]);
     assert!(output.status.success(), "{}", stderr(&output));
     let stdout = String::from_utf8_lossy(&output.stdout);
@@ -90,6 +94,16 @@ fn tap_with_json_prints_the_five_means_as_its_last_line_and_saves_the_clips() {
         let reader = hound::WavReader::open(wavs.join(episode)).unwrap();
         assert_eq!(reader.spec().sample_rate, 44_100);
         assert_eq!(reader.len(), 44_100);
+    }
+    let text = std::fs::read_to_string(&rows).unwrap();
+    let episodes: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(episodes.len(), 2);
+    for row in &episodes {
+        assert!(row["success"].is_boolean(), "{row}");
+        assert!(row["dtw_norm"].as_f64().unwrap() >= 0.0, "{row}");
     }
 }
 

@@ -11,7 +11,8 @@
 //! `beat_count_accuracy`, `onset_error_ms`, `peak_error_db` and `dtw_norm`: means over the
 //! episodes (the onset error over the episodes where an onset matched, `null` if none did;
 //! the peak error as a magnitude). `--wait-key` waits for Enter before each episode;
-//! `--save-wav DIR` writes each episode's clip as `DIR/episode-NNN.wav`.
+//! `--save-wav DIR` writes each episode's clip as `DIR/episode-NNN.wav`; `--jsonl FILE` writes
+//! one [`EpisodeRow`] per episode as a line of JSON (what `learner report` tabulates).
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -63,6 +64,9 @@ pub struct TapArgs {
     /// Write each episode's clip to DIR/episode-NNN.wav (16-bit mono).
     #[arg(long, value_name = "DIR")]
     pub save_wav: Option<PathBuf>,
+    /// Write each episode's figures to FILE, one JSON object per line.
+    #[arg(long, value_name = "FILE")]
+    pub jsonl: Option<PathBuf>,
     /// Where the settings come from (those the policy was trained with).
     #[command(flatten)]
     pub settings: SettingsArgs,
@@ -115,6 +119,53 @@ impl TapSummary {
     pub fn to_json(&self) -> anyhow::Result<String> {
         Ok(serde_json::to_string(self)?)
     }
+}
+
+/// One evaluation episode's figures, a line of `--jsonl`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EpisodeRow {
+    /// Episode number of the run.
+    pub episode: u32,
+    /// Beats heard.
+    pub beat_count: u32,
+    /// Beats of the reference.
+    pub reference_beat_count: u32,
+    /// Mean absolute error of the matched onsets (ms); `null` when none matched.
+    pub onset_error_ms: Option<f32>,
+    /// Peak level minus the reference's (dB).
+    pub peak_error_db: f32,
+    /// Normalised DTW distance of the onset envelopes.
+    pub dtw_norm: f32,
+    /// Beat count right, onset and peak within their bounds.
+    pub success: bool,
+}
+
+impl EpisodeRow {
+    /// The row of `summary`.
+    pub fn of(summary: &EpisodeSummary) -> Self {
+        Self {
+            episode: summary.episode,
+            beat_count: summary.beat_count,
+            reference_beat_count: summary.reference_beat_count,
+            onset_error_ms: summary
+                .onset_error_ms
+                .is_finite()
+                .then_some(summary.onset_error_ms),
+            peak_error_db: summary.peak_error_db,
+            dtw_norm: summary.dtw_norm,
+            success: summary.judge().success,
+        }
+    }
+}
+
+/// Writes one JSON line per episode to `path`.
+fn write_jsonl(path: &Path, episodes: &[EpisodeSummary]) -> anyhow::Result<()> {
+    let mut text = String::new();
+    for episode in episodes {
+        text.push_str(&serde_json::to_string(&EpisodeRow::of(episode))?);
+        text.push('\n');
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Runs `tap`; returns the summary of the episodes played (fewer on Ctrl-C).
@@ -180,6 +231,9 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapSummary> {
     let shutdown = session.shutdown();
     let episodes = played?;
     shutdown?;
+    if let Some(path) = &args.jsonl {
+        write_jsonl(path, &episodes)?;
+    }
     let summary = TapSummary::of(&episodes);
     report_summary(args, episodes.len(), &summary)?;
     Ok(summary)
@@ -319,5 +373,16 @@ mod tests {
             ]
         );
         assert!(value["onset_error_ms"].is_null());
+    }
+
+    #[test]
+    fn an_episode_row_carries_its_figures_and_judgement() {
+        let sut = EpisodeRow::of(&episode(1, 3.0, 1.5, 0.4));
+        let value: serde_json::Value = serde_json::to_value(sut).unwrap();
+        assert_eq!(value["success"], true);
+        assert_eq!(value["beat_count"], 1);
+        assert_eq!(value["onset_error_ms"], 3.0);
+        let unmatched = EpisodeRow::of(&episode(1, f32::NAN, 0.0, 0.5));
+        assert!(serde_json::to_value(unmatched).unwrap()["onset_error_ms"].is_null());
     }
 }
