@@ -14,6 +14,14 @@
 //! the file buffer. `notify()` allocates nothing. Set-up (node, services, ports, log file)
 //! allocates once.
 //!
+//! # Latency
+//! The first transition of an episode reaches a thread that has just woken on a cold core,
+//! where an iceoryx2 loan takes several microseconds. So the thread keeps one transition
+//! sample loaned ahead ([`SpareSample`]), taken while it is idle after draining the queue;
+//! the first transition of the next episode is then only written and sent. `t_send_ns` is
+//! stamped before the sample is taken, so a loan made on the path still counts in the
+//! transport's latency.
+//!
 //! # At exit
 //! [`TransitionPublisher::finish`] publishes everything still queued before the ports close.
 //! A subscriber that has polled at least once while the publisher lived keeps the samples it
@@ -25,6 +33,7 @@
 //! the thread logs once that no learner listens (the controller keeps playing its current
 //! policy) and logs again when one subscribes; [`Outbox::listeners`] exposes the count.
 
+use std::mem::MaybeUninit;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -32,7 +41,9 @@ use std::sync::mpsc;
 use std::thread::{JoinHandle, Thread};
 use std::time::Duration;
 
+use iceoryx2::port::SendError;
 use iceoryx2::prelude::*;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use shared::episode_log::{EpisodeLogWriter, LogError, LogRecord};
 use shared::msg::services::{self, ServiceError};
 use shared::msg::{EpisodeSummary, Transition};
@@ -247,6 +258,9 @@ struct Worker {
     stop: Arc<AtomicBool>,
 }
 
+/// A transition sample loaned ahead of the transition that will fill it.
+type SpareSample<S> = Option<SampleMutUninit<S, MaybeUninit<Transition>, ()>>;
+
 /// The iceoryx2 ports the thread sends on.
 struct Ports<S: Service> {
     transitions: iceoryx2::port::publisher::Publisher<S, Transition, ()>,
@@ -325,10 +339,15 @@ impl Worker {
     ) {
         let mut next_heartbeat_ns = clock.now_ns();
         let mut warned_no_listener = false;
+        let mut spare: SpareSample<S> = None;
         loop {
             let stopping = self.stop.load(Ordering::SeqCst);
             while let Some(message) = self.queue.pop() {
-                self.publish(message, clock, ports, log.as_mut());
+                self.publish(message, clock, ports, &mut spare, log.as_mut());
+            }
+            if spare.is_none() {
+                // A failed loan here is retried, and counted, when the next transition is sent.
+                spare = ports.transitions.loan_uninit().ok();
             }
             self.note_listeners(&config.prefix, &mut warned_no_listener);
             let now_ns = clock.now_ns();
@@ -351,13 +370,21 @@ impl Worker {
         message: Outgoing,
         clock: &C,
         ports: &Ports<S>,
+        spare: &mut SpareSample<S>,
         log: Option<&mut EpisodeLogWriter>,
     ) {
         let c = &self.counters;
         match message {
             Outgoing::Transition(mut t) => {
                 t.t_send_ns = clock.now_ns();
-                match ports.transitions.send_copy(t) {
+                let sample = match spare.take() {
+                    Some(sample) => Ok(sample),
+                    None => ports.transitions.loan_uninit(),
+                };
+                let sent = sample
+                    .map_err(SendError::from)
+                    .and_then(|sample| sample.write_payload(t).send());
+                match sent {
                     Ok(receivers) => {
                         c.listeners.store(receivers, Ordering::Relaxed);
                         c.transitions_sent.fetch_add(1, Ordering::Relaxed);
