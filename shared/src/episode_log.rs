@@ -4,11 +4,11 @@
 //! The controller writes it from its non-real-time publisher thread, never from the step; the
 //! learner reads it for offline training. Both take the format from here, so they cannot disagree.
 //!
-//! # File format (version 1, little-endian)
+//! # File format (version 2, little-endian)
 //! | part | bytes | content |
 //! |---|---|---|
 //! | header | 8 | magic `b"STAPLOG\0"` |
-//! | | 4 | format version `u32` (1) |
+//! | | 4 | format version `u32` (2) |
 //! | | 4 | reserved, zero |
 //! | each record | 4 | `n`: length of the postcard bytes, `u32` |
 //! | | `n` | postcard encoding of a [`LogRecord`] |
@@ -19,23 +19,23 @@
 //! ([`TailDefect`]).
 //!
 //! # Record types
-//! [`crate::msg::Transition`] and [`crate::msg::EpisodeSummary`] are `#[repr(C)]` iceoryx2
-//! payloads without serde, so the log stores serde mirrors of them, [`TransitionRecord`] and
-//! [`SummaryRecord`], with conversions both ways. The mirrors drop the padding and keep only
-//! the used part of the observation.
+//! A record holds the message the controller published, [`crate::msg::Transition`] or
+//! [`crate::msg::EpisodeSummary`], serialised field by field without their padding; the
+//! observation is stored whole, [`OBS_MAX`](crate::msg::OBS_MAX) entries. Version 1 stored
+//! separate serde mirrors with only the used observation entries; it is no longer read.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use crate::msg::{EpisodeSummary, OBS_MAX, Transition};
+use crate::msg::{EpisodeSummary, Transition};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// The file's first eight bytes.
 pub const MAGIC: [u8; 8] = *b"STAPLOG\0";
 /// The format version this module writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 const HEADER_LEN: usize = 16;
 /// Largest record accepted when reading; a longer length field means a damaged file.
 pub const MAX_RECORD_LEN: u32 = 1 << 20;
@@ -63,203 +63,13 @@ pub enum LogError {
     RecordTooLong(usize),
 }
 
-/// A logged transition has more observation entries than a [`Transition`] holds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
-#[error("observation of {0} entries exceeds the transition capacity")]
-pub struct ObservationTooLong(pub usize);
-
-/// Serde mirror of [`Transition`] (field meanings and units as there).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TransitionRecord {
-    /// See [`Transition::t_step_ns`].
-    pub t_step_ns: u64,
-    /// See [`Transition::t_send_ns`].
-    pub t_send_ns: u64,
-    /// See [`Transition::run_id`].
-    pub run_id: u64,
-    /// See [`Transition::policy_version`].
-    pub policy_version: u64,
-    /// See [`Transition::episode`].
-    pub episode: u32,
-    /// See [`Transition::step`].
-    pub step: u32,
-    /// See [`Transition::n_steps`].
-    pub n_steps: u32,
-    /// The used part of [`Transition::obs`].
-    pub obs: Vec<f32>,
-    /// See [`Transition::action`].
-    pub action: f32,
-    /// See [`Transition::log_prob`].
-    pub log_prob: f32,
-    /// See [`Transition::commanded_rad`].
-    pub commanded_rad: f32,
-    /// See [`Transition::reward`].
-    pub reward: f32,
-    /// See [`Transition::reward_amp`].
-    pub reward_amp: f32,
-    /// See [`Transition::reward_onset`].
-    pub reward_onset: f32,
-    /// See [`Transition::reward_timing`].
-    pub reward_timing: f32,
-    /// See [`Transition::reward_hit`].
-    pub reward_hit: f32,
-    /// See [`Transition::flags`].
-    pub flags: u32,
-    /// See [`Transition::done`].
-    pub done: bool,
-}
-
-impl From<&Transition> for TransitionRecord {
-    fn from(t: &Transition) -> Self {
-        Self {
-            t_step_ns: t.t_step_ns,
-            t_send_ns: t.t_send_ns,
-            run_id: t.run_id,
-            policy_version: t.policy_version,
-            episode: t.episode,
-            step: t.step,
-            n_steps: t.n_steps,
-            obs: t.observation().to_vec(),
-            action: t.action,
-            log_prob: t.log_prob,
-            commanded_rad: t.commanded_rad,
-            reward: t.reward,
-            reward_amp: t.reward_amp,
-            reward_onset: t.reward_onset,
-            reward_timing: t.reward_timing,
-            reward_hit: t.reward_hit,
-            flags: t.flags,
-            done: t.is_done(),
-        }
-    }
-}
-
-impl TryFrom<&TransitionRecord> for Transition {
-    type Error = ObservationTooLong;
-
-    fn try_from(r: &TransitionRecord) -> Result<Self, Self::Error> {
-        let mut obs = [0.0; OBS_MAX];
-        let used = obs
-            .get_mut(..r.obs.len())
-            .ok_or(ObservationTooLong(r.obs.len()))?;
-        used.copy_from_slice(&r.obs);
-        Ok(Self {
-            t_step_ns: r.t_step_ns,
-            t_send_ns: r.t_send_ns,
-            run_id: r.run_id,
-            policy_version: r.policy_version,
-            episode: r.episode,
-            step: r.step,
-            n_steps: r.n_steps,
-            // The length fits: it was checked against OBS_MAX above.
-            obs_len: r.obs.len() as u32,
-            obs,
-            action: r.action,
-            log_prob: r.log_prob,
-            commanded_rad: r.commanded_rad,
-            reward: r.reward,
-            reward_amp: r.reward_amp,
-            reward_onset: r.reward_onset,
-            reward_timing: r.reward_timing,
-            reward_hit: r.reward_hit,
-            flags: r.flags,
-            done: u8::from(r.done),
-            pad: [0; 3],
-        })
-    }
-}
-
-/// Serde mirror of [`EpisodeSummary`] (field meanings and units as there).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SummaryRecord {
-    /// See [`EpisodeSummary::run_id`].
-    pub run_id: u64,
-    /// See [`EpisodeSummary::policy_version`].
-    pub policy_version: u64,
-    /// See [`EpisodeSummary::t_start_ns`].
-    pub t_start_ns: u64,
-    /// See [`EpisodeSummary::episode`].
-    pub episode: u32,
-    /// See [`EpisodeSummary::n_steps`].
-    pub n_steps: u32,
-    /// See [`EpisodeSummary::episode_return`].
-    pub episode_return: f32,
-    /// See [`EpisodeSummary::reward_amp`].
-    pub reward_amp: f32,
-    /// See [`EpisodeSummary::reward_onset`].
-    pub reward_onset: f32,
-    /// See [`EpisodeSummary::reward_timing`].
-    pub reward_timing: f32,
-    /// See [`EpisodeSummary::reward_hit`].
-    pub reward_hit: f32,
-    /// See [`EpisodeSummary::beat_count`].
-    pub beat_count: u32,
-    /// See [`EpisodeSummary::reference_beat_count`].
-    pub reference_beat_count: u32,
-    /// See [`EpisodeSummary::onset_error_ms`].
-    pub onset_error_ms: f32,
-    /// See [`EpisodeSummary::peak_error_db`].
-    pub peak_error_db: f32,
-    /// See [`EpisodeSummary::dtw_norm`].
-    pub dtw_norm: f32,
-    /// See [`EpisodeSummary::flags`].
-    pub flags: u32,
-}
-
-impl From<&EpisodeSummary> for SummaryRecord {
-    fn from(s: &EpisodeSummary) -> Self {
-        Self {
-            run_id: s.run_id,
-            policy_version: s.policy_version,
-            t_start_ns: s.t_start_ns,
-            episode: s.episode,
-            n_steps: s.n_steps,
-            episode_return: s.episode_return,
-            reward_amp: s.reward_amp,
-            reward_onset: s.reward_onset,
-            reward_timing: s.reward_timing,
-            reward_hit: s.reward_hit,
-            beat_count: s.beat_count,
-            reference_beat_count: s.reference_beat_count,
-            onset_error_ms: s.onset_error_ms,
-            peak_error_db: s.peak_error_db,
-            dtw_norm: s.dtw_norm,
-            flags: s.flags,
-        }
-    }
-}
-
-impl From<&SummaryRecord> for EpisodeSummary {
-    fn from(r: &SummaryRecord) -> Self {
-        Self {
-            run_id: r.run_id,
-            policy_version: r.policy_version,
-            t_start_ns: r.t_start_ns,
-            episode: r.episode,
-            n_steps: r.n_steps,
-            episode_return: r.episode_return,
-            reward_amp: r.reward_amp,
-            reward_onset: r.reward_onset,
-            reward_timing: r.reward_timing,
-            reward_hit: r.reward_hit,
-            beat_count: r.beat_count,
-            reference_beat_count: r.reference_beat_count,
-            onset_error_ms: r.onset_error_ms,
-            peak_error_db: r.peak_error_db,
-            dtw_norm: r.dtw_norm,
-            flags: r.flags,
-            pad: 0,
-        }
-    }
-}
-
 /// One entry of the log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum LogRecord {
     /// One step of an episode.
-    Transition(TransitionRecord),
+    Transition(Transition),
     /// The episode's summary, after its transitions.
-    Summary(SummaryRecord),
+    Summary(EpisodeSummary),
 }
 
 /// Appends records to a new log file.
@@ -312,9 +122,9 @@ impl EpisodeLogWriter {
         summary: &EpisodeSummary,
     ) -> Result<(), LogError> {
         for t in transitions {
-            self.append(&LogRecord::Transition(t.into()))?;
+            self.append(&LogRecord::Transition(*t))?;
         }
-        self.append(&LogRecord::Summary(summary.into()))?;
+        self.append(&LogRecord::Summary(*summary))?;
         self.flush()
     }
 
@@ -487,8 +297,8 @@ mod tests {
         for episode in 0..2 {
             let steps: Vec<_> = (0..4).map(|k| transition(episode, k)).collect();
             sut.append_episode(&steps, &summary(episode)).unwrap();
-            expected.extend(steps.iter().map(|t| LogRecord::Transition(t.into())));
-            expected.push(LogRecord::Summary((&summary(episode)).into()));
+            expected.extend(steps.iter().map(|t| LogRecord::Transition(*t)));
+            expected.push(LogRecord::Summary(summary(episode)));
         }
         drop(sut);
         (std::fs::read(&path).unwrap(), expected)
@@ -508,17 +318,20 @@ mod tests {
         assert!(same_records(&got.records, &expected));
         assert_eq!(got.skipped_bytes, 0);
         assert_eq!(got.tail, None);
-        let LogRecord::Transition(first) = &got.records[0] else {
-            panic!("first record is not a transition");
-        };
-        assert_eq!(Transition::try_from(first).unwrap(), transition(0, 0));
+        assert_eq!(got.records[0], LogRecord::Transition(transition(0, 0)));
     }
 
     #[test]
-    fn a_summary_converts_back_to_the_payload() {
-        let record = SummaryRecord::from(&summary(1));
-        let back = EpisodeSummary::from(&record);
-        assert_eq!(format!("{back:?}"), format!("{:?}", summary(1)));
+    fn padding_is_not_stored() {
+        let mut padded = transition(0, 0);
+        padded.pad = [1, 2, 3];
+        let mut bytes = Vec::new();
+        for t in [transition(0, 0), padded] {
+            bytes.push(postcard::to_allocvec(&LogRecord::Transition(t)).unwrap());
+        }
+        assert_eq!(bytes[0], bytes[1]);
+        let back: LogRecord = postcard::from_bytes(&bytes[1]).unwrap();
+        assert_eq!(back, LogRecord::Transition(transition(0, 0)));
     }
 
     #[test]
@@ -629,14 +442,17 @@ mod tests {
     }
 
     #[test]
-    fn an_unknown_version_is_an_error() {
-        let mut bytes = MAGIC.to_vec();
-        bytes.extend_from_slice(&2u32.to_le_bytes());
-        bytes.extend_from_slice(&[0; 4]);
-        assert!(matches!(
-            EpisodeLogReader::parse(&bytes),
-            Err(LogError::UnsupportedVersion(2))
-        ));
+    fn another_version_is_an_error() {
+        for version in [1, FORMAT_VERSION + 1] {
+            let mut bytes = MAGIC.to_vec();
+            bytes.extend_from_slice(&version.to_le_bytes());
+            bytes.extend_from_slice(&[0; 4]);
+            let err = EpisodeLogReader::parse(&bytes).unwrap_err();
+            assert!(
+                matches!(err, LogError::UnsupportedVersion(v) if v == version),
+                "{err}"
+            );
+        }
     }
 
     #[test]
@@ -658,15 +474,5 @@ mod tests {
             EpisodeLogWriter::create(&path),
             Err(LogError::Io(_))
         ));
-    }
-
-    #[test]
-    fn an_observation_longer_than_the_payload_is_refused() {
-        let mut record = TransitionRecord::from(&transition(0, 0));
-        record.obs = vec![0.0; OBS_MAX + 1];
-        assert_eq!(
-            Transition::try_from(&record),
-            Err(ObservationTooLong(OBS_MAX + 1))
-        );
     }
 }

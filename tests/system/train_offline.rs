@@ -86,7 +86,7 @@ fn offline_training_on_a_controller_log_updates_and_writes_the_run_directory() {
         .records
         .iter()
         .filter_map(|r| match r {
-            LogRecord::Summary(s) => Some(s.clone()),
+            LogRecord::Summary(s) => Some(*s),
             LogRecord::Transition(_) => None,
         })
         .collect();

@@ -1,5 +1,5 @@
 //! The episode logs of an offline run, read into memory in the order given: [`read_logs`] gives a
-//! [`LogFile`] (messages and [`LogReport`]) per file, or a [`LogReadError`].
+//! [`LogFile`] (records and [`LogReport`]) per file, or a [`LogReadError`].
 //!
 //! A damaged tail (a crash mid-write, a flipped byte) ends what is read of that file: the records
 //! before it are kept, the rest is skipped, and the skip is logged as a warning and kept in the
@@ -9,17 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use shared::episode_log::{EpisodeLogReader, LogContents, LogError, LogRecord, TailDefect};
-use shared::msg::{EpisodeSummary, Transition};
 use thiserror::Error;
-
-/// One record of a log as the message the controller published.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum LoggedMessage {
-    /// One step of an episode.
-    Transition(Transition),
-    /// An episode's summary, after its transitions.
-    Summary(EpisodeSummary),
-}
 
 /// What was read from one log file.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -48,58 +38,33 @@ pub enum LogReadError {
         #[source]
         source: LogError,
     },
-    /// A record passed its checksum but does not fit a transition.
-    #[error("episode log {}: record {index} does not fit a transition", path.display())]
-    Record {
-        /// The file.
-        path: PathBuf,
-        /// Position of the record in the file, from 0.
-        index: usize,
-        /// Why.
-        #[source]
-        source: shared::episode_log::ObservationTooLong,
-    },
 }
 
-/// One log file: its messages in file order and what was read.
+/// One log file: its records in file order and what was read.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LogFile {
-    /// The file's records as messages, in file order.
-    pub messages: Vec<LoggedMessage>,
+    /// The messages the controller published, in file order.
+    pub records: Vec<LogRecord>,
     /// What was read.
     pub report: LogReport,
 }
 
 impl LogFile {
     /// The records of the log at `path`, read as `contents`; warns when the tail was damaged.
-    pub fn from_contents(path: &Path, contents: LogContents) -> Result<Self, LogReadError> {
-        let mut report = LogReport {
+    pub fn from_contents(path: &Path, contents: LogContents) -> Self {
+        let summaries = contents
+            .records
+            .iter()
+            .filter(|r| matches!(r, LogRecord::Summary(_)))
+            .count();
+        let n_records = contents.records.len();
+        let report = LogReport {
             path: path.to_path_buf(),
-            transitions: 0,
-            summaries: 0,
+            transitions: n_records - summaries,
+            summaries,
             skipped_bytes: contents.skipped_bytes,
             tail: contents.tail,
         };
-        let n_records = contents.records.len();
-        let mut messages = Vec::with_capacity(n_records);
-        for (index, record) in contents.records.iter().enumerate() {
-            messages.push(match record {
-                LogRecord::Transition(t) => {
-                    report.transitions += 1;
-                    LoggedMessage::Transition(Transition::try_from(t).map_err(|source| {
-                        LogReadError::Record {
-                            path: path.to_path_buf(),
-                            index,
-                            source,
-                        }
-                    })?)
-                }
-                LogRecord::Summary(s) => {
-                    report.summaries += 1;
-                    LoggedMessage::Summary(s.into())
-                }
-            });
-        }
         match report.tail {
             Some(defect) => tracing::warn!(
                 "{}: damaged tail skipped ({defect}): {} bytes after record {n_records}; the \
@@ -114,7 +79,10 @@ impl LogFile {
                 "episode log read"
             ),
         }
-        Ok(Self { messages, report })
+        Self {
+            records: contents.records,
+            report,
+        }
     }
 }
 
@@ -127,7 +95,7 @@ pub fn read_logs(paths: &[PathBuf]) -> Result<Vec<LogFile>, LogReadError> {
                 path: path.clone(),
                 source,
             })?;
-            LogFile::from_contents(path, contents)
+            Ok(LogFile::from_contents(path, contents))
         })
         .collect()
 }
@@ -135,8 +103,8 @@ pub fn read_logs(paths: &[PathBuf]) -> Result<Vec<LogFile>, LogReadError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared::episode_log::{EpisodeLogWriter, TransitionRecord};
-    use shared::msg::OBS_MAX;
+    use shared::episode_log::EpisodeLogWriter;
+    use shared::msg::{EpisodeSummary, Transition};
 
     fn steps(episode: u32, n: u32) -> Vec<Transition> {
         (0..n)
@@ -170,14 +138,11 @@ mod tests {
         write_log(&b, 1);
         let sut = read_logs(&[a.clone(), b]).unwrap();
         assert_eq!(sut.len(), 2);
-        assert_eq!((sut[0].messages.len(), sut[1].messages.len()), (8, 4));
-        assert_eq!(
-            sut[0].messages[0],
-            LoggedMessage::Transition(steps(0, 3)[0])
-        );
+        assert_eq!((sut[0].records.len(), sut[1].records.len()), (8, 4));
+        assert_eq!(sut[0].records[0], LogRecord::Transition(steps(0, 3)[0]));
         assert!(matches!(
-            sut[0].messages[3],
-            LoggedMessage::Summary(EpisodeSummary { episode: 0, .. })
+            sut[0].records[3],
+            LogRecord::Summary(EpisodeSummary { episode: 0, .. })
         ));
         let report = &sut[0].report;
         assert_eq!((report.transitions, report.summaries), (6, 2));
@@ -193,7 +158,7 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 5]).unwrap();
         let sut = read_logs(std::slice::from_ref(&path)).unwrap();
-        assert_eq!(sut[0].messages.len(), 7);
+        assert_eq!(sut[0].records.len(), 7);
         let report = &sut[0].report;
         assert_eq!(report.tail, Some(TailDefect::Truncated));
         assert!(report.skipped_bytes > 0);
@@ -226,25 +191,6 @@ mod tests {
                     ..
                 }
             ),
-            "{err}"
-        );
-    }
-
-    #[test]
-    fn a_record_too_long_for_a_transition_is_an_error_with_its_index() {
-        let mut record = TransitionRecord::from(&steps(0, 1)[0]);
-        record.obs = vec![0.0; OBS_MAX + 1];
-        let contents = LogContents {
-            records: vec![
-                LogRecord::Summary((&EpisodeSummary::default()).into()),
-                LogRecord::Transition(record),
-            ],
-            skipped_bytes: 0,
-            tail: None,
-        };
-        let err = LogFile::from_contents(Path::new("x.log"), contents).unwrap_err();
-        assert!(
-            matches!(err, LogReadError::Record { index: 1, .. }),
             "{err}"
         );
     }

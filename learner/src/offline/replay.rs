@@ -13,9 +13,10 @@
 
 use std::num::NonZeroU32;
 
+use shared::episode_log::LogRecord;
 use shared::msg::EpisodeSummary;
 
-use super::logs::{LogFile, LoggedMessage};
+use super::logs::LogFile;
 use crate::rollout::{DropCounts, Rollout, RolloutCollector};
 
 /// What a replay hands on, in stream order.
@@ -88,7 +89,7 @@ impl<'a> Iterator for Replay<'a> {
                 self.file = 0;
                 continue;
             };
-            let Some(message) = file.messages.get(self.next) else {
+            let Some(message) = file.records.get(self.next) else {
                 self.collector.end_stream();
                 self.file += 1;
                 self.next = 0;
@@ -97,11 +98,11 @@ impl<'a> Iterator for Replay<'a> {
             self.next += 1;
             match message {
                 // The version argument is unused: this collector keeps every version.
-                LoggedMessage::Transition(t) => self.collector.push(*t, t.policy_version),
-                LoggedMessage::Summary(s) if self.pass == 0 => {
+                LogRecord::Transition(t) => self.collector.push(*t, t.policy_version),
+                LogRecord::Summary(s) if self.pass == 0 => {
                     return Some(ReplayEvent::Summary(s));
                 }
-                LoggedMessage::Summary(_) => {}
+                LogRecord::Summary(_) => {}
             }
         }
     }
@@ -146,7 +147,7 @@ mod tests {
     const ONE: NonZeroU32 = NonZeroU32::MIN;
 
     /// Episode `episode` of `n` steps and its summary, as logged.
-    fn logged(episode: u32, n: u32, version: u64) -> Vec<LoggedMessage> {
+    fn logged(episode: u32, n: u32, version: u64) -> Vec<LogRecord> {
         let steps = crate::episode::tests::episode(episode, n, version);
         let summary = EpisodeSummary {
             episode,
@@ -154,15 +155,15 @@ mod tests {
         };
         steps
             .into_iter()
-            .map(LoggedMessage::Transition)
-            .chain([LoggedMessage::Summary(summary)])
+            .map(LogRecord::Transition)
+            .chain([LogRecord::Summary(summary)])
             .collect()
     }
 
     /// One log file of `episodes`.
-    fn file(episodes: &[Vec<LoggedMessage>]) -> LogFile {
+    fn file(episodes: &[Vec<LogRecord>]) -> LogFile {
         LogFile {
-            messages: episodes.concat(),
+            records: episodes.concat(),
             report: LogReport {
                 path: "episodes.log".into(),
                 transitions: 0,
@@ -173,9 +174,9 @@ mod tests {
         }
     }
 
-    fn flag(messages: &mut [LoggedMessage]) {
+    fn flag(messages: &mut [LogRecord]) {
         for m in messages {
-            if let LoggedMessage::Transition(t) = m {
+            if let LogRecord::Transition(t) = m {
                 t.flags = EpisodeFlags::AUDIO_DROPOUT.0;
             }
         }

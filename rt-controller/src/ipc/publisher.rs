@@ -9,9 +9,8 @@
 //!
 //! # What the thread allocates
 //! Per transition, summary and heartbeat sent: one small allocation inside iceoryx2 (each loan
-//! wraps the sample's state in a new `Arc`). Per logged transition: its serde mirror's
-//! observation `Vec`, and occasionally the growth of the log's reused encoding buffer and of
-//! the file buffer. `notify()` allocates nothing. Set-up (node, services, ports, log file)
+//! wraps the sample's state in a new `Arc`). Per logged record: occasionally the growth of the
+//! log's reused encoding buffer and of the file buffer. `notify()` allocates nothing. Set-up (node, services, ports, log file)
 //! allocates once.
 //!
 //! # Latency
@@ -394,7 +393,7 @@ impl Worker {
                     }
                 }
                 if let Some(writer) = log {
-                    self.count_log(writer.append(&LogRecord::Transition((&t).into())));
+                    self.count_log(writer.append(&LogRecord::Transition(t)));
                 }
             }
             Outgoing::Summary(s) => {
@@ -407,7 +406,7 @@ impl Worker {
                     c.send_errors.fetch_add(1, Ordering::Relaxed);
                 }
                 if let Some(writer) = log {
-                    self.count_log(writer.append(&LogRecord::Summary((&s).into())));
+                    self.count_log(writer.append(&LogRecord::Summary(s)));
                     self.count_log(writer.flush());
                 }
             }

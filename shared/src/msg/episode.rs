@@ -1,10 +1,11 @@
 //! The scored episode.
 
 use iceoryx2::prelude::*;
+use serde::{Deserialize, Serialize};
 
 /// What an episode sounded like against its reference; published after the episode's transitions.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("soundtap::EpisodeSummary.v1")]
 pub struct EpisodeSummary {
     /// Identifies the controller run (see `Transition::run_id`).
@@ -39,7 +40,8 @@ pub struct EpisodeSummary {
     pub dtw_norm: f32,
     /// Episode flags (`EpisodeFlags` bits).
     pub flags: u32,
-    /// Explicit padding so the layout has no hidden bytes.
+    /// Explicit padding so the layout has no hidden bytes (not serialised).
+    #[serde(skip)]
     pub pad: u32,
 }
 

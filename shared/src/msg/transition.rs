@@ -1,6 +1,7 @@
 //! One control step as the learner needs it.
 
 use iceoryx2::prelude::*;
+use serde::{Deserialize, Serialize};
 
 /// Capacity of [`Transition::obs`]; the used length is [`Transition::obs_len`].
 pub const OBS_MAX: usize = 32;
@@ -66,7 +67,7 @@ impl EpisodeFlags {
 /// Published by the controller for every step of every episode; the last step of an episode
 /// has `done = 1` and carries the episode-end reward terms (eq. 2-4) in its reward.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("soundtap::Transition.v1")]
 pub struct Transition {
     /// Controller-clock time of the step's deadline (ns).
@@ -107,7 +108,8 @@ pub struct Transition {
     pub flags: u32,
     /// 1 on the episode's last step, else 0.
     pub done: u8,
-    /// Explicit padding so the layout has no hidden bytes.
+    /// Explicit padding so the layout has no hidden bytes (not serialised).
+    #[serde(skip)]
     pub pad: [u8; 3],
 }
 
