@@ -19,6 +19,7 @@ use crate::control::{ControlLoop, EpisodeReport, Hooks, LoopConfig, ResetFailure
 use crate::hand::Hand;
 use crate::ipc::publisher::Outbox;
 use crate::policy_slot::PolicySlot;
+use crate::score::aim::ReferenceAim;
 use crate::score::{AmplitudeScorer, ClipScorer, tap_scorers};
 use crate::shutdown::StopFlag;
 use crate::sim::SimWorld;
@@ -217,6 +218,11 @@ impl Session {
             stop,
             reset_failures: 0,
         })
+    }
+
+    /// The reference's strokes and their frame-centre aim, as the episode scorer measured them.
+    pub fn reference_aim(&self) -> &ReferenceAim {
+        self.clip_scorer.reference_aim()
     }
 
     /// Plays one episode: begins it in the simulated world, resets, runs the steps, scores and

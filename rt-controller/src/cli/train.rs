@@ -47,6 +47,7 @@ use crate::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
 use crate::ipc::weights::WeightsSubscriber;
 use crate::policy_slot::PolicySlot;
 use crate::realtime::{lock_memory, set_fifo_priority};
+use crate::score::aim::ReferenceAim;
 use crate::shutdown::{StopFlag, install_signal_handler};
 use crate::warm_start::{CalibrationError, Calibrator};
 
@@ -262,7 +263,13 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         rollout_steps: settings.ppo.n_steps as u64,
         stop: stop.clone(),
     });
-    let warm = warm_start_of(args, &settings, &reference, &progress)?;
+    let warm = warm_start_of(
+        args,
+        &settings,
+        &reference,
+        session.reference_aim(),
+        &progress,
+    )?;
     let played = play_episodes(
         &mut session,
         &mut weights,
@@ -287,12 +294,13 @@ fn warm_start_of(
     args: &TrainArgs,
     settings: &Settings,
     reference: &ReferenceTap,
+    aim: &ReferenceAim,
     progress: &Progress,
 ) -> anyhow::Result<Option<WarmStart>> {
     if !settings.warm_start.enabled || args.policy.is_some() {
         return Ok(None);
     }
-    match Calibrator::new(reference, &settings.control) {
+    match Calibrator::new(reference, aim, &settings.control) {
         Ok(calibrator) => Ok(Some(WarmStart {
             calibrator,
             settings: settings.warm_start.clone(),

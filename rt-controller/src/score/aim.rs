@@ -1,4 +1,5 @@
-//! Where inside its onset frame each stroke should sound: [`frame_centre_offsets_s`].
+//! Where inside its onset frame each stroke should sound: [`frame_centre_offsets_s`], and the
+//! reference's strokes with those offsets, [`ReferenceAim`].
 //!
 //! librosa's onsets come in frames of 512 samples (11.6 ms at 44.1 kHz). A stroke's beat lands
 //! in the reference beat's frame for any attack inside a window about a frame wide, and the
@@ -8,7 +9,9 @@
 //! leaves the most room on both sides.
 
 use shared::features::{ClipAnalyzer, ClipFeatures, FeatureError};
+use shared::reference::ReferenceTap;
 
+use super::attack::{StrokeSound, measure_strokes};
 use crate::script::MAX_STROKES;
 
 /// Step of the trial shifts (s).
@@ -17,6 +20,56 @@ const SHIFT_STEP_S: f64 = 0.0005;
 const SHIFT_MAX_S: f64 = 0.012;
 /// Closest two beat times count as the same frame (s).
 const SAME_FRAME_S: f64 = 1e-6;
+
+/// The reference's strokes and where inside its onset frame each should sound. Measured once
+/// per reference (by [`super::ClipScorer`], which aims eq. 3 with it) and handed to the warm
+/// start's calibrator, which aims the script with it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReferenceAim {
+    strokes: Vec<StrokeSound>,
+    frame_offsets_s: [f64; MAX_STROKES],
+}
+
+impl ReferenceAim {
+    /// Measures `reference`'s strokes and their [`frame_centre_offsets_s`]; `analyzer` and
+    /// `features` are sized for it.
+    pub fn measure(
+        reference: &ReferenceTap,
+        analyzer: &mut ClipAnalyzer,
+        features: &mut ClipFeatures,
+    ) -> Result<Self, FeatureError> {
+        let rate = reference.features().sample_rate_hz;
+        let beats_s = reference.beat_times_s();
+        Ok(Self {
+            strokes: measure_strokes(reference.samples(), rate, beats_s),
+            frame_offsets_s: frame_centre_offsets_s(
+                reference.samples(),
+                rate,
+                beats_s,
+                analyzer,
+                features,
+            )?,
+        })
+    }
+
+    /// The stroke behind each reference beat, in beat order.
+    pub fn strokes(&self) -> &[StrokeSound] {
+        &self.strokes
+    }
+
+    /// Each stroke's shift to the middle of its frame window (s; zero past
+    /// [`MAX_STROKES`] and past the last stroke).
+    pub fn frame_offsets_s(&self) -> [f64; MAX_STROKES] {
+        self.frame_offsets_s
+    }
+
+    /// Each stroke's attack moved to the middle of its frame window (s), in beat order.
+    pub fn attack_targets_s(&self) -> impl Iterator<Item = f64> + '_ {
+        self.strokes.iter().enumerate().map(|(k, stroke)| {
+            stroke.attack_s + self.frame_offsets_s.get(k).copied().unwrap_or(0.0)
+        })
+    }
+}
 
 /// For each of the reference's beats (`beat_times_s`, at most [`MAX_STROKES`] used), the shift
 /// of its attack (s, late is positive) to the middle of the range of shifts that keep its beat

@@ -29,8 +29,8 @@ use shared::msg::EpisodeFlags;
 use shared::reference::ReferenceTap;
 use shared::reward::{EpisodeInputs, ONSET_DTW_MAX, OnsetMatcher, RewardFunction, RewardWeights};
 
-use super::aim::frame_centre_offsets_s;
-use super::attack::{measure_stroke, measure_strokes};
+use super::aim::ReferenceAim;
+use super::attack::measure_stroke;
 use super::dropout::has_dropout;
 use super::paper::PaperPreprocess;
 use crate::control::scoring::{EpisodeScore, EpisodeScorer, RewardParts};
@@ -48,6 +48,8 @@ struct PaperScoring {
 struct ReferenceFeatures {
     envelope: Vec<f64>,
     beats_s: Vec<f64>,
+    /// The strokes and their frame-centre offsets.
+    aim: ReferenceAim,
     /// Each beat's attack (s, to the sample) moved to the middle of its frame window.
     attack_targets_s: Vec<f64>,
     peak_dbfs: f64,
@@ -77,19 +79,8 @@ impl ClipScorer {
         let mut analyzer = ClipAnalyzer::new(SAMPLE_RATE_HZ, max_len)?;
         let mut features = ClipFeatures::with_capacity(max_len);
         let frames = features.onset_env.capacity();
-        let beats_s = reference.beat_times_s();
-        let aim_s = frame_centre_offsets_s(
-            reference.samples(),
-            SAMPLE_RATE_HZ,
-            beats_s,
-            &mut analyzer,
-            &mut features,
-        )?;
-        let attack_targets_s = measure_strokes(reference.samples(), SAMPLE_RATE_HZ, beats_s)
-            .iter()
-            .enumerate()
-            .map(|(k, stroke)| stroke.attack_s + aim_s.get(k).copied().unwrap_or(0.0))
-            .collect();
+        let aim = ReferenceAim::measure(reference, &mut analyzer, &mut features)?;
+        let attack_targets_s = aim.attack_targets_s().collect();
         let paper = match settings.mode {
             RewardMode::Soundtap => None,
             RewardMode::Paper => {
@@ -115,12 +106,18 @@ impl ClipScorer {
             reference: ReferenceFeatures {
                 envelope: reference.onset_env().to_vec(),
                 beats_s: reference.beat_times_s().to_vec(),
+                aim,
                 attack_targets_s,
                 peak_dbfs: reference.peak_dbfs(),
             },
             generated_attacks_s: Vec::with_capacity(frames),
             paper,
         })
+    }
+
+    /// The reference's strokes and where inside its onset frames they are aimed.
+    pub fn reference_aim(&self) -> &ReferenceAim {
+        &self.reference.aim
     }
 
     fn score(&mut self, clip: &[f32]) -> Result<EpisodeScore, FeatureError> {

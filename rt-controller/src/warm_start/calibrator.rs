@@ -25,7 +25,7 @@ use shared::msg::EpisodeSummary;
 use shared::reference::ReferenceTap;
 use thiserror::Error;
 
-use crate::score::aim::frame_centre_offsets_s;
+use crate::score::aim::ReferenceAim;
 use crate::score::attack::{StrokeSound, measure_strokes};
 use crate::script::{MAX_STROKES, ScriptedTap};
 
@@ -93,14 +93,16 @@ pub struct Calibrator {
 }
 
 impl Calibrator {
-    /// A calibrator for `reference` with the joint limits of `control`; the first script aims
-    /// each stroke at its reference beat with a guessed lead.
+    /// A calibrator for `reference`, whose strokes and frame offsets are `aim`, with the joint
+    /// limits of `control`; the first script aims each stroke at its reference beat with a
+    /// guessed lead.
     pub fn new(
         reference: &ReferenceTap,
+        aim: &ReferenceAim,
         control: &ControlSettings,
     ) -> Result<Self, CalibrationError> {
         let rate = reference.features().sample_rate_hz;
-        let strokes = measure_strokes(reference.samples(), rate, reference.beat_times_s());
+        let strokes = aim.strokes().to_vec();
         match strokes.len() {
             0 => return Err(CalibrationError::NoBeat),
             n if n > MAX_STROKES => return Err(CalibrationError::TooManyBeats(n)),
@@ -116,15 +118,9 @@ impl Calibrator {
             dwell_s: ScriptedTap::DEFAULT_DWELL_S,
         };
         let max_len = reference.samples().len() + reference.samples_per_step();
-        let mut analyzer = ClipAnalyzer::new(rate, max_len)?;
-        let mut features = ClipFeatures::with_capacity(max_len);
-        let frame_offsets_s = frame_centre_offsets_s(
-            reference.samples(),
-            rate,
-            reference.beat_times_s(),
-            &mut analyzer,
-            &mut features,
-        )?;
+        let analyzer = ClipAnalyzer::new(rate, max_len)?;
+        let features = ClipFeatures::with_capacity(max_len);
+        let frame_offsets_s = aim.frame_offsets_s();
         for ((start, stroke), offset_s) in script
             .starts_s
             .iter_mut()
@@ -298,6 +294,8 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     use super::*;
+    use crate::score::ClipScorer;
+    use shared::config::RewardSettings;
 
     /// One second of low noise with a decaying 600 Hz tap of `amplitude` at `at_s`.
     fn tap_clip(at_s: f64, amplitude: f32) -> Vec<f32> {
@@ -317,10 +315,20 @@ mod tests {
             .collect()
     }
 
+    /// A calibrator for `reference`, aimed as the episode scorer aims it.
+    fn calibrator_for(reference: &ReferenceTap) -> Result<Calibrator, CalibrationError> {
+        let scorer = ClipScorer::new(&RewardSettings::default(), reference).unwrap();
+        Calibrator::new(
+            reference,
+            scorer.reference_aim(),
+            &ControlSettings::default(),
+        )
+    }
+
     fn calibrator(reference_at_s: f64) -> Calibrator {
         let reference =
             ReferenceTap::from_samples(&tap_clip(reference_at_s, 0.5), 50, 1.0).unwrap();
-        Calibrator::new(&reference, &ControlSettings::default()).unwrap()
+        calibrator_for(&reference).unwrap()
     }
 
     #[test]
@@ -393,7 +401,7 @@ mod tests {
         let silence = vec![0.0f32; 44_100];
         let reference = ReferenceTap::from_samples(&silence, 50, 1.0).unwrap();
         assert_eq!(
-            Calibrator::new(&reference, &ControlSettings::default()).unwrap_err(),
+            calibrator_for(&reference).unwrap_err(),
             CalibrationError::NoBeat
         );
     }
