@@ -45,7 +45,7 @@ impl Activation {
     #[inline]
     pub fn apply(self, x: f32) -> f32 {
         match self {
-            Self::Tanh => x.tanh(),
+            Self::Tanh => super::tanh::tanh(x),
             Self::Relu => x.max(0.0),
         }
     }

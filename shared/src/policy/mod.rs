@@ -13,7 +13,8 @@
 //! obs[obs_dim] ─▶ normalise ─▶ Linear(obs_dim, h0) ─▶ act ─▶ Linear(h0, h1) ─▶ act ─▶ Linear(h1, 1) ─▶ mean
 //! action ~ Normal(mean, exp(log_std))          (log_std is one learned number, not a function of obs)
 //! ```
-//! `act` is [`Activation::Relu`] (the paper's code) or [`Activation::Tanh`] (CleanRL); `h0 = h1 = 128`
+//! `act` is [`Activation::Relu`] (the paper's code) or [`Activation::Tanh`] (CleanRL; computed
+//! here by a rational approximation within 5e-7 of `tanh` that vectorises); `h0 = h1 = 128`
 //! by default ([`HIDDEN_DEFAULT`], Table I). The normaliser follows CleanRL/SB3 `VecNormalize`:
 //! `clamp((x - mean) / sqrt(var + OBS_NORM_EPS), -OBS_CLIP, OBS_CLIP)` with
 //! [`OBS_NORM_EPS`] = 1e-8 and [`OBS_CLIP`] = 10. Its statistics travel with the weights.
@@ -43,6 +44,7 @@ mod forward;
 mod gaussian;
 mod layout;
 mod message;
+mod tanh;
 mod weights;
 
 pub use error::PolicyError;
