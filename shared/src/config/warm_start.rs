@@ -31,7 +31,8 @@ pub struct WarmStartSettings {
     /// Adam step size of behaviour cloning.
     pub bc_learning_rate: f64,
     /// Log standard deviation of the action after cloning (log rad): how far PPO explores
-    /// around the clone.
+    /// around the clone. Small enough that the exploration noise alone does not move a beat
+    /// into the next onset frame.
     pub log_std: f64,
     /// Policy episodes in the window the refresh watches (0: never refresh). When fewer than
     /// `refresh_success_below` of a full window matched the reference (the pad moved, say),
@@ -52,7 +53,7 @@ impl Default for WarmStartSettings {
             demo_noise_rad: 0.01,
             bc_epochs: 200,
             bc_learning_rate: 1e-3,
-            log_std: -3.5,
+            log_std: -5.5,
             refresh_window_episodes: 25,
             refresh_success_below: 0.3,
         }
