@@ -1,12 +1,15 @@
 //! The control loop end to end on the simulator (`SimRig`, on `SimClock`) with the real scorers
 //! and the bundled single-tap reference: deadlines, stalls, windowing by capture time, safety,
-//! resets, weights, a learner that disappears, stop and publication. A wrapper in front of the
-//! simulated hand injects the two faults the simulator cannot produce (a NaN measurement, a
-//! dead link).
+//! resets, weights (arbitrary payloads among them, a property test), a learner that disappears,
+//! stop and publication. A wrapper in front of the simulated hand injects the two faults the
+//! simulator cannot produce (a NaN measurement, a dead link).
 
 mod support;
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use iceoryx2::prelude::*;
+use proptest::prelude::*;
 use rt_controller::audio::AudioSource;
 use rt_controller::clock::Clock;
 use rt_controller::control::scoring::{EpisodeScorer, StepScorer, WeightsSource};
@@ -23,9 +26,11 @@ use rt_controller::shutdown::StopFlag;
 use rt_controller::sim::{SimMicrophone, sample_at_or_after_ns};
 use shared::config::ObservationSettings;
 use shared::config::sim::Span;
-use shared::msg::{EpisodeFlags, EpisodeSummary, Heartbeat, ProcessRole, Transition, services};
+use shared::msg::{
+    EpisodeFlags, EpisodeSummary, Heartbeat, ProcessRole, Transition, WeightsHeader, services,
+};
 use shared::obs::{LOOKAHEAD_START, ObservationLayout};
-use shared::policy::{ActionMode, PolicyWeights};
+use shared::policy::{ActionMode, ParamBlock, PolicyWeights, payload_checksum, validate_weights};
 use support::*;
 
 /// Runs one whole episode (reset, steps, scoring, publication, weights poll).
@@ -449,17 +454,20 @@ impl Learner {
     }
 
     fn publish(&self, weights: &PolicyWeights, version: u64) {
-        let sample = self
-            .weights
-            .loan_slice_uninit(weights.params().len())
-            .unwrap();
-        let mut sample = sample.write_from_slice(weights.params());
-        *sample.user_header_mut() = weights.weights_header(version, 0);
+        self.publish_raw(weights.params(), weights.weights_header(version, 0));
+    }
+
+    /// Publishes `params` under `header` as they are, valid or not, and a heartbeat naming the
+    /// header's version.
+    fn publish_raw(&self, params: &[f32], header: WeightsHeader) {
+        let sample = self.weights.loan_slice_uninit(params.len()).unwrap();
+        let mut sample = sample.write_from_slice(params);
+        *sample.user_header_mut() = header;
         sample.send().unwrap();
         self.status
             .send_copy(Heartbeat {
                 role: ProcessRole::Learner as u8,
-                policy_version: version,
+                policy_version: header.version,
                 ..Heartbeat::default()
             })
             .unwrap();
@@ -510,6 +518,85 @@ fn weights_arriving_mid_episode_are_played_from_the_next_episode_and_not_before(
     );
     assert_eq!(summaries[1].policy_version, 1);
     assert_eq!(subscriber.rejections().total(), 0);
+}
+
+/// A weights payload of at most `n_params` values: plausible, huge but finite, any bits (NaN,
+/// ±∞, subnormals) or too short.
+fn any_payload(n_params: usize) -> impl Strategy<Value = Vec<f32>> {
+    prop_oneof![
+        prop::collection::vec(-2.0f32..2.0, n_params),
+        prop::collection::vec(-1e30f32..1e30, n_params),
+        prop::collection::vec(any::<f32>(), n_params),
+        prop::collection::vec(any::<f32>(), 0..n_params),
+    ]
+}
+
+/// Where the arbitrary-weights cases publish: a prefix per case.
+static WEIGHTS_CASE: AtomicUsize = AtomicUsize::new(0);
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// Whatever a learner publishes, the loop swaps in only weights that pass every check, and
+    /// whatever the policy then outputs (NaN, ±∞, 1e30), every commanded target stays within
+    /// the joint limits and moves at most one step's velocity limit per step.
+    #[test]
+    fn arbitrary_weight_payloads_keep_every_target_in_range_and_within_the_velocity_limit(
+        mut payload in any_payload(layout(Fixture::new().obs_dim()).n_params()),
+        nonnegative_variances in any::<bool>(),
+        honest_header in any::<bool>(),
+        (layout_hash, checksum) in (any::<u64>(), any::<u32>()),
+    ) {
+        let fixture = Fixture::new();
+        let layout = layout(fixture.obs_dim());
+        if nonnegative_variances && payload.len() == layout.n_params() {
+            payload[layout.range(ParamBlock::ObsVar)]
+                .iter_mut()
+                .for_each(|v| *v = v.abs());
+        }
+        let header = WeightsHeader {
+            version: 1,
+            layout_hash: if honest_header { layout.layout_hash() } else { layout_hash },
+            t_send_ns: 0,
+            n_params: u32::try_from(payload.len()).unwrap(),
+            checksum: if honest_header { payload_checksum(&payload) } else { checksum },
+        };
+        let case = WEIGHTS_CASE.fetch_add(1, Ordering::Relaxed);
+        let prefix = test_prefix(&format!("arbitrary-weights-{case}"));
+        let learner = Learner::open(&prefix, layout.n_params());
+        let mut subscriber =
+            WeightsSubscriber::<local::Service>::open("loop-test-weights", &prefix, 1_000 * MS)
+                .unwrap();
+        let outbox = Outbox::detached(4 * 64);
+        let (mut sut, _world) = fixture.started(fixture.constant_policy(0.3), outbox.clone());
+        let mut scorers = fixture.scorers();
+        run_episode(&mut sut, &mut scorers, Some(&mut subscriber));
+        learner.publish_raw(&payload, header);
+        run_episode(&mut sut, &mut scorers, Some(&mut subscriber));
+        run_episode(&mut sut, &mut scorers, Some(&mut subscriber));
+
+        let valid = validate_weights(&header, &payload, &layout).is_ok();
+        prop_assert_eq!(sut.policy().version(), u64::from(valid));
+        prop_assert_eq!(subscriber.rejections().total(), u32::from(!valid));
+        let limits = SafetyLimits::paper(0.02);
+        let (transitions, _) = published(&outbox);
+        prop_assert_eq!(transitions.len(), 3 * N_STEPS as usize);
+        for episode in transitions.chunks(N_STEPS as usize) {
+            for t in episode {
+                prop_assert!(
+                    (limits.angle_min_rad..=limits.angle_max_rad).contains(&t.commanded_rad),
+                    "episode {} step {}: target {}", t.episode, t.step, t.commanded_rad
+                );
+            }
+            for pair in episode.windows(2) {
+                let change = pair[1].commanded_rad - pair[0].commanded_rad;
+                prop_assert!(
+                    change.abs() <= limits.max_step_rad() + 1e-6,
+                    "episode {} step {}: change {change}", pair[1].episode, pair[1].step
+                );
+            }
+        }
+    }
 }
 
 #[test]
