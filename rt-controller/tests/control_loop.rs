@@ -478,14 +478,24 @@ fn test_prefix(name: &str) -> String {
     format!("test-{}-loop-{name}", std::process::id())
 }
 
+/// A learner and the loop's weights subscriber on the services under `prefix`.
+fn learner_and_subscriber(
+    prefix: &str,
+    n_params: usize,
+) -> (Learner, WeightsSubscriber<local::Service>) {
+    let learner = Learner::open(prefix, n_params);
+    let subscriber =
+        WeightsSubscriber::<local::Service>::open("loop-test-weights", prefix, 1_000 * MS).unwrap();
+    (learner, subscriber)
+}
+
 #[test]
 fn weights_arriving_mid_episode_are_played_from_the_next_episode_and_not_before() {
     let fixture = deterministic();
-    let prefix = test_prefix("mid-episode-weights");
-    let learner = Learner::open(&prefix, fixture.constant_policy(0.0).layout().n_params());
-    let mut subscriber =
-        WeightsSubscriber::<local::Service>::open("loop-test-weights", &prefix, 1_000 * MS)
-            .unwrap();
+    let (learner, mut subscriber) = learner_and_subscriber(
+        &test_prefix("mid-episode-weights"),
+        fixture.constant_policy(0.0).layout().n_params(),
+    );
     let outbox = Outbox::detached(4 * 64);
     let (mut sut, _world) = fixture.started(fixture.constant_policy(0.3), outbox.clone());
     let mut scorers = fixture.scorers();
@@ -562,11 +572,10 @@ proptest! {
             checksum: if honest_header { payload_checksum(&payload) } else { checksum },
         };
         let case = WEIGHTS_CASE.fetch_add(1, Ordering::Relaxed);
-        let prefix = test_prefix(&format!("arbitrary-weights-{case}"));
-        let learner = Learner::open(&prefix, layout.n_params());
-        let mut subscriber =
-            WeightsSubscriber::<local::Service>::open("loop-test-weights", &prefix, 1_000 * MS)
-                .unwrap();
+        let (learner, mut subscriber) = learner_and_subscriber(
+            &test_prefix(&format!("arbitrary-weights-{case}")),
+            layout.n_params(),
+        );
         let outbox = Outbox::detached(4 * 64);
         let (mut sut, _world) = fixture.started(fixture.constant_policy(0.3), outbox.clone());
         let mut scorers = fixture.scorers();
@@ -615,10 +624,8 @@ fn a_learner_that_disappears_does_not_stop_the_loop() {
         rt_controller::clock::SimClock::new(0),
     )
     .unwrap();
-    let learner = Learner::open(&prefix, fixture.constant_policy(0.0).layout().n_params());
-    let mut subscriber =
-        WeightsSubscriber::<local::Service>::open("loop-test-weights", &prefix, 1_000 * MS)
-            .unwrap();
+    let (learner, mut subscriber) =
+        learner_and_subscriber(&prefix, fixture.constant_policy(0.0).layout().n_params());
     let (mut sut, _world) = fixture.started(fixture.constant_policy(0.3), publisher.outbox());
     let mut scorers = fixture.scorers();
     learner.publish(&constant_weights(fixture.obs_dim(), 0.6), 1);
