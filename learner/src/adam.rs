@@ -246,6 +246,7 @@ mod tests {
             activation: Activation::Tanh,
             orthogonal_init: true,
             log_std_init: 0.0,
+            log_std_min: -20.0,
             seed: 2,
         }
         .init(device)
@@ -376,6 +377,7 @@ mod tests {
             activation: Activation::Tanh,
             orthogonal_init: true,
             log_std_init: 0.0,
+            log_std_min: -20.0,
             seed: 2,
         }
         .init(&d);

@@ -6,7 +6,7 @@
 //! | --- | --- | --- |
 //! | `model.bpk` | actor, critic and log-std, each tensor with its module path and `ParamId` | burn `ModuleRecord` (burnpack) |
 //! | `optimizer.bin` | Adam's per-parameter step counts and moments, in the model's parameter order | postcard |
-//! | `state.bin` | format version, observation length, counters, normaliser (f64), shuffling RNG (seed, stream, word position) | postcard |
+//! | `state.bin` | format version, observation length, counters, normaliser (f64), shuffling RNG (seed, stream, word position), the step size the next update starts with | postcard |
 //! | `settings.toml` | the resolved PPO settings of the run | TOML (`[ppo]` keys) |
 //! | `manifest.json` | format version, update, policy version, and the length and CRC-32 of every file above | JSON |
 //!
@@ -35,7 +35,7 @@ use crate::normalizer::ObsNormalizer;
 use crate::trainer::{Counters, Trainer, TrainerParts};
 
 /// Version of the checkpoint layout; bumped on any incompatible change.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 const MODEL_FILE: &str = "model.bpk";
 const OPTIMIZER_FILE: &str = "optimizer.bin";
@@ -125,6 +125,7 @@ struct SavedState {
     counters: Counters,
     normalizer: ObsNormalizer,
     rng: RngState,
+    learning_rate: f64,
 }
 
 /// Name of the checkpoint directory for `update`.
@@ -174,6 +175,7 @@ pub fn save(trainer: &Trainer, parent: &Path) -> Result<PathBuf, CheckpointError
             word_pos_hi: (word_pos >> 64) as u64,
             word_pos_lo: word_pos as u64,
         },
+        learning_rate: trainer.learning_rate(),
     };
     let state = postcard::to_stdvec(&state).map_err(|e| encode(STATE_FILE)(&e))?;
     let settings = settings_toml(trainer.settings()).map_err(|e| encode(SETTINGS_FILE)(&e))?;
@@ -365,6 +367,7 @@ pub fn load(dir: &Path, expected: Option<&PpoSettings>) -> Result<Trainer, Check
         normalizer: state.normalizer,
         rng,
         counters: state.counters,
+        learning_rate: state.learning_rate,
     }))
 }
 

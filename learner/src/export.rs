@@ -75,8 +75,7 @@ fn append_actor(model: &ActorCritic, first_layer_scale: f32, params: &mut Vec<f3
     }
     params.extend(
         model
-            .log_std
-            .val()
+            .effective_log_std()
             .into_data()
             .try_to_vec::<f32>()
             .unwrap_or_default(),

@@ -22,7 +22,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::service::Service;
 use shared::msg::services::{self, ServiceError, TRANSITIONS_BUFFER_DEFAULT};
-use shared::msg::{EpisodeSummary, Heartbeat, Transition, WeightsHeader};
+use shared::msg::{EpisodeSummary, Heartbeat, Transition, WeightsHeader, WeightsOrigin};
 use shared::policy::PolicyWeights;
 use thiserror::Error;
 
@@ -150,12 +150,13 @@ impl<S: Service> LearnerIpc<S> {
         Ok(n)
     }
 
-    /// Publishes `weights` as `version`, with the layout hash, parameter count and checksum in the
-    /// header; `t_send_ns` is the learner's CLOCK_MONOTONIC.
+    /// Publishes `weights` as `version` of `origin`, with the layout hash, parameter count and
+    /// checksum in the header; `t_send_ns` is the learner's CLOCK_MONOTONIC.
     pub fn publish_weights(
         &self,
         weights: &PolicyWeights,
         version: u64,
+        origin: WeightsOrigin,
         t_send_ns: u64,
     ) -> Result<(), IpcError> {
         let params = weights.params();
@@ -163,7 +164,10 @@ impl<S: Service> LearnerIpc<S> {
             .weights
             .loan_slice_uninit(params.len())
             .map_err(|e| transfer_error("loaning a weights sample")(&e))?;
-        *sample.user_header_mut() = weights.weights_header(version, t_send_ns);
+        *sample.user_header_mut() = WeightsHeader {
+            origin: origin as u32,
+            ..weights.weights_header(version, t_send_ns)
+        };
         sample
             .write_from_slice(params)
             .send()
@@ -245,10 +249,11 @@ mod tests {
             .create()
             .unwrap();
         let sut = LearnerIpc::<ipc::Service>::open(&prefix, layout.n_params()).unwrap();
-        sut.publish_weights(&weights, 4, 123).unwrap();
+        sut.publish_weights(&weights, 4, WeightsOrigin::Update, 123).unwrap();
         let sample = subscriber.receive().unwrap().expect("a weights sample");
         let header = *sample.user_header();
         assert_eq!(header.version, 4);
+        assert_eq!(header.weights_origin(), WeightsOrigin::Update);
         validate_weights(&header, sample.payload(), &layout).unwrap();
         assert_eq!(sample.payload(), weights.params());
     }
@@ -259,7 +264,7 @@ mod tests {
         let layout = PolicyLayout::new(6, Activation::Relu);
         let weights = PolicyWeights::initial(layout, 3).unwrap();
         let sut = LearnerIpc::<ipc::Service>::open(&prefix, layout.n_params()).unwrap();
-        sut.publish_weights(&weights, 1, 5).unwrap();
+        sut.publish_weights(&weights, 1, WeightsOrigin::Initial, 5).unwrap();
         let node = services::node::<ipc::Service>("test-controller").unwrap();
         let subscriber = services::weights(&node, &prefix)
             .unwrap()

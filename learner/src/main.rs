@@ -25,6 +25,7 @@ use learner::report::{ReportOptions, generate};
 use learner::server::{ServeOptions, serve};
 use learner::session::{Progress, SessionOptions, SessionSummary};
 use shared::config::Settings;
+use shared::msg::SuccessCriterion;
 use shared::obs::PAPER_DIM;
 
 /// soundtap's PPO learner: trains on the controller's transitions and pushes policy weights back.
@@ -188,6 +189,9 @@ impl SessionArgs {
             obs_dim: settings
                 .as_ref()
                 .map_or(PAPER_DIM, |s| s.observation.layout().dim()),
+            criterion: settings
+                .as_ref()
+                .map_or(SuccessCriterion::SOUNDTAP, |s| s.success.criterion()),
         })
     }
 }

@@ -9,7 +9,7 @@ use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use shared::msg::EpisodeSummary;
+use shared::msg::{EpisodeFlags, EpisodeSummary, SuccessCriterion};
 
 use crate::ppo::UpdateStats;
 use crate::rollout::DropCounts;
@@ -40,7 +40,7 @@ pub const UPDATE_COLUMNS: [&str; 21] = [
 ];
 
 /// Columns of `episodes.csv`, in order.
-pub const EPISODE_COLUMNS: [&str; 16] = [
+pub const EPISODE_COLUMNS: [&str; 20] = [
     "run_id",
     "episode",
     "policy_version",
@@ -57,7 +57,23 @@ pub const EPISODE_COLUMNS: [&str; 16] = [
     "peak_error_db",
     "dtw_norm",
     "flags",
+    "attack_error_ms",
+    "rig_seed",
+    "played_by",
+    "success",
 ];
+
+/// Who played an episode, as `episodes.csv` names it: `policy`, `probe` (the warm start's
+/// calibration) or `demonstration` (the warm start's script, for cloning).
+pub fn played_by(flags: EpisodeFlags) -> &'static str {
+    if flags.contains(EpisodeFlags::DEMONSTRATION) {
+        "demonstration"
+    } else if flags.contains(EpisodeFlags::SCRIPTED) {
+        "probe"
+    } else {
+        "policy"
+    }
+}
 
 /// One row of `updates.csv`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -154,21 +170,26 @@ impl UpdateLog {
 /// Appends rows to `episodes.csv`.
 pub struct EpisodeLog {
     writer: BufWriter<File>,
+    criterion: SuccessCriterion,
 }
 
 impl EpisodeLog {
-    /// Opens (or creates) the file at `path`.
-    pub fn open(path: &Path) -> std::io::Result<Self> {
+    /// Opens (or creates) the file at `path`; episodes are judged by `criterion`.
+    pub fn open(path: &Path, criterion: SuccessCriterion) -> std::io::Result<Self> {
         Ok(Self {
             writer: open_with_header(path, &EPISODE_COLUMNS)?,
+            criterion,
         })
     }
 
     /// Appends the row of one episode summary.
     pub fn append(&mut self, e: &EpisodeSummary) -> std::io::Result<()> {
+        let rig_seed = e
+            .simulated_rig_seed()
+            .map_or_else(String::new, |seed| seed.to_string());
         writeln!(
             self.writer,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             e.run_id,
             e.episode,
             e.policy_version,
@@ -185,6 +206,10 @@ impl EpisodeLog {
             e.peak_error_db,
             e.dtw_norm,
             e.flags,
+            e.attack_error_ms,
+            rig_seed,
+            played_by(EpisodeFlags(e.flags)),
+            u8::from(e.judge(&self.criterion).success),
         )?;
         self.writer.flush()
     }
@@ -257,12 +282,22 @@ mod tests {
     fn episode_csv_writes_every_summary_field() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("episodes.csv");
-        let mut sut = EpisodeLog::open(&path).unwrap();
+        let mut sut = EpisodeLog::open(&path, SuccessCriterion::SOUNDTAP).unwrap();
         sut.append(&EpisodeSummary {
             episode: 4,
             episode_return: 12.5,
             beat_count: 2,
             flags: 1,
+            attack_error_ms: 1.5,
+            rig_seed: 3,
+            ..EpisodeSummary::default()
+        })
+        .unwrap();
+        sut.append(&EpisodeSummary {
+            beat_count: 1,
+            reference_beat_count: 1,
+            flags: EpisodeFlags::SCRIPTED.0,
+            rig_seed: shared::msg::NO_RIG_SEED,
             ..EpisodeSummary::default()
         })
         .unwrap();
@@ -272,6 +307,16 @@ mod tests {
         assert_eq!(
             (cells[1], cells[5], cells[10], cells[15]),
             ("4", "12.5", "2", "1")
+        );
+        assert_eq!(
+            (cells[16], cells[17], cells[18], cells[19]),
+            ("1.5", "3", "policy", "0")
+        );
+        let probe: Vec<&str> = text.lines().nth(2).unwrap().split(',').collect();
+        assert_eq!(
+            (probe[17], probe[18], probe[19]),
+            ("", "probe", "1"),
+            "{probe:?}"
         );
     }
 }

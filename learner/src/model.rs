@@ -73,8 +73,11 @@ pub struct ActorCritic {
     pub actor: Mlp,
     /// Observation → state value.
     pub critic: Mlp,
-    /// Log standard deviation of the action, shape `[1]`.
+    /// Log standard deviation of the action, shape `[1]`, before its floor.
     pub log_std: Param<Tensor<1>>,
+    /// Floor of the log standard deviation (`ppo.log_std_min`).
+    #[module(skip)]
+    pub log_std_min: f32,
 }
 
 impl ActorCritic {
@@ -96,13 +99,22 @@ impl ActorCritic {
         self.critic.forward(obs).squeeze_dim::<1>(1)
     }
 
-    /// Log-density of `action` under `N(mean, exp(log_std)^2)`.
+    /// The log standard deviation the policy acts with: the parameter, at least its floor (below
+    /// the floor it gets no gradient).
+    ///
+    /// # Shapes
+    /// - output: `[1]`
+    pub fn effective_log_std(&self) -> Tensor<1> {
+        self.log_std.val().clamp_min(self.log_std_min)
+    }
+
+    /// Log-density of `action` under `N(mean, exp(log_std)^2)`, with the floored log-std.
     ///
     /// # Shapes
     /// - `mean`, `action`: `[batch]`
     /// - output: `[batch]`
     pub fn log_prob(&self, mean: Tensor<1>, action: Tensor<1>) -> Tensor<1> {
-        let log_std = self.log_std.val();
+        let log_std = self.effective_log_std();
         let z = (action - mean) * log_std.clone().neg().exp();
         z.square().mul_scalar(-0.5) - log_std - HALF_LN_2PI
     }
@@ -112,7 +124,7 @@ impl ActorCritic {
     /// # Shapes
     /// - output: `[1]`
     pub fn entropy(&self) -> Tensor<1> {
-        self.log_std.val().add_scalar(0.5 + HALF_LN_2PI)
+        self.effective_log_std().add_scalar(0.5 + HALF_LN_2PI)
     }
 }
 
@@ -129,6 +141,8 @@ pub struct ActorCriticConfig {
     pub orthogonal_init: bool,
     /// Initial log standard deviation.
     pub log_std_init: f32,
+    /// Floor of the log standard deviation.
+    pub log_std_min: f32,
     /// Seed of the initial weights.
     pub seed: u64,
 }
@@ -142,6 +156,7 @@ impl ActorCriticConfig {
             activation: settings.activation,
             orthogonal_init: settings.orthogonal_init,
             log_std_init: settings.log_std_init as f32,
+            log_std_min: settings.log_std_min as f32,
             seed: settings.seed,
         }
     }
@@ -158,6 +173,7 @@ impl ActorCriticConfig {
             actor,
             critic,
             log_std,
+            log_std_min: self.log_std_min,
         }
     }
 
@@ -217,6 +233,7 @@ mod tests {
             activation: Activation::Relu,
             orthogonal_init,
             log_std_init: -0.5,
+            log_std_min: -20.0,
             seed: 7,
         }
     }
@@ -309,6 +326,19 @@ mod tests {
             let expected = shared::policy::log_prob(a, m, -0.5);
             assert!((g - expected).abs() < 1e-6, "{g} vs {expected}");
         }
+    }
+
+    #[test]
+    fn the_log_std_never_acts_below_its_floor() {
+        let sut = ActorCriticConfig {
+            log_std_init: -6.0,
+            log_std_min: -4.0,
+            ..config(true)
+        }
+        .init(&Device::flex());
+        assert_eq!(sut.effective_log_std().into_scalar::<f32>(), -4.0);
+        let expected = 0.5 + 0.5 * (2.0 * std::f32::consts::PI).ln() - 4.0;
+        assert!((sut.entropy().into_scalar::<f32>() - expected).abs() < 1e-6);
     }
 
     #[test]

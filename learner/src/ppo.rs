@@ -21,7 +21,7 @@ use burn::optim::GradientsParams;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
-use shared::config::ppo::PpoSettings;
+use shared::config::ppo::{LR_ADAPTIVE_MAX, LR_ADAPTIVE_MIN, LrSchedule, PpoSettings};
 
 use crate::adam::FusedAdam;
 use crate::gae::compute_gae;
@@ -151,7 +151,7 @@ pub struct UpdateStats {
     pub explained_variance: f32,
     /// `losses/grad_norm`: mean global gradient norm before clipping, over all minibatches.
     pub grad_norm: f32,
-    /// `charts/learning_rate`.
+    /// `charts/learning_rate`: the step size at the update's end.
     pub learning_rate: f32,
     /// `charts/episodic_return`: mean undiscounted return of the rollout's episodes.
     pub mean_episode_return: f32,
@@ -284,22 +284,23 @@ pub fn minibatch_losses(
 
 /// Runs the epochs and minibatches of one PPO update on `batch`, returning the updated model.
 ///
-/// `rng` shuffles the transitions at the start of every epoch.
+/// `rng` shuffles the transitions at the start of every epoch. `learning_rate` is the step size
+/// to start from; with `lr_schedule = kl_adaptive` it is moved after every epoch by the epoch's
+/// mean approximate KL and left where the update ended, for the next one.
 pub fn update(
     mut model: ActorCritic,
     optimizer: &mut FusedAdam,
     batch: &PpoBatch,
     settings: &PpoSettings,
     rng: &mut ChaCha8Rng,
+    learning_rate: &mut f64,
 ) -> (ActorCritic, UpdateStats) {
     let device = batch.obs.device();
-    let lr = settings.learning_rate;
     let mut order: Vec<i64> = (0..batch.len as i64).collect();
     let mut last: Option<MinibatchLosses> = None;
     let mut clipfrac_sum: Option<Tensor<1>> = None;
     let mut grad_norm_sum = 0.0f64;
     let mut stats = UpdateStats {
-        learning_rate: lr as f32,
         mean_episode_return: batch.mean_episode_return,
         n_transitions: batch.len,
         n_episodes: batch.n_episodes,
@@ -309,6 +310,8 @@ pub fn update(
 
     for _ in 0..settings.update_epochs {
         order.shuffle(rng);
+        let mut epoch_kl_sum: Option<Tensor<1>> = None;
+        let mut epoch_minibatches = 0usize;
         for chunk in order.chunks(settings.minibatch_size) {
             let indices = Tensor::<1, Int>::from_data(
                 TensorData::new(chunk.to_vec(), [chunk.len()]),
@@ -316,18 +319,23 @@ pub fn update(
             );
             let losses = minibatch_losses(&model, batch, indices, settings);
             let grads = GradientsParams::from_grads(losses.total.backward(), &model);
-            let (updated, step) = optimizer.step(model, &grads, lr, settings.max_grad_norm);
+            let (updated, step) =
+                optimizer.step(model, &grads, *learning_rate, settings.max_grad_norm);
             model = updated;
             grad_norm_sum += f64::from(step.grad_norm);
             stats.optimizer_steps += 1;
-            let clipfrac = losses.clipfrac.clone();
-            clipfrac_sum = Some(match clipfrac_sum.take() {
-                Some(sum) => sum + clipfrac,
-                None => clipfrac,
-            });
+            epoch_minibatches += 1;
+            clipfrac_sum = Some(add(clipfrac_sum.take(), losses.clipfrac.clone()));
+            epoch_kl_sum = Some(add(epoch_kl_sum.take(), losses.approx_kl.clone()));
             last = Some(losses);
         }
         stats.epochs += 1;
+        if settings.lr_schedule == LrSchedule::KlAdaptive
+            && let Some(sum) = &epoch_kl_sum
+        {
+            let epoch_kl = f64::from(scalar(sum)) / epoch_minibatches.max(1) as f64;
+            *learning_rate = adapt_learning_rate(*learning_rate, epoch_kl, settings.kl_adaptive_target);
+        }
         if let Some(l) = last.as_ref()
             && settings.target_kl > 0.0
             && f64::from(scalar(&l.approx_kl)) > settings.target_kl
@@ -336,6 +344,7 @@ pub fn update(
         }
     }
 
+    stats.learning_rate = *learning_rate as f32;
     if let Some(l) = last {
         stats.policy_loss = scalar(&l.policy);
         stats.value_loss = scalar(&l.value);
@@ -348,6 +357,27 @@ pub fn update(
     }
     stats.grad_norm = (grad_norm_sum / stats.optimizer_steps.max(1) as f64) as f32;
     (model, stats)
+}
+
+/// rl_games' adaptive step: `lr / 1.5` when `kl` exceeds twice `target`, `lr * 1.5` when it
+/// falls below half of it, within [`LR_ADAPTIVE_MIN`, `LR_ADAPTIVE_MAX`].
+pub fn adapt_learning_rate(lr: f64, kl: f64, target: f64) -> f64 {
+    let next = if kl > 2.0 * target {
+        lr / 1.5
+    } else if kl < 0.5 * target {
+        lr * 1.5
+    } else {
+        lr
+    };
+    next.clamp(LR_ADAPTIVE_MIN, LR_ADAPTIVE_MAX)
+}
+
+/// `sum + value`, or `value` when there is no sum yet.
+fn add(sum: Option<Tensor<1>>, value: Tensor<1>) -> Tensor<1> {
+    match sum {
+        Some(sum) => sum + value,
+        None => value,
+    }
 }
 
 /// The single value of a `[1]` tensor.
@@ -545,6 +575,7 @@ mod tests {
             &batch,
             &settings,
             &mut rng,
+            &mut settings.learning_rate.clone(),
         );
         assert_eq!(stats.epochs, 10);
         assert_eq!(stats.optimizer_steps, 20);
@@ -552,6 +583,38 @@ mod tests {
         assert!(stats.policy_loss.is_finite() && stats.value_loss > 0.0);
         assert!((0.0..=1.0).contains(&stats.clipfrac));
         assert!(stats.grad_norm > 0.0);
+    }
+
+    #[test]
+    fn the_adaptive_step_follows_the_kl_within_its_bounds() {
+        assert_eq!(adapt_learning_rate(3e-4, 0.05, 0.01), 2e-4);
+        assert!((adapt_learning_rate(3e-4, 0.001, 0.01) - 4.5e-4).abs() < 1e-12);
+        assert_eq!(adapt_learning_rate(3e-4, 0.01, 0.01), 3e-4);
+        assert_eq!(adapt_learning_rate(LR_ADAPTIVE_MAX, 0.0, 0.01), LR_ADAPTIVE_MAX);
+        assert_eq!(adapt_learning_rate(LR_ADAPTIVE_MIN, 1.0, 0.01), LR_ADAPTIVE_MIN);
+    }
+
+    #[test]
+    fn an_adaptive_update_moves_its_step_size_and_reports_it() {
+        let settings = PpoSettings {
+            lr_schedule: LrSchedule::KlAdaptive,
+            kl_adaptive_target: 1e3,
+            ..settings()
+        };
+        let (model, batch) = batch(&settings);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut lr = settings.learning_rate;
+        let (_, stats) = update(
+            model,
+            &mut trainer_adam(&settings),
+            &batch,
+            &settings,
+            &mut rng,
+            &mut lr,
+        );
+        let expected = (settings.learning_rate * 1.5f64.powi(10)).min(LR_ADAPTIVE_MAX);
+        assert!((lr - expected).abs() < 1e-12, "{lr} vs {expected}");
+        assert_eq!(stats.learning_rate, lr as f32);
     }
 
     #[test]
@@ -569,6 +632,7 @@ mod tests {
             &batch,
             &settings,
             &mut rng,
+            &mut settings.learning_rate.clone(),
         );
         assert_eq!(stats.epochs, 1);
         assert_eq!(stats.optimizer_steps, 2);

@@ -182,6 +182,11 @@ pub struct RolloutCollector {
     rollout: Rollout,
     /// `None`: every policy version is kept.
     max_policy_lag: Option<u64>,
+    /// Versions below this one belong to an earlier lineage (see
+    /// [`RolloutCollector::start_lineage_at`]) and are stale.
+    min_version: u64,
+    /// Newest policy version any transition carried.
+    newest_version_seen: u64,
     dropped: DropCounts,
     accepted_episodes: u64,
     demonstrations: Vec<Vec<Transition>>,
@@ -205,21 +210,39 @@ impl RolloutCollector {
             assembler: EpisodeAssembler::new(),
             rollout: Rollout::new(obs_dim),
             max_policy_lag,
+            min_version: 0,
+            newest_version_seen: 0,
             dropped: DropCounts::default(),
             accepted_episodes: 0,
             demonstrations: Vec::new(),
         }
     }
 
+    /// Newest policy version any transition carried so far.
+    pub fn newest_version_seen(&self) -> u64 {
+        self.newest_version_seen
+    }
+
+    /// Starts a new lineage at `version`: the rollout so far is discarded (counted stale, see
+    /// [`RolloutCollector::discard_rollout`]) and episodes of older versions are stale from now
+    /// on. For a learner that restarted and carries on from a version past the controller's.
+    pub fn start_lineage_at(&mut self, version: u64) -> u64 {
+        self.min_version = version;
+        self.discard_rollout()
+    }
+
     /// Feeds one transition; `current_version` is the version the learner last published.
     pub fn push(&mut self, t: Transition, current_version: u64) {
+        self.newest_version_seen = self.newest_version_seen.max(t.policy_version);
         let Some(episode) = self.assembler.push(t) else {
             self.dropped.incomplete = self.assembler.dropped().total();
             return;
         };
         let version = t.policy_version;
         let lag_ok = self.max_policy_lag.is_none_or(|max_lag| {
-            version <= current_version && current_version - version <= max_lag
+            version >= self.min_version
+                && version <= current_version
+                && current_version - version <= max_lag
         });
         if episode
             .iter()
@@ -355,6 +378,19 @@ mod tests {
         assert_eq!(sut.n_transitions(), 10);
         assert_eq!(sut.dropped().stale, 2);
         assert_eq!(sut.accepted_episodes(), 2);
+    }
+
+    #[test]
+    fn a_new_lineage_drops_the_rollout_and_every_older_version() {
+        let mut sut = RolloutCollector::new(2, 1);
+        feed(&mut sut, &episode(0, 5, 7), 7);
+        assert_eq!(sut.newest_version_seen(), 7);
+        assert_eq!(sut.start_lineage_at(8), 1);
+        feed(&mut sut, &episode(1, 5, 7), 8);
+        assert_eq!(sut.n_transitions(), 0);
+        feed(&mut sut, &episode(2, 5, 8), 8);
+        assert_eq!(sut.n_transitions(), 5);
+        assert_eq!(sut.dropped().stale, 2);
     }
 
     #[test]

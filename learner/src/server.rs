@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use iceoryx2::service::Service;
 use shared::config::WarmStartSettings;
-use shared::msg::{Heartbeat, Phase, ProcessRole};
+use shared::msg::{Heartbeat, Phase, ProcessRole, WeightsOrigin};
 use shared::policy::PolicyWeights;
 use thiserror::Error;
 
@@ -74,7 +74,13 @@ pub fn serve<S: Service>(
     let layout = policy_layout(session.trainer());
     let ipc = LearnerIpc::<S>::open(&options.prefix, layout.n_params())?;
     tracing::info!(prefix = %options.prefix, %layout, "learner ready");
-    publish(&ipc, session.trainer(), &session.save_policy()?)?;
+    let start_origin = if session.trainer().counters().updates > 0 || options.session.resume.is_some()
+    {
+        WeightsOrigin::Update
+    } else {
+        WeightsOrigin::Initial
+    };
+    publish(&ipc, session.trainer(), &session.save_policy()?, start_origin)?;
 
     let settings = session.trainer().settings().clone();
     let mut collector = RolloutCollector::new(session.trainer().obs_dim(), settings.max_policy_lag);
@@ -100,6 +106,21 @@ pub fn serve<S: Service>(
         ipc.connect_late_subscribers()?;
         let version = session.trainer().counters().policy_version;
         ipc.drain_transitions(|t| collector.push(t, version))?;
+        let newest_seen = collector.newest_version_seen();
+        if newest_seen > version {
+            // The controller plays a version this learner never published: a lineage before a
+            // restart. Carry on past it with the current weights, so they are newer to it.
+            let adopted = newest_seen + 1;
+            let discarded = collector.start_lineage_at(adopted);
+            session.adopt_version(adopted);
+            tracing::info!(
+                controller_version = newest_seen,
+                adopted,
+                discarded_episodes = discarded,
+                "the controller plays a newer version than this learner's; carrying on from it"
+            );
+            publish(&ipc, session.trainer(), &session.save_policy()?, start_origin)?;
+        }
         let mut episode_error: Option<SessionError> = None;
         ipc.drain_episodes(|e| {
             if let Err(err) = session.record_episode(&e) {
@@ -131,14 +152,14 @@ pub fn serve<S: Service>(
                 policy_version = session.trainer().counters().policy_version,
                 "cloned the warm start's demonstrations"
             );
-            publish(&ipc, session.trainer(), &weights)?;
+            publish(&ipc, session.trainer(), &weights, WeightsOrigin::Clone)?;
         }
         while more_updates(&session)
             && let Some(rollout) = collector.take_if_ready(settings.n_steps)
         {
             ipc.publish_heartbeat(heartbeat(session.trainer(), &collector, Phase::Updating))?;
             let updated = session.update(&rollout, collector.dropped())?;
-            publish(&ipc, session.trainer(), &updated.weights)?;
+            publish(&ipc, session.trainer(), &updated.weights, WeightsOrigin::Update)?;
             on_update(&Progress {
                 row: updated.row,
                 session_updates: session.session_updates(),
@@ -154,13 +175,14 @@ pub fn serve<S: Service>(
     })
 }
 
-/// Publishes `weights`, the trainer's current actor, under its version.
+/// Publishes `weights`, the trainer's current actor, under its version as weights of `origin`.
 fn publish<S: Service>(
     ipc: &LearnerIpc<S>,
     trainer: &Trainer,
     weights: &PolicyWeights,
+    origin: WeightsOrigin,
 ) -> Result<(), ServeError> {
     let version = trainer.counters().policy_version;
-    ipc.publish_weights(weights, version, monotonic_ns())?;
+    ipc.publish_weights(weights, version, origin, monotonic_ns())?;
     Ok(())
 }

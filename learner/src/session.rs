@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 
 use shared::config::ppo::PpoSettings;
 use shared::config::{ConfigError, WarmStartSettings};
-use shared::msg::{EpisodeSummary, Transition};
+use shared::msg::{EpisodeSummary, SuccessCriterion, Transition};
 use shared::policy::{PolicyError, PolicyFile, PolicyFileError, PolicyWeights};
 use thiserror::Error;
 
@@ -53,6 +53,8 @@ pub struct SessionOptions {
     pub resume: Option<PathBuf>,
     /// Observation length of a fresh run.
     pub obs_dim: usize,
+    /// When an episode matches its reference (the `success` column of `episodes.csv`).
+    pub criterion: SuccessCriterion,
 }
 
 /// A session that could not start, write its files or checkpoint.
@@ -125,6 +127,7 @@ pub struct TrainingSession {
     episode_log: EpisodeLog,
     t0_ns: u64,
     session_updates: u64,
+    training_rig_seed: Option<u64>,
 }
 
 impl TrainingSession {
@@ -151,7 +154,8 @@ impl TrainingSession {
         let updates = run_dir.join(UPDATES_FILE);
         let update_log = UpdateLog::open(&updates).map_err(io(&updates))?;
         let episodes = run_dir.join(EPISODES_FILE);
-        let episode_log = EpisodeLog::open(&episodes).map_err(io(&episodes))?;
+        let episode_log =
+            EpisodeLog::open(&episodes, options.criterion).map_err(io(&episodes))?;
         Ok(Self {
             run_dir: run_dir.clone(),
             trainer,
@@ -159,6 +163,7 @@ impl TrainingSession {
             episode_log,
             t0_ns: monotonic_ns(),
             session_updates: 0,
+            training_rig_seed: None,
         })
     }
 
@@ -178,6 +183,7 @@ impl TrainingSession {
         PolicyFile {
             weights_version: self.trainer.counters().policy_version,
             weights: weights.clone(),
+            training_rig_seed: self.training_rig_seed,
         }
         .save(self.run_dir.join(POLICY_FILE))?;
         Ok(weights)
@@ -197,8 +203,15 @@ impl TrainingSession {
         Ok((stats, weights))
     }
 
-    /// Appends an episode summary to `episodes.csv`.
+    /// Carries on the version count from `version` ([`Trainer::adopt_version`]).
+    pub fn adopt_version(&mut self, version: u64) {
+        self.trainer.adopt_version(version);
+    }
+
+    /// Appends an episode summary to `episodes.csv`, and remembers the simulated rig it was
+    /// played on for the policy files (`PolicyFile::training_rig_seed`).
     pub fn record_episode(&mut self, summary: &EpisodeSummary) -> Result<(), SessionError> {
+        self.training_rig_seed = summary.simulated_rig_seed();
         self.episode_log
             .append(summary)
             .map_err(io(&self.run_dir.join(EPISODES_FILE)))
@@ -295,6 +308,7 @@ pub(crate) mod tests {
             settings: Some(settings()),
             resume: None,
             obs_dim: 6,
+            criterion: SuccessCriterion::SOUNDTAP,
         }
     }
 

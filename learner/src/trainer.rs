@@ -44,6 +44,7 @@ pub struct Trainer {
     normalizer: ObsNormalizer,
     rng: ChaCha8Rng,
     counters: Counters,
+    learning_rate: f64,
 }
 
 impl Trainer {
@@ -64,6 +65,7 @@ impl Trainer {
                 policy_version: 1,
                 ..Counters::default()
             },
+            learning_rate: settings.learning_rate,
         }
     }
 
@@ -77,6 +79,7 @@ impl Trainer {
             normalizer: parts.normalizer,
             rng: parts.rng,
             counters: parts.counters,
+            learning_rate: parts.learning_rate,
         }
     }
 
@@ -99,6 +102,7 @@ impl Trainer {
             &batch,
             &self.settings,
             &mut self.rng,
+            &mut self.learning_rate,
         );
         self.model = model;
         self.counters.updates += 1;
@@ -109,8 +113,8 @@ impl Trainer {
 
     /// Clones the warm start's demonstrations into the actor and critic ([`bc::fit`]), after
     /// updating the normaliser from them, and sets the action's log standard deviation to
-    /// `warm.log_std`; the policy version then advances by one. Its own Adam state is
-    /// discarded afterwards, so PPO's optimiser starts fresh.
+    /// `warm.log_std`; the policy version then advances by one. PPO's optimiser and step size
+    /// start afresh on the clone.
     pub fn clone_demonstrations(
         &mut self,
         demos: &[Vec<Transition>],
@@ -140,8 +144,16 @@ impl Trainer {
         self.model = model;
         self.model.log_std =
             Param::from_tensor(Tensor::<1>::full([1], warm.log_std as f32, &self.device));
+        self.optimizer = adam(&self.settings);
+        self.learning_rate = self.settings.learning_rate;
         self.counters.policy_version += 1;
         stats
+    }
+
+    /// Carries on the version count from `version`: the current weights become that version
+    /// (after a restart the controller may already play a newer one of an earlier lineage).
+    pub fn adopt_version(&mut self, version: u64) {
+        self.counters.policy_version = version;
     }
 
     /// Mean action of the current actor for one raw observation, normalised as the controller
@@ -153,9 +165,14 @@ impl Trainer {
         self.model.valid().action_mean(obs).into_scalar::<f32>()
     }
 
-    /// Current log standard deviation of the action.
+    /// Current log standard deviation of the action (at least its floor).
     pub fn log_std(&self) -> f32 {
-        self.model.log_std.val().into_scalar::<f32>()
+        self.model.effective_log_std().into_scalar::<f32>()
+    }
+
+    /// The step size the next update starts with.
+    pub fn learning_rate(&self) -> f64 {
+        self.learning_rate
     }
 
     /// The PPO settings of this run.
@@ -207,6 +224,7 @@ pub(crate) struct TrainerParts {
     pub normalizer: ObsNormalizer,
     pub rng: ChaCha8Rng,
     pub counters: Counters,
+    pub learning_rate: f64,
 }
 
 /// Adam with PyTorch's betas and the run's epsilon, which is added to `sqrt(v_hat)` as in PyTorch,

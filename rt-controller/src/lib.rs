@@ -18,7 +18,14 @@
 //! - [`warm_start`]: calibrating the script to the reference on the rig, and its
 //!   demonstrations for the learner.
 //! - [`sim`]: the simulated finger, pad, room and microphone behind the same traits.
-//! - [`cli`]: the subcommands behind `main.rs` (figures come from `shared::plot`).
+//! - [`rig`]: [`rig::Rig`], the hand, microphone and clock a command drives (`--hand`,
+//!   `--audio`, `--pace`).
+//! - [`training`]: a training run: the warm start, the policy's episodes, the waits for the
+//!   learner and the refresh ([`training::train`]).
+//! - [`evaluation`]: a trained policy judged on the training rig and on held-out rigs, with
+//!   fresh noise.
+//! - [`cli`]: the subcommands behind `main.rs`: they parse, wire and print (figures come from
+//!   `shared::plot`).
 #![cfg_attr(
     not(test),
     deny(
@@ -33,13 +40,16 @@ pub mod audio;
 pub mod cli;
 pub mod clock;
 pub mod control;
+pub mod evaluation;
 pub mod hand;
 pub mod ipc;
 pub mod policy_slot;
 pub mod realtime;
+pub mod rig;
 pub mod safety;
 pub mod score;
 pub mod script;
 pub mod shutdown;
 pub mod sim;
+pub mod training;
 pub mod warm_start;

@@ -5,6 +5,7 @@
 //! Both buffers are allocated once at construction; offering new weights copies them into the
 //! spare and swapping exchanges the two buffers, so neither allocates.
 
+use shared::msg::WeightsOrigin;
 use shared::policy::{PolicyError, PolicyLayout, PolicyWeights};
 use thiserror::Error;
 
@@ -29,18 +30,20 @@ pub enum SlotError {
 pub struct PolicySlot {
     current: PolicyWeights,
     current_version: u64,
+    current_origin: WeightsOrigin,
     spare: PolicyWeights,
-    pending_version: Option<u64>,
+    pending: Option<(u64, WeightsOrigin)>,
 }
 
 impl PolicySlot {
-    /// A slot playing `initial` as `version` (0 for the initial policy); allocates the spare.
-    pub fn new(initial: PolicyWeights, version: u64) -> Self {
+    /// A slot playing `initial` as `version`, weights of `origin`; allocates the spare.
+    pub fn new(initial: PolicyWeights, version: u64, origin: WeightsOrigin) -> Self {
         Self {
             spare: initial.clone(),
             current: initial,
             current_version: version,
-            pending_version: None,
+            current_origin: origin,
+            pending: None,
         }
     }
 
@@ -59,19 +62,29 @@ impl PolicySlot {
         self.current.layout()
     }
 
+    /// Where the weights in use come from.
+    pub fn origin(&self) -> WeightsOrigin {
+        self.current_origin
+    }
+
     /// Version waiting to be swapped in, if any.
     pub fn pending_version(&self) -> Option<u64> {
-        self.pending_version
+        self.pending.map(|(version, _)| version)
     }
 
     /// Newest version the slot holds, in use or pending.
     pub fn newest_version(&self) -> u64 {
-        self.pending_version.unwrap_or(self.current_version)
+        self.pending_version().unwrap_or(self.current_version)
     }
 
-    /// Copies `params` into the spare buffer as `version`; a newer offer replaces an older
-    /// pending one. The weights in use do not change.
-    pub fn offer(&mut self, version: u64, params: &[f32]) -> Result<(), SlotError> {
+    /// Copies `params` into the spare buffer as `version`, weights of `origin`; a newer offer
+    /// replaces an older pending one. The weights in use do not change.
+    pub fn offer(
+        &mut self,
+        version: u64,
+        origin: WeightsOrigin,
+        params: &[f32],
+    ) -> Result<(), SlotError> {
         let newest = self.newest_version();
         if version <= newest {
             return Err(SlotError::Stale {
@@ -82,16 +95,17 @@ impl PolicySlot {
         self.spare
             .copy_from_slice(params)
             .map_err(SlotError::Invalid)?;
-        self.pending_version = Some(version);
+        self.pending = Some((version, origin));
         Ok(())
     }
 
     /// Puts the pending weights in use and returns their version; `None` when nothing is
     /// pending. Call only between episodes.
     pub fn swap_if_pending(&mut self) -> Option<u64> {
-        let version = self.pending_version.take()?;
+        let (version, origin) = self.pending.take()?;
         std::mem::swap(&mut self.current, &mut self.spare);
         self.current_version = version;
+        self.current_origin = origin;
         Some(version)
     }
 }
@@ -115,6 +129,7 @@ mod tests {
         PolicySlot::new(
             PolicyWeights::new(LAYOUT, params_with_bias(0.0)).unwrap(),
             0,
+            WeightsOrigin::Initial,
         )
     }
 
@@ -131,7 +146,7 @@ mod tests {
         for episode in 0..3u32 {
             for step in 0..steps {
                 if episode == 0 && step == 20 {
-                    sut.offer(1, &params_with_bias(0.5)).unwrap();
+                    sut.offer(1, WeightsOrigin::Update, &params_with_bias(0.5)).unwrap();
                 }
                 played.push((episode, sut.version(), mean_action(&sut)));
             }
@@ -159,8 +174,8 @@ mod tests {
     #[test]
     fn a_newer_offer_replaces_an_older_pending_one() {
         let mut sut = slot();
-        sut.offer(1, &params_with_bias(0.1)).unwrap();
-        sut.offer(2, &params_with_bias(0.2)).unwrap();
+        sut.offer(1, WeightsOrigin::Update, &params_with_bias(0.1)).unwrap();
+        sut.offer(2, WeightsOrigin::Update, &params_with_bias(0.2)).unwrap();
         assert_eq!(sut.swap_if_pending(), Some(2));
         assert_eq!(sut.current().block(ParamBlock::L3Bias), &[0.2]);
         assert_eq!(sut.pending_version(), None);
@@ -169,9 +184,9 @@ mod tests {
     #[test]
     fn a_stale_version_is_refused() {
         let mut sut = slot();
-        sut.offer(3, &params_with_bias(0.1)).unwrap();
+        sut.offer(3, WeightsOrigin::Update, &params_with_bias(0.1)).unwrap();
         assert_eq!(
-            sut.offer(3, &params_with_bias(0.2)),
+            sut.offer(3, WeightsOrigin::Update, &params_with_bias(0.2)),
             Err(SlotError::Stale {
                 offered: 3,
                 newest: 3
@@ -179,7 +194,7 @@ mod tests {
         );
         sut.swap_if_pending();
         assert!(matches!(
-            sut.offer(2, &params_with_bias(0.2)),
+            sut.offer(2, WeightsOrigin::Update, &params_with_bias(0.2)),
             Err(SlotError::Stale { .. })
         ));
     }
@@ -189,9 +204,9 @@ mod tests {
         let mut sut = slot();
         let mut bad = params_with_bias(0.0);
         bad[100] = f32::NAN;
-        assert!(matches!(sut.offer(1, &bad), Err(SlotError::Invalid(_))));
+        assert!(matches!(sut.offer(1, WeightsOrigin::Update, &bad), Err(SlotError::Invalid(_))));
         assert!(matches!(
-            sut.offer(1, &bad[..10]),
+            sut.offer(1, WeightsOrigin::Update, &bad[..10]),
             Err(SlotError::Invalid(_))
         ));
         assert_eq!(sut.pending_version(), None);

@@ -27,7 +27,8 @@ use rt_controller::sim::{SimMicrophone, sample_at_or_after_ns};
 use shared::config::ObservationSettings;
 use shared::config::sim::Span;
 use shared::msg::{
-    EpisodeFlags, EpisodeSummary, Heartbeat, ProcessRole, Transition, WeightsHeader, services,
+    EpisodeFlags, EpisodeSummary, Heartbeat, ProcessRole, Transition, WeightsHeader, WeightsOrigin,
+    services,
 };
 use shared::obs::{LOOKAHEAD_START, ObservationLayout};
 use shared::policy::{ActionMode, ParamBlock, PolicyWeights, payload_checksum, validate_weights};
@@ -570,6 +571,7 @@ proptest! {
             t_send_ns: 0,
             n_params: u32::try_from(payload.len()).unwrap(),
             checksum: if honest_header { payload_checksum(&payload) } else { checksum },
+            ..WeightsHeader::default()
         };
         let case = WEIGHTS_CASE.fetch_add(1, Ordering::Relaxed);
         let (learner, mut subscriber) = learner_and_subscriber(
@@ -743,7 +745,11 @@ fn a_full_outbox_drops_the_episode_whole_and_says_so() {
 fn a_policy_for_another_observation_size_is_refused() {
     let fixture = Fixture::new();
     let (hand, microphone, clock, _) = fixture.rig().into_parts();
-    let slot = PolicySlot::new(PolicyWeights::initial(layout(8), 1).unwrap(), 0);
+    let slot = PolicySlot::new(
+        PolicyWeights::initial(layout(8), 1).unwrap(),
+        0,
+        WeightsOrigin::Initial,
+    );
     let Err(err) = ControlLoop::new(
         hand,
         microphone,

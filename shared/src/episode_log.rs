@@ -4,11 +4,11 @@
 //! The controller writes it from its non-real-time publisher thread, never from the step; the
 //! learner reads it for offline training. Both take the format from here, so they cannot disagree.
 //!
-//! # File format (version 2, little-endian)
+//! # File format (version 3, little-endian)
 //! | part | bytes | content |
 //! |---|---|---|
 //! | header | 8 | magic `b"STAPLOG\0"` |
-//! | | 4 | format version `u32` (2) |
+//! | | 4 | format version `u32` (3) |
 //! | | 4 | reserved, zero |
 //! | each record | 4 | `n`: length of the postcard bytes, `u32` |
 //! | | `n` | postcard encoding of a [`LogRecord`] |
@@ -35,7 +35,7 @@ use thiserror::Error;
 /// The file's first eight bytes.
 pub const MAGIC: [u8; 8] = *b"STAPLOG\0";
 /// The format version this module writes and reads.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 const HEADER_LEN: usize = 16;
 /// Largest record accepted when reading; a longer length field means a damaged file.
 pub const MAX_RECORD_LEN: u32 = 1 << 20;

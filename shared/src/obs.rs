@@ -13,10 +13,24 @@
 //! | 6 | [`PHASE`] | `step / n_steps`, in `[0, 1)` | 1 | extended |
 //! | 7 .. 7+L | [`ObservationLayout::amp_lookahead`] | reference amplitude at steps `step+1 ..= step+L` | dBFS | extended |
 //! | 7+L .. 7+2L | [`ObservationLayout::onset_lookahead`] | reference onset envelope at steps `step+1 ..= step+L` | envelope units | extended |
+//! | 7+2L | [`ObservationLayout::time_to_attack`] | time from this step to the reference's next attack, at most [`BEAT_HORIZON_S`] | s | extended |
+//! | 8+2L | [`ObservationLayout::time_since_attack`] | time since the reference's last attack, at most [`BEAT_HORIZON_S`] | s | extended |
+//! | 9+2L | [`ObservationLayout::next_attack_level`] | peak level of the reference's next stroke; [`SILENCE_DBFS`] after the last | dBFS | extended |
 //!
 //! `L` is `lookahead_steps`. The lookahead starts at the next step: the action chosen now can
 //! only shape the windows still to come. Past the episode's last step the lookahead repeats the
 //! reference's last value (edge padding), which avoids a jump the normaliser would magnify.
+//!
+//! The beat timing (the last three) is continuous where the per-step tracks are not: each
+//! attack is timed to the sample ([`ObsInput::ref_attacks_s`], where the scoring aims it), so
+//! the policy sees *when* within a step the next stroke must sound, and one mapping from "time
+//! to the next attack" to the stroke serves every beat of every reference. A step's time is
+//! `step * dt_s` from the episode's first step.
+//!
+//! # Angles
+//! Which angle the builder is given is the caller's choice ([`ObsInput::angle_rad`]): the
+//! measured one (soundtap) or the commanded one (the paper's code), absolute or measured from
+//! the pad.
 //!
 //! # Velocity
 //! *Paper mode* follows the paper: `qdot_t = (q_t - q_{t-1}) / dt`, numerical differences of the
@@ -50,8 +64,15 @@ pub const PAPER_DIM: usize = 6;
 pub const PHASE: usize = 6;
 /// Index where the lookahead starts (extended mode).
 pub const LOOKAHEAD_START: usize = 7;
+/// Beat-timing entries after the lookahead (extended mode).
+pub const BEAT_TIMING_LEN: usize = 3;
 /// Longest lookahead that fits in `msg::OBS_MAX`.
-pub const LOOKAHEAD_MAX: usize = (OBS_MAX - LOOKAHEAD_START) / 2;
+pub const LOOKAHEAD_MAX: usize = (OBS_MAX - LOOKAHEAD_START - BEAT_TIMING_LEN) / 2;
+/// Longest time to or since an attack the observation tells apart (s): beyond it the next
+/// stroke is far off, or the last one long done.
+pub const BEAT_HORIZON_S: f32 = 0.5;
+/// The next attack's level once the reference has no more strokes (dBFS).
+pub const SILENCE_DBFS: f32 = -100.0;
 
 /// Which observation the policy gets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -89,14 +110,14 @@ impl ObservationLayout {
         }
     }
 
-    /// Number of values: 6 (paper) or `7 + 2 · lookahead_steps` (extended).
+    /// Number of values: 6 (paper) or `10 + 2 · lookahead_steps` (extended).
     pub fn dim(&self) -> usize {
         match self.mode {
             ObservationMode::Paper => PAPER_DIM,
             ObservationMode::Extended => self
                 .lookahead_steps
                 .saturating_mul(2)
-                .saturating_add(LOOKAHEAD_START),
+                .saturating_add(LOOKAHEAD_START + BEAT_TIMING_LEN),
         }
     }
 
@@ -119,6 +140,21 @@ impl ObservationLayout {
     pub fn onset_lookahead(&self) -> Range<usize> {
         let start = self.amp_lookahead().end;
         start..start + self.extended_lookahead()
+    }
+
+    /// Index of the time to the reference's next attack (extended mode).
+    pub fn time_to_attack(&self) -> Option<usize> {
+        (self.mode == ObservationMode::Extended).then(|| self.onset_lookahead().end)
+    }
+
+    /// Index of the time since the reference's last attack (extended mode).
+    pub fn time_since_attack(&self) -> Option<usize> {
+        self.time_to_attack().map(|i| i + 1)
+    }
+
+    /// Index of the reference's next stroke level (extended mode).
+    pub fn next_attack_level(&self) -> Option<usize> {
+        self.time_to_attack().map(|i| i + 2)
     }
 
     /// The lookahead length that applies in this mode.
@@ -196,6 +232,11 @@ pub struct ObsInput<'a> {
     pub ref_amp_dbfs: &'a [f32],
     /// Reference onset envelope per step, the whole episode; extended mode only.
     pub ref_onset: &'a [f32],
+    /// The reference's attacks, ascending (s from the first step), as the scoring aims them;
+    /// extended mode only.
+    pub ref_attacks_s: &'a [f32],
+    /// Each attack's stroke peak level (dBFS), one per attack; extended mode only.
+    pub ref_attack_levels_dbfs: &'a [f32],
 }
 
 /// Builds observations step by step, remembering the previous angle and velocity.
@@ -290,12 +331,37 @@ impl ObservationBuilder {
                 input.ref_onset,
                 first,
             );
+            let timing = beat_timing(input);
+            if let Some(index) = self.layout.time_to_attack()
+                && let Some(slots) = out.get_mut(index..index + BEAT_TIMING_LEN)
+            {
+                slots.copy_from_slice(&timing);
+            }
         }
 
         self.angle_prev_rad = input.angle_rad;
         self.velocity_prev_rad_s = velocity_rad_s;
         Ok(dim)
     }
+}
+
+/// Time to the next attack, time since the last one (both capped at [`BEAT_HORIZON_S`]) and
+/// the next stroke's level, at `input`'s step.
+fn beat_timing(input: &ObsInput<'_>) -> [f32; BEAT_TIMING_LEN] {
+    let t_s = input.step as f32 * input.dt_s;
+    let next = input.ref_attacks_s.iter().position(|&a| a >= t_s);
+    let time_to = next
+        .and_then(|i| input.ref_attacks_s.get(i))
+        .map_or(BEAT_HORIZON_S, |&a| (a - t_s).min(BEAT_HORIZON_S));
+    let last = next.map_or(input.ref_attacks_s.len(), |i| i).checked_sub(1);
+    let time_since = last
+        .and_then(|i| input.ref_attacks_s.get(i))
+        .map_or(BEAT_HORIZON_S, |&a| (t_s - a).min(BEAT_HORIZON_S));
+    let level = next
+        .and_then(|i| input.ref_attack_levels_dbfs.get(i))
+        .copied()
+        .unwrap_or(SILENCE_DBFS);
+    [time_to, time_since, level]
 }
 
 /// Writes `track[first + j]` into `out[j]`, repeating the track's last value past its end.
@@ -323,6 +389,8 @@ mod tests {
             n_steps: 4,
             ref_amp_dbfs: &[-60.0, -50.0, -40.0, -30.0],
             ref_onset: &[0.0, 1.0, 2.0, 3.0],
+            ref_attacks_s: &[0.025],
+            ref_attack_levels_dbfs: &[-6.0],
         }
     }
 
@@ -333,9 +401,9 @@ mod tests {
     #[test]
     fn dims_follow_the_mode() {
         assert_eq!(ObservationLayout::paper().dim(), 6);
-        assert_eq!(ObservationLayout::extended(0).dim(), 7);
-        assert_eq!(ObservationLayout::extended(4).dim(), 15);
-        assert_eq!(ObservationLayout::extended(LOOKAHEAD_MAX).dim(), 31);
+        assert_eq!(ObservationLayout::extended(0).dim(), 10);
+        assert_eq!(ObservationLayout::extended(4).dim(), 18);
+        assert_eq!(ObservationLayout::extended(LOOKAHEAD_MAX).dim(), 32);
     }
 
     #[test]
@@ -348,8 +416,8 @@ mod tests {
 
     #[test]
     fn a_layout_larger_than_a_transition_is_rejected() {
-        let err = ObservationBuilder::new(ObservationLayout::extended(13)).unwrap_err();
-        assert_eq!(err, ObsError::TooLarge { dim: 33, max: 32 });
+        let err = ObservationBuilder::new(ObservationLayout::extended(12)).unwrap_err();
+        assert_eq!(err, ObsError::TooLarge { dim: 34, max: 32 });
     }
 
     #[test]
@@ -376,11 +444,12 @@ mod tests {
     fn extended_mode_uses_the_measured_velocity_phase_and_lookahead() {
         let mut sut = ObservationBuilder::new(ObservationLayout::extended(2)).unwrap();
         sut.reset(0.1);
-        let mut out = [0.0; 11];
-        // qddot = (0.5 - 0) / 0.02 = 25; phase 0/4; lookahead steps 1 and 2.
-        assert_eq!(sut.build(&input(0.12, 0.5, 0), &mut out), Ok(11));
+        let mut out = [0.0; 14];
+        // qddot = (0.5 - 0) / 0.02 = 25; phase 0/4; lookahead steps 1 and 2; the attack at
+        // 25 ms is 25 ms away, none was before it, its level -6 dBFS.
+        assert_eq!(sut.build(&input(0.12, 0.5, 0), &mut out), Ok(14));
         let expected = [
-            0.1, 0.12, 0.0, 0.5, 25.0, -40.0, 0.0, -50.0, -40.0, 1.0, 2.0,
+            0.1, 0.12, 0.0, 0.5, 25.0, -40.0, 0.0, -50.0, -40.0, 1.0, 2.0, 0.025, 0.5, -6.0,
         ];
         assert!(close(&out, &expected), "{out:?}");
     }
@@ -388,17 +457,43 @@ mod tests {
     #[test]
     fn lookahead_past_the_end_repeats_the_last_reference_value() {
         let mut sut = ObservationBuilder::new(ObservationLayout::extended(3)).unwrap();
-        let mut out = [0.0; 13];
+        let mut out = [0.0; 16];
         sut.build(&input(0.1, 0.0, 2), &mut out).unwrap();
         assert!(
-            close(&out[6..], &[0.5, -30.0, -30.0, -30.0, 3.0, 3.0, 3.0]),
+            close(&out[6..13], &[0.5, -30.0, -30.0, -30.0, 3.0, 3.0, 3.0]),
             "{out:?}"
         );
         sut.build(&input(0.1, 0.0, 3), &mut out).unwrap();
         assert!(
-            close(&out[6..], &[0.75, -30.0, -30.0, -30.0, 3.0, 3.0, 3.0]),
+            close(&out[6..13], &[0.75, -30.0, -30.0, -30.0, 3.0, 3.0, 3.0]),
             "{out:?}"
         );
+    }
+
+    #[test]
+    fn the_beat_timing_counts_to_the_next_attack_and_from_the_last_within_the_horizon() {
+        let attacks = [0.25f32, 0.6];
+        let levels = [-4.0f32, -9.0];
+        let at = |step: u32| {
+            let input = ObsInput {
+                step,
+                n_steps: 50,
+                ref_attacks_s: &attacks,
+                ref_attack_levels_dbfs: &levels,
+                ..input(0.1, 0.0, 0)
+            };
+            beat_timing(&input)
+        };
+        assert!(close(&at(0), &[0.25, 0.5, -4.0]));
+        assert!(close(&at(12), &[0.01, 0.5, -4.0]));
+        assert!(close(&at(13), &[0.34, 0.01, -9.0]));
+        assert!(close(&at(49), &[0.5, 0.38, SILENCE_DBFS]));
+        let none = ObsInput {
+            ref_attacks_s: &[],
+            ref_attack_levels_dbfs: &[],
+            ..input(0.1, 0.0, 2)
+        };
+        assert!(close(&beat_timing(&none), &[0.5, 0.5, SILENCE_DBFS]));
     }
 
     #[test]
@@ -420,7 +515,7 @@ mod tests {
         assert_eq!(
             sut.build(&input(0.1, 0.0, 0), &mut out),
             Err(ObsError::OutputTooShort {
-                needed: 9,
+                needed: 12,
                 found: 8
             })
         );
@@ -466,7 +561,7 @@ mod tests {
     #[test]
     fn reference_tracks_of_the_wrong_length_are_rejected_in_extended_mode() {
         let mut sut = ObservationBuilder::new(ObservationLayout::extended(1)).unwrap();
-        let mut out = [0.0; 9];
+        let mut out = [0.0; 12];
         let step = ObsInput {
             ref_onset: &[0.0; 3],
             ..input(0.1, 0.0, 0)

@@ -71,6 +71,8 @@ impl StepWork {
             n_steps: N_STEPS,
             ref_amp_dbfs: &self.ref_amp_dbfs,
             ref_onset: &self.ref_onset,
+            ref_attacks_s: &[0.25, 0.6],
+            ref_attack_levels_dbfs: &[-4.0, -8.0],
         };
         let dim = self.builder.build(&input, &mut self.obs).unwrap();
         let obs = &self.obs[..dim];
@@ -120,5 +122,5 @@ fn policy_step_work_allocates_nothing_in_paper_mode() {
 
 #[test]
 fn policy_step_work_allocates_nothing_in_extended_mode() {
-    assert_allocation_free(ObservationLayout::extended(12), Activation::Tanh);
+    assert_allocation_free(ObservationLayout::extended(shared::obs::LOOKAHEAD_MAX), Activation::Tanh);
 }

@@ -28,6 +28,7 @@ fn policy_file(dir: &Path) -> String {
     PolicyFile {
         weights_version: 3,
         weights: PolicyWeights::initial(initial_layout(&Settings::default()), 4).unwrap(),
+        training_rig_seed: None,
     }
     .save(&path)
     .unwrap();

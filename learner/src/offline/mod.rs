@@ -210,6 +210,7 @@ mod tests {
                 settings: Some(settings()),
                 resume: None,
                 obs_dim: OBS_DIM,
+                criterion: shared::msg::SuccessCriterion::SOUNDTAP,
             },
             passes: NonZeroU32::new(passes).unwrap(),
         }

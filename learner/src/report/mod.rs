@@ -292,7 +292,7 @@ pub(crate) mod fixture {
     /// Writes `episodes.csv` (returns rising from about -40 towards 0 with an alternating
     /// wiggle) and `updates.csv` (one row per version step) into `dir`.
     pub fn write_csvs(dir: &Path) {
-        let mut episodes = EpisodeLog::open(&dir.join("episodes.csv")).unwrap();
+        let mut episodes = EpisodeLog::open(&dir.join("episodes.csv"), shared::msg::SuccessCriterion::SOUNDTAP).unwrap();
         for n in 0..EPISODES {
             let wiggle = if n % 2 == 0 { 4.0 } else { -4.0 };
             episodes
@@ -538,7 +538,7 @@ mod tests {
     #[test]
     fn an_episodes_csv_with_only_a_header_is_an_error() {
         let dir = tempfile::tempdir().unwrap();
-        crate::metrics::EpisodeLog::open(&dir.path().join("episodes.csv")).unwrap();
+        crate::metrics::EpisodeLog::open(&dir.path().join("episodes.csv"), shared::msg::SuccessCriterion::SOUNDTAP).unwrap();
         let err = generate(&options(dir.path())).unwrap_err();
         assert!(matches!(err, ReportError::NoEpisodes(_)), "{err}");
     }

@@ -1,34 +1,29 @@
 //! The subcommands' arguments and their thin runners over the library.
 //!
-//! - [`train`]: training episodes published for the learner; [`tap`]: a trained policy
-//!   judged against a reference. Both run a [`session::Session`] on a [`rig::Rig`] and keep
-//!   their files in a [`run_dir::RunDir`]; [`warm_start`] is the warm start `train` begins
-//!   with.
+//! - [`train`]: training episodes published for the learner ([`crate::training`]); [`tap`]: a
+//!   trained policy judged against a reference. Both run a [`crate::training::Session`] on a
+//!   [`crate::rig::Rig`], share [`options`] and keep their files in a [`run_dir::RunDir`].
 //! - [`inspect`]: a WAV's sound features as text, JSON or a PNG plot; [`dtw`]: the normalised
 //!   DTW distance between two WAVs' onset envelopes. Both read files through
 //!   [`AnalysedClip::from_file`], which loads a WAV as mono 44.1 kHz (saying what it downmixed or
 //!   resampled) and analyses all of it.
 //! - [`devices`]: what is plugged in (audio inputs, serial ports).
 //! - [`record`]: a reference tap from the microphone.
-//! - [`device_spec`]: the `--hand`/`--audio` values.
 //! - [`simulate`]: one scripted episode in the simulated world, written to a WAV.
 //! - [`calibrate`]: simulated taps against real recordings, as a table.
 //! - [`synthesize`]: the project's bundled human reference taps.
 
 pub mod calibrate;
-pub mod device_spec;
 pub mod devices;
 pub mod dtw;
 pub mod inspect;
+pub mod options;
 pub mod record;
-pub mod rig;
 pub mod run_dir;
-pub mod session;
 pub mod simulate;
 pub mod synthesize;
 pub mod tap;
 pub mod train;
-pub mod warm_start;
 
 use std::path::Path;
 

@@ -8,10 +8,9 @@
 //! 2. The rig is opened (`--hand`, `--audio`; the simulator by default, seeded by `--seed`),
 //!    the publisher thread starts (iceoryx2 services under the prefix, episode log in the run
 //!    directory) and the weights subscriber opens.
-//! 3. Episodes run one after the other, forever or `--episodes` times, each with a reset, its
-//!    steps, scoring and publication. Between episodes the newest valid weights from the
-//!    learner are swapped in. Without a learner the controller keeps playing the policy it
-//!    has and says so once.
+//! 3. The run itself is [`crate::training::train`]: the warm start, the policy's episodes, the
+//!    waits for the learner and the refresh, forever or `--episodes` times. Between episodes
+//!    the newest valid weights from the learner are swapped in.
 //! 4. Ctrl-C or SIGTERM ends the episode after the current step (published, flagged
 //!    truncated), walks the finger to rest, leaves API mode, publishes what is queued and
 //!    exits 0.
@@ -19,9 +18,11 @@
 //! Progress: a bar on a terminal, else one line per episode on stdout.
 //!
 //! # The initial policy
-//! `--policy FILE` starts from a policy file (its layout is kept, so the learner's weights
-//! must follow it). Otherwise the controller plays `PolicyWeights::initial` for the seed with
-//! [`initial_layout`]: the observation the settings build, 2 x 128 hidden units, tanh.
+//! `--policy FILE` starts from a policy file, played from the first episode (its layout is
+//! kept, so the learner's weights must follow it). Otherwise the controller plays only what the
+//! learner trained: the warm start's script until the clone arrives, or nothing (the finger at
+//! rest) until the learner's first policy does. Its slot is sized by [`initial_layout`]: the
+//! observation the settings build and the learner's actor.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -30,25 +31,26 @@ use anyhow::Context;
 use iceoryx2::prelude::{LogLevel, ipc, set_log_level};
 use indicatif::{ProgressBar, ProgressStyle};
 use shared::config::Settings;
-use shared::msg::EpisodeFlags;
+use shared::msg::{SuccessCriterion, WeightsOrigin};
 use shared::policy::{ActionMode, PolicyFile, PolicyLayout, PolicyWeights};
 use shared::reference::ReferenceTap;
 
-use super::rig::{Rig, RigClock};
+use super::options::{DeviceArgs, SettingsArgs, describe, load_reference};
 use super::run_dir::RunDir;
-use super::session::{
-    DeviceArgs, Played, Session, SettingsArgs, describe, heard_offset_note, load_reference,
-    reference_heard_on,
-};
-use super::warm_start::{self, MatchWindow, WarmStart};
-use crate::clock::{Clock, MonotonicClock, unix_time_s};
+use crate::clock::{MonotonicClock, unix_time_s};
 use crate::control::{EpisodeReport, LoopConfig};
 use crate::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
 use crate::ipc::weights::WeightsSubscriber;
 use crate::policy_slot::PolicySlot;
 use crate::realtime::{lock_memory, set_fifo_priority};
+use crate::rig::{Rig, RigClock};
 use crate::score::aim::ReferenceAim;
 use crate::shutdown::{StopFlag, install_signal_handler};
+use crate::training::session::heard_offset_note;
+use crate::training::warm_start::WarmStart;
+use crate::training::{
+    LearnerPace, Session, TrainSummary, TrainingObserver, TrainingPlan, reference_heard_on,
+};
 use crate::warm_start::{CalibrationError, Calibrator};
 
 /// The reference played when `--reference` is not given: the project's synthesised human
@@ -58,10 +60,14 @@ pub const BUNDLED_REFERENCE: &[u8] = include_bytes!("../../../references/single_
 /// `SCHED_FIFO` priority of the loop thread with `--realtime`.
 pub const REALTIME_PRIORITY: i32 = 80;
 
+/// Longest wait for the learner's next policy (ns): an update or a clone takes seconds here,
+/// so a minute means the learner is gone.
+pub const LEARNER_TIMEOUT_NS: u64 = 60_000_000_000;
+
 /// Options of `train`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
-    /// Episodes to play [default: until Ctrl-C].
+    /// Episodes to play, probes and demonstrations included [default: until Ctrl-C].
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: Option<u64>,
     /// The reference tap to imitate (WAV) [default: the bundled single tap].
@@ -70,7 +76,7 @@ pub struct TrainArgs {
     /// Where the settings come from.
     #[command(flatten)]
     pub settings: SettingsArgs,
-    /// Seed of the simulated world, the initial policy and the action sampling.
+    /// Seed of the simulated world and the action sampling.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Run directory for the settings, the reference and the episode log
@@ -83,7 +89,7 @@ pub struct TrainArgs {
     /// The hand and the microphone.
     #[command(flatten)]
     pub devices: DeviceArgs,
-    /// Start from this policy file instead of fresh weights.
+    /// Start from this policy file, played from the first episode (no warm start).
     #[arg(long, value_name = "FILE")]
     pub policy: Option<PathBuf>,
     /// Run the loop under SCHED_FIFO with locked memory (warns and goes on when refused).
@@ -91,33 +97,16 @@ pub struct TrainArgs {
     pub realtime: bool,
     /// Wait for the learner between rollouts: before the first episode until its first policy
     /// arrives, and after every `ppo.n_steps` clean transitions until the next one does, so
-    /// every episode is played by the newest policy. For simulation, where the world runs far
-    /// faster than the learner; a real hand is slower than the learner and needs no waiting.
+    /// every episode is played by the newest policy. For a simulated rig at `--pace fast`,
+    /// which runs far faster than the learner. Without it (a real hand, or `--pace
+    /// real-time`), episodes follow each other and the learner's weights are swapped in as
+    /// they arrive.
     #[arg(long)]
     pub lockstep: bool,
 }
 
-/// What a training run did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct TrainSummary {
-    /// Episodes played (published or dropped by a full queue).
-    pub episodes: u64,
-    /// Episodes flagged as corrupted.
-    pub flagged: u64,
-    /// Resets that failed.
-    pub reset_failures: u64,
-    /// Policy version in use at the end.
-    pub policy_version: u64,
-    /// Transitions the publisher handed to iceoryx2.
-    pub transitions_sent: u64,
-    /// Episodes the outbound queue dropped whole.
-    pub episodes_dropped: u64,
-    /// True when a stop request ended the run.
-    pub stopped: bool,
-}
-
-/// The policy layout of fresh weights: the settings' observation and the learner's actor
-/// (`ppo.hidden`, `ppo.activation`), so the learner's weights fit it.
+/// The policy layout of the controller's slot: the settings' observation and the learner's
+/// actor (`ppo.hidden`, `ppo.activation`), so the learner's weights fit it.
 pub fn initial_layout(settings: &Settings) -> PolicyLayout {
     PolicyLayout {
         obs_dim: settings.observation.layout().dim(),
@@ -136,17 +125,24 @@ pub fn resolve_settings(args: &TrainArgs) -> anyhow::Result<Settings> {
     Ok(settings)
 }
 
-/// The policy to start from, with its version.
+/// The policy slot to start from: the policy file's weights and version, or untrained weights
+/// of the settings' layout at version 0, which are never played (the run waits for the
+/// learner's).
 fn initial_policy(args: &TrainArgs, settings: &Settings) -> anyhow::Result<PolicySlot> {
     match &args.policy {
         Some(path) => {
             let file = PolicyFile::load(path)
                 .with_context(|| format!("loading the policy {}", path.display()))?;
-            Ok(PolicySlot::new(file.weights, file.weights_version))
+            Ok(PolicySlot::new(
+                file.weights,
+                file.weights_version,
+                WeightsOrigin::Update,
+            ))
         }
         None => Ok(PolicySlot::new(
             PolicyWeights::initial(initial_layout(settings), args.seed)?,
             0,
+            WeightsOrigin::Initial,
         )),
     }
 }
@@ -158,19 +154,21 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<TrainSummary> {
     run_until(args, stop)
 }
 
-/// [`run`] with a caller's stop flag and no signal handler.
-pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummary> {
-    let settings = resolve_settings(args)?;
+/// The run directory with its settings and reference written, and the reference loaded.
+fn prepare_run_dir(
+    args: &TrainArgs,
+    settings: &Settings,
+) -> anyhow::Result<(RunDir, ReferenceTap, PathBuf)> {
     let run_dir = RunDir::create(
         &args
             .run_dir
             .clone()
             .unwrap_or_else(|| RunDir::default_path(unix_time_s(), "train")),
     )?;
-    run_dir.write_settings(&settings)?;
-    let (reference, reference_path) = match &args.reference {
+    run_dir.write_settings(settings)?;
+    let (reference, path) = match &args.reference {
         Some(path) => {
-            let tap = load_reference(path, &settings)?;
+            let tap = load_reference(path, settings)?;
             let bytes =
                 std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
             run_dir.write_reference(&bytes)?;
@@ -178,13 +176,22 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         }
         None => {
             let path = run_dir.write_reference(BUNDLED_REFERENCE)?;
-            (load_reference(&path, &settings)?, path)
+            (load_reference(&path, settings)?, path)
         }
     };
+    Ok((run_dir, reference, path))
+}
+
+/// [`run`] with a caller's stop flag and no signal handler.
+pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummary> {
+    let settings = resolve_settings(args)?;
+    let (run_dir, reference, reference_path) = prepare_run_dir(args, &settings)?;
     let policy = initial_policy(args, &settings)?;
+    let devices = &args.devices;
     let rig = Rig::build(
-        &args.devices.hand,
-        &args.devices.audio,
+        &devices.hand,
+        &devices.audio,
+        devices.pace,
         &settings,
         args.seed,
     )?;
@@ -195,27 +202,17 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
     }
     // iceoryx2 warns on stdout when it runs without a config file, which is the normal case.
     set_log_level(LogLevel::Error);
-    let ipc_settings = &settings.ipc;
-    let prefix = ipc_settings.service_prefix.clone();
-    let n_steps = settings.control.steps_per_episode() as usize;
-    let buffer = ipc_settings.transitions_buffer_len as usize;
+    let prefix = settings.ipc.service_prefix.clone();
     let episode_log = run_dir.fresh_episode_log();
     let publisher = TransitionPublisher::spawn::<ipc::Service, _>(
-        PublisherConfig {
-            prefix: prefix.clone(),
-            node_name: "rt-controller".to_owned(),
-            queue_capacity: 2 * (buffer + buffer / n_steps.max(1) + 2),
-            transitions_buffer: buffer,
-            heartbeat_period_ns: u64::from(ipc_settings.heartbeat_period_ms) * 1_000_000,
-            episode_log: Some(episode_log.clone()),
-        },
+        publisher_config(&settings, Some(episode_log.clone())),
         rig.clock.clone(),
     )
     .with_context(|| format!("publishing under the service prefix {prefix:?}"))?;
     let mut weights = WeightsSubscriber::<ipc::Service>::open(
         "rt-controller-weights",
         &prefix,
-        u64::from(ipc_settings.peer_timeout_ms) * 1_000_000,
+        u64::from(settings.ipc.peer_timeout_ms) * 1_000_000,
     )
     .with_context(|| format!("subscribing to {prefix}/weights"))?;
     let config = LoopConfig::from_settings(
@@ -224,7 +221,8 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         MonotonicClock::read_ns(),
         args.seed,
         ActionMode::Stochastic,
-    )?;
+    )?
+    .with_rig_seed(rig.world.as_ref().map(|_| args.seed));
     println!(
         "training on the {}: reference {}, run directory {}, services {prefix}/*, episode log {}",
         rig.description,
@@ -233,53 +231,33 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         episode_log.display()
     );
     if args.realtime {
-        if matches!(rig.clock, RigClock::Sim(_)) {
-            eprintln!(
-                "note: the simulated rig runs on simulated time, as fast as it can; --realtime \
-                 changes only its scheduling"
-            );
-        }
-        enter_realtime();
+        enter_realtime(&rig.clock);
     }
     let outbox = publisher.outbox();
-    let session = Session::start(
+    let started = Session::start(
         rig,
         &settings,
         &reference,
         config,
         policy,
         outbox.clone(),
-        stop.clone(),
+        stop,
     );
-    let mut session = match session {
+    let mut session = match started {
         Ok(session) => session,
         Err(e) => {
             let _ = publisher.finish();
             return Err(e);
         }
     };
-    let mut progress = Progress::new(args.episodes, &prefix);
-    let lockstep = args.lockstep.then_some(Lockstep {
-        rollout_steps: settings.ppo.n_steps as u64,
-        stop: stop.clone(),
+    let progress = Progress::new(args.episodes, &prefix, outbox);
+    let plan = plan_of(args, &settings, &reference, session.reference_aim(), &progress);
+    let trained = plan.and_then(|plan| {
+        crate::training::train(&mut session, &mut weights, plan, &progress)
     });
-    let warm = warm_start_of(
-        args,
-        &settings,
-        &reference,
-        session.reference_aim(),
-        &progress,
-    )?;
-    let played = play_episodes(
-        &mut session,
-        &mut weights,
-        &outbox,
-        (args.episodes, lockstep, warm),
-        &mut progress,
-    );
     let shutdown = session.shutdown();
     let stats = publisher.finish().context("stopping the publisher")?;
-    let mut summary = played?;
+    let mut summary = trained?;
     shutdown?;
     summary.policy_version = session.control.policy().version();
     summary.transitions_sent = stats.transitions_sent;
@@ -288,35 +266,72 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
     Ok(summary)
 }
 
-/// The run's warm start: with `warm_start.enabled`, unless `--policy` gives weights to start
-/// from; a reference the script cannot be fitted to is said and skipped.
-fn warm_start_of(
+/// The publisher thread's configuration for `settings`, writing `episode_log` if given.
+fn publisher_config(settings: &Settings, episode_log: Option<PathBuf>) -> PublisherConfig {
+    let ipc_settings = &settings.ipc;
+    let n_steps = settings.control.steps_per_episode() as usize;
+    let buffer = ipc_settings.transitions_buffer_len as usize;
+    PublisherConfig {
+        prefix: ipc_settings.service_prefix.clone(),
+        node_name: "rt-controller".to_owned(),
+        queue_capacity: 2 * (buffer + buffer / n_steps.max(1) + 2),
+        transitions_buffer: buffer,
+        heartbeat_period_ns: u64::from(ipc_settings.heartbeat_period_ms) * 1_000_000,
+        episode_log,
+    }
+}
+
+/// The run's plan: its budget, its pace with the learner and its warm start
+/// (`warm_start.enabled`, unless `--policy` gives weights to start from; a reference the
+/// script cannot be fitted to is said and skipped).
+fn plan_of(
     args: &TrainArgs,
     settings: &Settings,
     reference: &ReferenceTap,
     aim: &ReferenceAim,
     progress: &Progress,
-) -> anyhow::Result<Option<WarmStart>> {
-    if !settings.warm_start.enabled || args.policy.is_some() {
-        return Ok(None);
-    }
-    match Calibrator::new(reference, aim, &settings.control) {
-        Ok(calibrator) => Ok(Some(WarmStart {
-            calibrator,
-            settings: settings.warm_start.clone(),
-        })),
-        Err(CalibrationError::Features(e)) => {
-            Err(e).context("analysing the reference for the warm start")
+) -> anyhow::Result<TrainingPlan> {
+    let warm_start = if !settings.warm_start.enabled || args.policy.is_some() {
+        None
+    } else {
+        let criterion = settings.success.criterion();
+        match Calibrator::new(reference, aim, &settings.control, criterion) {
+            Ok(calibrator) => Some(WarmStart {
+                calibrator,
+                settings: settings.warm_start.clone(),
+            }),
+            Err(CalibrationError::Features(e)) => {
+                return Err(e).context("analysing the reference for the warm start");
+            }
+            Err(reason) => {
+                progress.note(&format!("warm start skipped: {reason}"));
+                None
+            }
         }
-        Err(reason) => {
-            progress.note(&format!("warm start skipped: {reason}"));
-            Ok(None)
-        }
-    }
+    };
+    Ok(TrainingPlan {
+        episodes: args.episodes,
+        pace: if args.lockstep {
+            LearnerPace::Lockstep {
+                rollout_steps: settings.ppo.n_steps as u64,
+            }
+        } else {
+            LearnerPace::Free
+        },
+        warm_start,
+        starts_from_policy_file: args.policy.is_some(),
+        learner_timeout_ns: LEARNER_TIMEOUT_NS,
+    })
 }
 
 /// Asks for SCHED_FIFO and locked memory; says what the system refused.
-fn enter_realtime() {
+fn enter_realtime(clock: &RigClock) {
+    if clock.is_simulated() {
+        eprintln!(
+            "note: the simulated rig runs on simulated time, as fast as it can; --realtime \
+             changes only its scheduling"
+        );
+    }
     if let Err(warning) = set_fifo_priority(REALTIME_PRIORITY) {
         eprintln!("warning: {warning}");
     }
@@ -325,194 +340,16 @@ fn enter_realtime() {
     }
 }
 
-/// Longest wait for the learner's next policy in lockstep mode (ns): an update takes about a
-/// second here, so a minute means the learner is gone.
-const LOCKSTEP_TIMEOUT_NS: u64 = 60_000_000_000;
-
-/// How often lockstep mode polls for the learner's next policy (ns).
-const LOCKSTEP_POLL_NS: u64 = 2_000_000;
-
-/// Lockstep mode: the rollout size after which the controller waits for the learner.
-struct Lockstep {
-    /// Clean transitions per learner rollout (`ppo.n_steps`).
-    rollout_steps: u64,
-    /// Ends a wait early on Ctrl-C.
-    stop: StopFlag,
-}
-
-impl Lockstep {
-    /// Polls for weights newer than `version` until they are swapped in, a stop is requested
-    /// or the timeout passes. Wall-clock waiting, outside the loop (between episodes).
-    fn wait_for_newer_policy(
-        &self,
-        session: &mut Session,
-        weights: &mut WeightsSubscriber<ipc::Service>,
-        version: u64,
-    ) -> anyhow::Result<()> {
-        let mut clock = MonotonicClock;
-        let give_up_ns = MonotonicClock::read_ns().saturating_add(LOCKSTEP_TIMEOUT_NS);
-        while session.control.policy().version() <= version {
-            if self.stop.is_stop_requested() {
-                return Ok(());
-            }
-            let now_ns = MonotonicClock::read_ns();
-            if now_ns > give_up_ns {
-                anyhow::bail!(
-                    "lockstep: no policy newer than version {version} arrived from the learner \
-                     within {} s",
-                    LOCKSTEP_TIMEOUT_NS / 1_000_000_000
-                );
-            }
-            session.control.swap_weights(Some(&mut *weights));
-            clock.sleep_until_ns(now_ns.saturating_add(LOCKSTEP_POLL_NS));
-        }
-        Ok(())
-    }
-}
-
-/// Plays one episode at a time within a run's episode budget, counting them in the summary.
-pub struct EpisodePlayer<'a> {
-    weights: &'a mut WeightsSubscriber<ipc::Service>,
-    episodes: Option<u64>,
-    summary: TrainSummary,
-}
-
-impl EpisodePlayer<'_> {
-    /// True while the budget has episodes left and no stop was requested.
-    pub fn may_play(&self) -> bool {
-        !self.summary.stopped && self.episodes.is_none_or(|n| self.summary.episodes < n)
-    }
-
-    /// Plays one episode (swapping in newer weights first) and reports it; `None` when no
-    /// episode was played: the reset failed (counted, try again) or a stop was requested.
-    pub fn play_one(
-        &mut self,
-        session: &mut Session,
-        progress: &mut Progress,
-    ) -> anyhow::Result<Option<EpisodeReport>> {
-        match session.play(Some(&mut *self.weights))? {
-            Played::Episode(report) => {
-                self.summary.episodes += 1;
-                if !EpisodeFlags(report.summary.flags).faults().is_clean() {
-                    self.summary.flagged += 1;
-                }
-                progress.episode(&report);
-                self.summary.stopped |= report.stopped;
-                Ok(Some(report))
-            }
-            Played::ResetFailed(failure) => {
-                self.summary.reset_failures += 1;
-                progress.note(&format!("reset failed: {failure}; trying again"));
-                Ok(None)
-            }
-            Played::Stopped => {
-                self.summary.stopped = true;
-                Ok(None)
-            }
-        }
-    }
-}
-
-/// Plays episodes until `episodes` are done or a stop is requested: first the warm start (if
-/// any), then the policy, waiting for the learner between rollouts in lockstep mode.
-fn play_episodes(
-    session: &mut Session,
-    weights: &mut WeightsSubscriber<ipc::Service>,
-    outbox: &Outbox,
-    (episodes, lockstep, warm_start): (Option<u64>, Option<Lockstep>, Option<WarmStart>),
-    progress: &mut Progress,
-) -> anyhow::Result<TrainSummary> {
-    if let Some(lockstep) = &lockstep {
-        progress.note("lockstep: waiting for the learner's first policy");
-        lockstep.wait_for_newer_policy(session, weights, 0)?;
-    }
-    let mut player = EpisodePlayer {
-        weights,
-        episodes,
-        summary: TrainSummary::default(),
-    };
-    let mut warm_start = warm_start;
-    if let Some(warm) = warm_start.as_mut() {
-        warm_up(session, &mut player, progress, warm, lockstep.as_ref())?;
-    }
-    let mut window = MatchWindow::new(
-        warm_start
-            .as_ref()
-            .map_or(0, |w| w.settings.refresh_window_episodes as usize),
-    );
-    let mut clean_steps_since_swap = 0_u64;
-    while player.may_play() {
-        let version_before = session.control.policy().version();
-        if let Some(report) = player.play_one(session, progress)? {
-            window.push(report.summary.judge().success);
-            if EpisodeFlags(report.summary.flags).is_clean() {
-                clean_steps_since_swap += u64::from(report.recorded_steps);
-            }
-        }
-        if !player.may_play() {
-            break;
-        }
-        if let Some(warm) = warm_start.as_mut()
-            && let Some(share) = window.share()
-            && share < warm.settings.refresh_success_below
-        {
-            progress.note(&format!(
-                "warm start: the policy matched the reference in {:.0} % of its last {} \
-                 episodes; fitting the script again",
-                share * 100.0,
-                warm.settings.refresh_window_episodes
-            ));
-            window.clear();
-            warm_up(session, &mut player, progress, warm, lockstep.as_ref())?;
-            clean_steps_since_swap = 0;
-            continue;
-        }
-        if let Some(lockstep) = &lockstep
-            && clean_steps_since_swap >= lockstep.rollout_steps
-            && session.control.policy().version() == version_before
-        {
-            lockstep.wait_for_newer_policy(session, player.weights, version_before)?;
-        }
-        let version = session.control.policy().version();
-        if version != version_before {
-            clean_steps_since_swap = 0;
-            progress.note(&format!("policy version {version} swapped in"));
-        }
-        progress.listeners(outbox, session.control.policy().version());
-    }
-    Ok(player.summary)
-}
-
-/// Runs the warm start and, in lockstep mode, waits for the learner's clone of its
-/// demonstrations.
-fn warm_up(
-    session: &mut Session,
-    player: &mut EpisodePlayer<'_>,
-    progress: &mut Progress,
-    warm: &mut WarmStart,
-    lockstep: Option<&Lockstep>,
-) -> anyhow::Result<()> {
-    let version = session.control.policy().version();
-    let outcome = warm_start::run(session, player, progress, warm)?;
-    if let Some(lockstep) = lockstep
-        && outcome.demonstrations > 0
-        && player.may_play()
-    {
-        progress.note("lockstep: waiting for the learner's clone of the demonstrations");
-        lockstep.wait_for_newer_policy(session, player.weights, version)?;
-    }
-    Ok(())
-}
-
 /// Progress output: a bar on a terminal, else plain lines on stdout.
 pub struct Progress {
     bar: Option<ProgressBar>,
     prefix: String,
-    told_no_listener: bool,
+    outbox: Outbox,
+    told_no_listener: std::cell::Cell<bool>,
 }
 
 impl Progress {
-    fn new(episodes: Option<u64>, prefix: &str) -> Self {
+    fn new(episodes: Option<u64>, prefix: &str, outbox: Outbox) -> Self {
         let bar = std::io::stderr().is_terminal().then(|| {
             let (bar, template) = match episodes {
                 Some(n) => (
@@ -529,44 +366,25 @@ impl Progress {
         Self {
             bar,
             prefix: prefix.to_owned(),
-            told_no_listener: false,
-        }
-    }
-
-    /// Prints a line above the bar.
-    pub fn note(&self, line: &str) {
-        match &self.bar {
-            Some(bar) => bar.println(line),
-            None => println!("{line}"),
-        }
-    }
-
-    /// Shows one played episode.
-    pub fn episode(&self, report: &EpisodeReport) {
-        let line = describe(report);
-        match &self.bar {
-            Some(bar) => {
-                bar.inc(1);
-                bar.set_message(line);
-            }
-            None => println!("{line}"),
+            outbox,
+            told_no_listener: std::cell::Cell::new(false),
         }
     }
 
     /// Says once when transitions reach nobody, and again when a learner comes back.
-    fn listeners(&mut self, outbox: &Outbox, version: u64) {
-        let sent = outbox.stats().transitions_sent > 0;
-        let listening = outbox.listeners() > 0;
-        if sent && !listening && !self.told_no_listener {
+    fn listeners(&self, version: u64) {
+        let sent = self.outbox.stats().transitions_sent > 0;
+        let listening = self.outbox.listeners() > 0;
+        if sent && !listening && !self.told_no_listener.get() {
             self.note(&format!(
                 "no learner is listening on {}/transitions: playing policy version {version} \
                  until one is",
                 self.prefix
             ));
-            self.told_no_listener = true;
-        } else if listening && self.told_no_listener {
+            self.told_no_listener.set(true);
+        } else if listening && self.told_no_listener.get() {
             self.note(&format!("a learner listens on {}/transitions", self.prefix));
-            self.told_no_listener = false;
+            self.told_no_listener.set(false);
         }
     }
 
@@ -575,16 +393,39 @@ impl Progress {
             bar.finish_and_clear();
         }
         println!(
-            "played {} episodes ({} flagged, {} failed resets){}; policy version {}; {} \
-             transitions sent, {} episodes dropped",
+            "played {} episodes ({} by the policy, {} flagged, {} failed resets, {} refits){}; \
+             policy version {}; {} transitions sent, {} episodes dropped",
             summary.episodes,
+            summary.policy_episodes,
             summary.flagged,
             summary.reset_failures,
+            summary.refits,
             if summary.stopped { ", stopped" } else { "" },
             summary.policy_version,
             summary.transitions_sent,
             summary.episodes_dropped
         );
+    }
+}
+
+impl TrainingObserver for Progress {
+    fn note(&self, line: &str) {
+        match &self.bar {
+            Some(bar) => bar.println(line),
+            None => println!("{line}"),
+        }
+    }
+
+    fn episode(&self, report: &EpisodeReport, criterion: &SuccessCriterion) {
+        let line = describe(report, criterion);
+        match &self.bar {
+            Some(bar) => {
+                bar.inc(1);
+                bar.set_message(line);
+            }
+            None => println!("{line}"),
+        }
+        self.listeners(report.summary.policy_version);
     }
 }
 
@@ -672,6 +513,7 @@ mod tests {
         PolicyFile {
             weights_version: 9,
             weights: PolicyWeights::initial(initial_layout(&Settings::default()), 2).unwrap(),
+            training_rig_seed: None,
         }
         .save(&path)
         .unwrap();

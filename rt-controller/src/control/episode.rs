@@ -11,7 +11,7 @@
 //! hand link never idles. Nothing between the steps allocates in the loop itself; what the
 //! scoring hooks do is theirs to document.
 
-use shared::msg::{EpisodeFlags, EpisodeSummary, Phase};
+use shared::msg::{EpisodeFlags, EpisodeSummary, NO_RIG_SEED, Phase};
 
 use super::ControlLoop;
 use super::scoring::{EpisodeScorer, RewardParts, StepScorer, WeightsSource};
@@ -190,6 +190,25 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         }
     }
 
+    /// Holds the finger at rest for `periods` control periods between episodes, on the loop's
+    /// schedule, keeping the hand link alive and the microphone drained (its audio is not
+    /// kept). For waits outside an episode, e.g. for the learner's next policy.
+    pub fn hold_rest(&mut self, periods: u32) {
+        self.outbox.status().set_phase(Phase::Waiting);
+        let rest_rad = self.config.safety.rest_angle_rad;
+        let start_ns = self.clock.now_ns();
+        self.schedule
+            .restart(start_ns.saturating_add(self.config.period_ns));
+        self.clip.begin(self.schedule.t0_ns());
+        for _ in 0..periods {
+            if self.clip.is_complete() {
+                let next_ns = self.schedule.deadline_ns(self.schedule.next_k());
+                self.clip.begin(next_ns);
+            }
+            self.idle_tick(rest_rad);
+        }
+    }
+
     /// Phases 3 and 4: waits (bounded) for the last window to arrive while holding the
     /// finger, fills in every step's amplitude reward from its aligned window, adds the
     /// episode-end terms to the last step, flags the episode, and hands the transitions and
@@ -236,6 +255,7 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             run_id: self.config.run_id,
             policy_version: self.policy.version(),
             t_start_ns: self.schedule.t0_ns(),
+            rig_seed: self.config.rig_seed.unwrap_or(NO_RIG_SEED),
             episode: self.episode,
             n_steps: self.recorded as u32,
             beat_count: score.beat_count,
@@ -243,6 +263,7 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             onset_error_ms: score.onset_error_ms,
             peak_error_db: score.peak_error_db,
             dtw_norm: score.dtw_norm,
+            attack_error_ms: score.attack_error_ms,
             ..EpisodeSummary::default()
         };
         let last = self.recorded.checked_sub(1);
@@ -280,6 +301,7 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         summary.reward_hit = score.reward_hit;
         summary.flags = flags.0;
 
+        self.contact.end_episode();
         let recorded = self.transitions.get(..self.recorded).unwrap_or_default();
         let published = self.outbox.push_episode(recorded, &summary).is_ok();
         self.episode = self.episode.wrapping_add(1);

@@ -24,6 +24,7 @@
 //! window of the aligned clip (see [`window`] for why), and the episode is published whole.
 //! A step allocates nothing: every buffer is sized in [`ControlLoop::new`].
 
+pub mod contact;
 pub mod episode;
 pub mod schedule;
 pub mod scoring;
@@ -35,6 +36,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
 use rand_distr::StandardNormal;
 use shared::config::ActionMode as ActionMeaning;
+use shared::config::AngleSource;
 use shared::msg::{EpisodeFlags, OBS_MAX, Phase, Transition};
 use shared::obs::{ObsError, ObsInput, ObservationBuilder, ObservationLayout};
 use shared::policy::{ActionMode, PolicyScratch};
@@ -48,6 +50,7 @@ use crate::policy_slot::PolicySlot;
 use crate::safety::{SafetyError, SafetyGuard, SafetyLimits, WatchdogLimits};
 use schedule::{Schedule, ScheduleError};
 use scoring::StepScorer;
+use contact::PadContact;
 use window::{ClipError, ClipSpec, EpisodeClip};
 
 use crate::script::{OpenLoopPolicy, ScriptedTap};
@@ -55,13 +58,18 @@ use crate::script::{OpenLoopPolicy, ScriptedTap};
 pub use episode::{EpisodeReport, Hooks, ResetFailure, ResetReport, ResetSpec, SwapReport};
 pub use settings::SettingsError;
 
-/// The reference's per-step targets the extended observation looks ahead into.
+/// The reference's per-step targets the extended observation looks ahead into, and its
+/// strokes for the beat timing.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ReferenceTracks {
     /// Reference mean amplitude of each step's window (dBFS), one per step.
     pub amp_dbfs: Vec<f32>,
     /// Reference onset-strength envelope sampled once per step, one per step.
     pub onset: Vec<f32>,
+    /// The reference's attacks as the scoring aims them (s from the first step), ascending.
+    pub attacks_s: Vec<f32>,
+    /// Each attack's stroke peak level (dBFS).
+    pub attack_levels_dbfs: Vec<f32>,
 }
 
 /// Everything the loop needs besides its devices, policy and outbox.
@@ -88,6 +96,8 @@ pub struct LoopConfig {
     pub tail_timeout_ns: u64,
     /// Observation layout (`paper` or `extended`); its dimension must match the policy's.
     pub observation: ObservationLayout,
+    /// Which angle the observation holds (config `observation.angle_source`).
+    pub angle_source: AngleSource,
     /// Sample when training, take the mean when deploying.
     pub action_mode: ActionMode,
     /// What the action means: the joint target, or its change over the step (config
@@ -95,6 +105,8 @@ pub struct LoopConfig {
     pub action_meaning: ActionMeaning,
     /// Seed of the action-sampling stream.
     pub seed: u64,
+    /// Seed of the simulated rig, recorded in every episode summary; `None` on hardware.
+    pub rig_seed: Option<u64>,
     /// Reference tracks for the extended observation (ignored in paper mode).
     pub reference: ReferenceTracks,
 }
@@ -209,6 +221,7 @@ pub struct ControlLoop<H: Hand, A: AudioSource, C: Clock> {
     audio_overruns_at_start: u64,
     rejected_weights: u32,
     script: Option<ScriptedEpisode>,
+    contact: PadContact,
 }
 
 impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
@@ -276,6 +289,7 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             audio_overruns_at_start: 0,
             rejected_weights: 0,
             script: None,
+            contact: PadContact::new(),
             policy,
             config,
         })
@@ -300,7 +314,8 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         let t0_ns = now_ns.saturating_add(self.config.period_ns);
         self.schedule.restart(t0_ns);
         self.clip.begin(t0_ns);
-        self.obs_builder.reset(self.state.angle_rad);
+        let angle = self.observed_angle_rad();
+        self.obs_builder.reset(angle);
         self.guard.begin_episode(self.state.angle_rad, now_ns);
         self.recorded = 0;
         self.flags = EpisodeFlags::CLEAN;
@@ -324,13 +339,19 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         let now_ns = self.clock.now_ns();
 
         self.read_state(now_ns);
+        self.contact.observe(
+            &self.state,
+            self.guard.last_target_rad(),
+            self.config.safety.rest_angle_rad,
+        );
         self.drain_audio(now_ns);
         let level_dbfs = match self.clip.newest_complete_window() {
             Some((_, window)) => scorer.level_dbfs(window),
             None => scorer.level_dbfs(&[]),
         };
+        let origin_rad = self.action_origin_rad();
         let input = ObsInput {
-            angle_rad: self.state.angle_rad,
+            angle_rad: self.observed_angle_rad(),
             velocity_rad_s: self.state.velocity_rad_s,
             dt_s: self.period_s,
             step_amp_dbfs: level_dbfs,
@@ -338,6 +359,8 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             n_steps: self.config.n_steps,
             ref_amp_dbfs: &self.config.reference.amp_dbfs,
             ref_onset: &self.config.reference.onset,
+            ref_attacks_s: &self.config.reference.attacks_s,
+            ref_attack_levels_dbfs: &self.config.reference.attack_levels_dbfs,
         };
         let obs_len = self.obs_builder.build(&input, &mut self.obs).unwrap_or(0);
         let (action, log_prob, target_rad) = match &self.script {
@@ -345,7 +368,8 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
                 let t_s = f64::from(step) * f64::from(self.period_s);
                 let clean_rad = scripted.script.target_rad(t_s) as f32;
                 let noise: f32 = self.rng.sample(StandardNormal);
-                (clean_rad, 0.0, clean_rad + scripted.noise_rad * noise)
+                let action = clean_rad - origin_rad;
+                (action, 0.0, clean_rad + scripted.noise_rad * noise)
             }
             None => {
                 let sample = self.obs.get(..obs_len).and_then(|obs| {
@@ -363,7 +387,7 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
                 // and counts it, and the episode is flagged.
                 let (action, log_prob) = sample.map_or((f32::NAN, 0.0), |s| (s.action, s.log_prob));
                 let target_rad = match self.config.action_meaning {
-                    ActionMeaning::Absolute => action,
+                    ActionMeaning::Absolute | ActionMeaning::PadRelative => origin_rad + action,
                     ActionMeaning::Delta => self.guard.last_target_rad() + action,
                 };
                 (action, log_prob, target_rad)
@@ -397,6 +421,30 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             action,
             commanded_rad,
         })
+    }
+
+    /// Where the action and the observed angles are measured from (rad): the pad's contact
+    /// angle in `pad_relative` mode (the upper joint limit before the first contact), else 0.
+    fn action_origin_rad(&self) -> f32 {
+        match self.config.action_meaning {
+            ActionMeaning::PadRelative => self.contact.origin_rad(self.config.safety.angle_max_rad),
+            ActionMeaning::Absolute | ActionMeaning::Delta => 0.0,
+        }
+    }
+
+    /// The angle the observation holds now: measured or last commanded, from the action's
+    /// origin.
+    fn observed_angle_rad(&self) -> f32 {
+        let angle = match self.config.angle_source {
+            AngleSource::Measured => self.state.angle_rad,
+            AngleSource::Commanded => self.guard.last_target_rad(),
+        };
+        angle - self.action_origin_rad()
+    }
+
+    /// The pad's contact angle as the loop measured it.
+    pub fn pad_contact(&self) -> &PadContact {
+        &self.contact
     }
 
     /// Reads the measured state; on failure keeps the last one and flags the episode.

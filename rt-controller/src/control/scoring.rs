@@ -50,6 +50,9 @@ pub struct EpisodeScore {
     pub peak_error_db: f32,
     /// Normalised DTW distance of the onset envelopes.
     pub dtw_norm: f32,
+    /// Mean absolute error of the matched beats' attacks, timed to the sample, against the
+    /// reference's own (ms); NaN when none matched.
+    pub attack_error_ms: f32,
     /// Defects the scorer found in the clip (e.g. [`EpisodeFlags::AUDIO_DROPOUT`]).
     pub flags: EpisodeFlags,
 }

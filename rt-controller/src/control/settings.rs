@@ -22,6 +22,7 @@ use shared::reference::ReferenceTap;
 use thiserror::Error;
 
 use super::{LoopConfig, ReferenceTracks, ResetSpec};
+use crate::score::aim::ReferenceAim;
 use crate::safety::{SafetyLimits, WatchdogLimits};
 
 /// A still finger lies this close to the rest angle (rad): the sensor's noise and the position
@@ -55,7 +56,8 @@ pub enum SettingsError {
 }
 
 impl ReferenceTracks {
-    /// The reference's per-step level (dBFS) and onset envelope, for the extended observation.
+    /// The reference's per-step level (dBFS) and onset envelope, for the extended observation;
+    /// no strokes yet (see [`ReferenceTracks::with_strokes`]).
     pub fn from_reference(reference: &ReferenceTap) -> Self {
         Self {
             amp_dbfs: reference.step_level_dbfs().to_vec(),
@@ -64,6 +66,19 @@ impl ReferenceTracks {
                 .iter()
                 .map(|&v| v as f32)
                 .collect(),
+            attacks_s: Vec::new(),
+            attack_levels_dbfs: Vec::new(),
+        }
+    }
+
+    /// The tracks with the reference's strokes as the scoring aims them: `aim`'s attack targets
+    /// and stroke levels.
+    #[must_use]
+    pub fn with_strokes(self, aim: &ReferenceAim) -> Self {
+        Self {
+            attacks_s: aim.attack_targets_s().map(|t| t as f32).collect(),
+            attack_levels_dbfs: aim.strokes().iter().map(|s| s.peak_dbfs as f32).collect(),
+            ..self
         }
     }
 }
@@ -118,11 +133,19 @@ impl LoopConfig {
             jitter_tolerance_samples: control.audio_jitter_tolerance_samples(),
             tail_timeout_ns: TAIL_TIMEOUT_NS,
             observation: settings.observation.layout(),
+            angle_source: settings.observation.angle_source,
             action_mode,
             action_meaning: control.action_mode,
             seed,
+            rig_seed: None,
             reference: ReferenceTracks::from_reference(reference),
         })
+    }
+
+    /// The configuration with the simulated rig's seed recorded in every episode summary.
+    #[must_use]
+    pub fn with_rig_seed(self, rig_seed: Option<u64>) -> Self {
+        Self { rig_seed, ..self }
     }
 }
 

@@ -13,7 +13,7 @@
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
 use shared::msg::services::{self, ServiceError, ServiceKind};
-use shared::msg::{Heartbeat, ProcessRole, WeightsHeader};
+use shared::msg::{Heartbeat, ProcessRole, WeightsHeader, WeightsOrigin};
 use shared::policy::{WeightsRejection, validate_weights};
 use thiserror::Error;
 
@@ -50,6 +50,8 @@ pub struct RejectionCounts {
     pub negative_variance: u32,
     /// Versions not newer than the slot's newest.
     pub stale: u32,
+    /// Untrained initial weights offered while the slot plays trained ones.
+    pub untrained: u32,
     /// Messages that passed validation but that the slot refused.
     pub slot_refused: u32,
     /// iceoryx2 receive failures.
@@ -65,6 +67,7 @@ impl RejectionCounts {
             + self.non_finite
             + self.negative_variance
             + self.stale
+            + self.untrained
             + self.slot_refused
             + self.receive_errors
     }
@@ -92,6 +95,9 @@ pub enum WeightsPoll {
     Rejected(WeightsRejection),
     /// The newest message carried a version the slot already has or passed.
     Stale(u64),
+    /// The newest message carried untrained initial weights while the slot plays trained ones
+    /// (a learner that started afresh beside a trained policy); the trained policy stays.
+    Untrained(u64),
     /// The message passed validation but the slot refused it.
     SlotRefused(SlotError),
     /// iceoryx2 failed to deliver.
@@ -176,11 +182,15 @@ impl<S: Service> WeightsSubscriber<S> {
             self.rejections.stale = self.rejections.stale.saturating_add(1);
             return WeightsPoll::Stale(header.version);
         }
+        if header.weights_origin() == WeightsOrigin::Initial && slot.origin().is_trained() {
+            self.rejections.untrained = self.rejections.untrained.saturating_add(1);
+            return WeightsPoll::Untrained(header.version);
+        }
         if let Err(rejection) = validate_weights(header, payload, slot.layout()) {
             self.rejections.count(rejection);
             return WeightsPoll::Rejected(rejection);
         }
-        match slot.offer(header.version, payload) {
+        match slot.offer(header.version, header.weights_origin(), payload) {
             Ok(()) => WeightsPoll::Accepted(header.version),
             Err(SlotError::Stale { offered, .. }) => {
                 self.rejections.stale = self.rejections.stale.saturating_add(1);
@@ -289,7 +299,7 @@ mod tests {
     }
 
     fn slot() -> PolicySlot {
-        PolicySlot::new(weights_with_bias(0.0), 0)
+        PolicySlot::new(weights_with_bias(0.0), 0, WeightsOrigin::Initial)
     }
 
     fn subscriber(prefix: &str) -> WeightsSubscriber<Local> {
@@ -311,6 +321,27 @@ mod tests {
         assert_eq!(slot.swap_if_pending(), Some(1));
         assert_eq!(slot.current().block(ParamBlock::L3Bias), &[0.25]);
         assert_eq!(sut.rejections().total(), 0);
+    }
+
+    #[test]
+    fn untrained_weights_never_replace_trained_ones() {
+        let prefix = prefix("untrained");
+        let mut sut = subscriber(&prefix);
+        let learner = learner(&prefix);
+        let mut slot = PolicySlot::new(weights_with_bias(0.5), 4, WeightsOrigin::Update);
+        let initial = weights_with_bias(0.0);
+        let header = WeightsHeader {
+            origin: WeightsOrigin::Initial as u32,
+            ..initial.weights_header(9, 0)
+        };
+        learner.send(header, initial.params());
+        assert_eq!(sut.poll(0, &mut slot), WeightsPoll::Untrained(9));
+        assert_eq!(slot.swap_if_pending(), None);
+        assert_eq!(sut.rejections().untrained, 1);
+        learner.send_valid(10, 0.25);
+        assert_eq!(sut.poll(0, &mut slot), WeightsPoll::Accepted(10));
+        assert_eq!(slot.swap_if_pending(), Some(10));
+        assert_eq!(slot.origin(), WeightsOrigin::Update);
     }
 
     #[test]

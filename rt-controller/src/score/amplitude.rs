@@ -7,7 +7,7 @@
 //! | mode | generated level | reference level |
 //! | --- | --- | --- |
 //! | soundtap | [`window_rms_dbfs`] | [`ReferenceTap::step_level_dbfs`] |
-//! | paper | [`paper_level`] (`100 mean\|x\|`) | [`paper_reference_level`] of the reference window |
+//! | paper | [`paper_level`] (`100 mean\|x\|`) | [`paper_reference_level`] of the reference window, scaled by `reward.paper_reference_gain` |
 
 use shared::config::{RewardMode, RewardSettings};
 use shared::features::window_rms_dbfs;
@@ -35,7 +35,7 @@ impl AmplitudeScorer {
             RewardMode::Paper => reference
                 .samples()
                 .chunks_exact(reference.samples_per_step())
-                .map(paper_reference_level)
+                .map(|window| paper_reference_level(window, settings.paper_reference_gain))
                 .collect(),
         };
         Self {

@@ -11,13 +11,14 @@
 //! | `onset_error_ms` | mean absolute time error of the beats matched in order to the reference's ([`OnsetMatcher`], `reward.onset_miss_penalty_s`); NaN when none matched |
 //! | `peak_error_db` | clip peak minus reference peak (dBFS) |
 //! | `dtw_norm` | DTW of the raw onset envelopes, cost over path length |
+//! | `attack_error_ms` | mean absolute error of the beats' attacks, each timed to the sample ([`measure_stroke`]), matched in order to the reference's own attacks timed the same way; NaN when none matched |
 //!
 //! The end terms' inputs depend on the mode. Soundtap scores `dtw_norm` and, for eq. 3, each
-//! beat's attack timed to the sample ([`measure_stroke`]) against the reference beat's attack
-//! moved to the middle of the window that keeps its onset frame ([`frame_centre_offsets_s`]):
-//! librosa's beats come in 11.6 ms frames, which would give the timing term no slope inside a
-//! frame and none towards the frame's middle. Paper scores the onsets and the DTW cost of the
-//! clips after [`PaperPreprocess`].
+//! beat's attack timed to the sample against the reference beat's aimed attack
+//! ([`ReferenceAim`]: its own attack, moved inside its onset frame's window when it sits near an
+//! edge): librosa's beats come in 11.6 ms frames, which would give the timing term no slope
+//! inside a frame. Paper scores the onsets and the DTW cost of the clips after
+//! [`PaperPreprocess`].
 //!
 //! A clip that cannot be analysed (a non-finite sample) scores the worst end terms, NaN
 //! metrics and [`EpisodeFlags::AUDIO_DROPOUT`]; so does a clip with a dropout
@@ -25,7 +26,7 @@
 
 use shared::config::{RewardMode, RewardSettings};
 use shared::features::{ClipAnalyzer, ClipFeatures, Dtw, FeatureError, SAMPLE_RATE_HZ};
-use shared::msg::EpisodeFlags;
+use shared::msg::{EpisodeFlags, SuccessCriterion};
 use shared::reference::ReferenceTap;
 use shared::reward::{EpisodeInputs, ONSET_DTW_MAX, OnsetMatcher, RewardFunction, RewardWeights};
 
@@ -50,8 +51,10 @@ struct ReferenceFeatures {
     beats_s: Vec<f64>,
     /// The strokes and their frame-centre offsets.
     aim: ReferenceAim,
-    /// Each beat's attack (s, to the sample) moved to the middle of its frame window.
+    /// Each beat's aimed attack (s, to the sample).
     attack_targets_s: Vec<f64>,
+    /// Each beat's own attack (s, to the sample).
+    attacks_s: Vec<f64>,
     peak_dbfs: f64,
 }
 
@@ -73,14 +76,21 @@ pub struct ClipScorer {
 }
 
 impl ClipScorer {
-    /// A scorer for clips of about `reference`'s length under `settings`.
-    pub fn new(settings: &RewardSettings, reference: &ReferenceTap) -> Result<Self, FeatureError> {
+    /// A scorer for clips of about `reference`'s length under `settings`, aiming eq. 3 inside
+    /// `criterion`'s attack bound.
+    pub fn new(
+        settings: &RewardSettings,
+        criterion: &SuccessCriterion,
+        reference: &ReferenceTap,
+    ) -> Result<Self, FeatureError> {
         let max_len = reference.samples().len() + reference.samples_per_step();
         let mut analyzer = ClipAnalyzer::new(SAMPLE_RATE_HZ, max_len)?;
         let mut features = ClipFeatures::with_capacity(max_len);
         let frames = features.onset_env.capacity();
-        let aim = ReferenceAim::measure(reference, &mut analyzer, &mut features)?;
+        let attack_bound_s = criterion.attack_error_ms_max.map(|ms| f64::from(ms) * 1e-3);
+        let aim = ReferenceAim::measure(reference, &mut analyzer, &mut features, attack_bound_s)?;
         let attack_targets_s = aim.attack_targets_s().collect();
+        let attacks_s = aim.strokes().iter().map(|s| s.attack_s).collect();
         let paper = match settings.mode {
             RewardMode::Soundtap => None,
             RewardMode::Paper => {
@@ -108,6 +118,7 @@ impl ClipScorer {
                 beats_s: reference.beat_times_s().to_vec(),
                 aim,
                 attack_targets_s,
+                attacks_s,
                 peak_dbfs: reference.peak_dbfs(),
             },
             generated_attacks_s: Vec::with_capacity(frames),
@@ -134,16 +145,22 @@ impl ClipScorer {
             self.onset_miss_penalty_s,
             self.timing_scale_s,
         );
+        self.generated_attacks_s.clear();
+        let room = self.generated_attacks_s.capacity();
+        self.generated_attacks_s.extend(
+            beats_s
+                .iter()
+                .take(room)
+                .map(|&beat_s| measure_stroke(clip, SAMPLE_RATE_HZ, beat_s).attack_s),
+        );
+        let attacks = self.metrics.score(
+            &self.generated_attacks_s,
+            &reference.attacks_s,
+            self.onset_miss_penalty_s,
+            self.timing_scale_s,
+        );
         let (generated_onsets_s, reference_onsets_s, dtw_distance) = match &mut self.paper {
             None => {
-                self.generated_attacks_s.clear();
-                let room = self.generated_attacks_s.capacity();
-                self.generated_attacks_s.extend(
-                    beats_s
-                        .iter()
-                        .take(room)
-                        .map(|&beat_s| measure_stroke(clip, SAMPLE_RATE_HZ, beat_s).attack_s),
-                );
                 (
                     self.generated_attacks_s.as_slice(),
                     reference.attack_targets_s.as_slice(),
@@ -167,6 +184,7 @@ impl ClipScorer {
             generated_onsets_s,
             reference_onsets_s,
             generated_peak_dbfs: self.features.peak_dbfs,
+            reference_peak_dbfs: reference.peak_dbfs,
             dtw_distance,
         });
         Ok(EpisodeScore {
@@ -180,6 +198,9 @@ impl ClipScorer {
                 .map_or(f32::NAN, |e| (e * 1000.0) as f32),
             peak_error_db: (self.features.peak_dbfs - reference.peak_dbfs) as f32,
             dtw_norm: dtw_norm as f32,
+            attack_error_ms: attacks
+                .mean_abs_error_s
+                .map_or(f32::NAN, |e| (e * 1000.0) as f32),
             flags: EpisodeFlags::CLEAN,
         })
     }
@@ -201,6 +222,7 @@ impl EpisodeScorer for ClipScorer {
             onset_error_ms: f32::NAN,
             peak_error_db: f32::NAN,
             dtw_norm: f32::NAN,
+            attack_error_ms: f32::NAN,
             flags: EpisodeFlags::AUDIO_DROPOUT,
         });
         if has_dropout(clip) {
@@ -248,7 +270,7 @@ mod tests {
     }
 
     fn scorer(settings: &RewardSettings) -> ClipScorer {
-        ClipScorer::new(settings, &reference()).unwrap()
+        ClipScorer::new(settings, &SuccessCriterion::SOUNDTAP, &reference()).unwrap()
     }
 
     #[test]
@@ -260,12 +282,12 @@ mod tests {
         assert_eq!(score.onset_error_ms, 0.0);
         assert_eq!(score.peak_error_db, 0.0);
         assert_eq!(score.dtw_norm, 0.0);
+        assert_eq!(score.attack_error_ms, 0.0);
         assert_eq!(score.reward_onset, 0.0);
         assert_eq!(score.reward_hit, 1.0);
         assert_eq!(score.flags, EpisodeFlags::CLEAN);
-        // Eq. 3 aims at the middle of the beat's frame window, at most half a frame away.
-        let half_frame_s = 0.5 * 512.0 / 44_100.0;
-        let floor = (-half_frame_s / settings.timing_scale_s).exp() as f32;
+        // Eq. 3 aims inside the attack bound of the reference's own attack.
+        let floor = (-0.005 / settings.timing_scale_s).exp() as f32;
         assert!(score.reward_timing >= floor, "{}", score.reward_timing);
     }
 
@@ -288,6 +310,11 @@ mod tests {
         let mut sut = scorer(&RewardSettings::default());
         let score = sut.score_episode(&clip(0.25, &[0.35]));
         assert_eq!(score.beat_count, 1);
+        assert!(
+            (score.attack_error_ms - 50.0).abs() < 0.1,
+            "{}",
+            score.attack_error_ms
+        );
         assert!(
             (score.onset_error_ms - 50.0).abs() < 12.0,
             "{}",

@@ -27,6 +27,7 @@ pub mod paper;
 
 use shared::config::RewardSettings;
 use shared::features::{FeatureError, SAMPLE_RATE_HZ};
+use shared::msg::SuccessCriterion;
 use shared::reference::ReferenceTap;
 use thiserror::Error;
 
@@ -58,9 +59,10 @@ pub enum ScorerError {
 }
 
 /// Both scorers for episodes of `n_steps` against `reference`, heard by an audio source at
-/// `audio_hz`, scored as `settings` say.
+/// `audio_hz`, scored as `settings` say, with eq. 3 aimed inside `criterion`'s bounds.
 pub fn tap_scorers(
     settings: &RewardSettings,
+    criterion: &SuccessCriterion,
     reference: &ReferenceTap,
     audio_hz: u32,
     n_steps: usize,
@@ -79,7 +81,7 @@ pub fn tap_scorers(
     }
     Ok((
         AmplitudeScorer::new(settings, reference),
-        ClipScorer::new(settings, reference)?,
+        ClipScorer::new(settings, criterion, reference)?,
     ))
 }
 
@@ -97,12 +99,12 @@ mod tests {
 
     #[test]
     fn scorers_are_built_for_a_matching_rate_and_length() {
-        assert!(tap_scorers(&RewardSettings::default(), &reference(), 44_100, 50).is_ok());
+        assert!(tap_scorers(&RewardSettings::default(), &SuccessCriterion::SOUNDTAP, &reference(), 44_100, 50).is_ok());
     }
 
     #[test]
     fn another_audio_rate_is_refused() {
-        let err = tap_scorers(&RewardSettings::default(), &reference(), 48_000, 50).unwrap_err();
+        let err = tap_scorers(&RewardSettings::default(), &SuccessCriterion::SOUNDTAP, &reference(), 48_000, 50).unwrap_err();
         assert_eq!(
             err,
             ScorerError::SampleRate {
@@ -114,7 +116,7 @@ mod tests {
 
     #[test]
     fn another_episode_length_is_refused() {
-        let err = tap_scorers(&RewardSettings::default(), &reference(), 44_100, 100).unwrap_err();
+        let err = tap_scorers(&RewardSettings::default(), &SuccessCriterion::SOUNDTAP, &reference(), 44_100, 100).unwrap_err();
         assert_eq!(
             err,
             ScorerError::Steps {

@@ -104,6 +104,13 @@ impl SimWorld {
         self.world.borrow_mut().skip_episodes(episodes);
     }
 
+    /// Draws every following episode's noise from streams no training episode uses, so an
+    /// evaluation never replays the noise a policy was trained on; the rig, its pad drift so
+    /// far and the episode count stay.
+    pub fn use_evaluation_noise(&self) {
+        self.world.borrow_mut().use_evaluation_noise();
+    }
+
     /// Forces `kind` at capture time `at_ns` (one of [`FaultKind::INJECTABLE`]); false when
     /// the kind cannot be forced or too many are pending.
     pub fn inject_fault(&self, kind: FaultKind, at_ns: u64) -> bool {

@@ -19,6 +19,11 @@ use super::transient::TransientKind;
 const LOG_CAPACITY: usize = 4096;
 const FORCED_TRANSIENTS: usize = 4;
 
+/// Added to an episode's number to key its noise streams in evaluation: evaluation episodes
+/// draw their noise (drift steps, dynamics, latency, gain, sensor, pad, motor, room and fault
+/// noise) from streams no training episode of a run of fewer than 2^48 episodes uses.
+pub(crate) const EVALUATION_NOISE_KEY: u64 = 1 << 48;
+
 /// An audible impact of the fingertip on the pad.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ImpactEvent {
@@ -36,6 +41,7 @@ pub(crate) struct World {
     settings: SimSettings,
     seed: u64,
     episode: u64,
+    noise_key_offset: u64,
     origin_ns: u64,
     substep: u64,
     session_finger: FingerParams,
@@ -105,6 +111,7 @@ impl World {
             settings: settings.clone(),
             seed,
             episode: 0,
+            noise_key_offset: 0,
             origin_ns,
             substep: 0,
             session_finger,
@@ -129,7 +136,7 @@ impl World {
         if !self.settings.randomize {
             return self.session_finger;
         }
-        let mut rng = stream_rng(self.seed, Stream::EpisodeFinger, episode);
+        let mut rng = stream_rng(self.seed, Stream::EpisodeFinger, self.noise_key(episode));
         let span = self.settings.finger.pad_angle_rad;
         let pad = if episode == 0 {
             pad_before
@@ -147,6 +154,17 @@ impl World {
         super::reference::human_tap_level_offset_db(&self.settings, self.seed)
     }
 
+    /// The key of episode `episode`'s noise streams.
+    fn noise_key(&self, episode: u64) -> u64 {
+        episode.wrapping_add(self.noise_key_offset)
+    }
+
+    /// Draws every following episode's noise from the evaluation streams
+    /// ([`EVALUATION_NOISE_KEY`]); the rig and what was played on it stay.
+    pub(crate) fn use_evaluation_noise(&mut self) {
+        self.noise_key_offset = EVALUATION_NOISE_KEY;
+    }
+
     /// Counts `episodes` episodes as played: the pad drift walks through each of them, so the
     /// next [`Self::begin_episode`] draws what it would after them.
     pub(crate) fn skip_episodes(&mut self, episodes: u64) {
@@ -162,17 +180,18 @@ impl World {
     /// Time goes on; audio captured before stays deliverable.
     pub(crate) fn begin_episode(&mut self) {
         self.episode += 1;
-        let e = self.episode;
-        self.finger_params = self.draw_episode_finger(e, self.finger_params.pad_angle_rad);
+        self.finger_params =
+            self.draw_episode_finger(self.episode, self.finger_params.pad_angle_rad);
+        let key = self.noise_key(self.episode);
         self.finger = Finger::at_rest(self.settings.finger.rest_angle_rad);
         self.link
-            .begin_episode(stream_rng(self.seed, Stream::EpisodeLink, e));
+            .begin_episode(stream_rng(self.seed, Stream::EpisodeLink, key));
         let first = self.substep * SUBSTEP_SAMPLES as u64;
         self.acoustics
-            .begin_episode(&self.settings, self.seed, e, first);
-        let latency = episode_latency_ns(&self.settings, self.session_latency_s, self.seed, e);
+            .begin_episode(&self.settings, self.seed, key, first);
+        let latency = episode_latency_ns(&self.settings, self.session_latency_s, self.seed, key);
         self.recorder
-            .begin_episode(latency, stream_rng(self.seed, Stream::EpisodeFaults, e));
+            .begin_episode(latency, stream_rng(self.seed, Stream::EpisodeFaults, key));
         self.forced = [None; FORCED_TRANSIENTS];
         self.record_joint();
     }

@@ -21,11 +21,11 @@
 
 use shared::config::ControlSettings;
 use shared::features::{ClipAnalyzer, ClipFeatures, FeatureError};
-use shared::msg::EpisodeSummary;
+use shared::msg::{EpisodeSummary, SuccessCriterion};
 use shared::reference::ReferenceTap;
 use thiserror::Error;
 
-use crate::score::aim::ReferenceAim;
+use crate::score::aim::{ReferenceAim, ShiftWindow};
 use crate::score::attack::{StrokeSound, measure_strokes};
 use crate::script::{MAX_STROKES, ScriptedTap};
 
@@ -44,8 +44,6 @@ const UNHEARD_SPEED_FACTOR: f64 = 1.4;
 const ALIGNED_S: f64 = 0.002;
 /// Step of the frame offset (s).
 const FRAME_OFFSET_STEP_S: f64 = 0.004;
-/// Largest frame offset (s).
-const FRAME_OFFSET_MAX_S: f64 = 0.012;
 /// Farthest a heard beat may be from a reference beat to be paired with it (s).
 const PAIRING_WINDOW_S: f64 = 0.15;
 /// Shortest travel assumed for the travel-time correction (rad).
@@ -86,20 +84,23 @@ pub struct Calibrator {
     script: ScriptedTap,
     reference: Vec<StrokeSound>,
     frame_offsets_s: [f64; MAX_STROKES],
+    windows: [ShiftWindow; MAX_STROKES],
     max_speed_rad_s: f64,
     analyzer: ClipAnalyzer,
     features: ClipFeatures,
+    criterion: SuccessCriterion,
     successes_in_a_row: u32,
 }
 
 impl Calibrator {
     /// A calibrator for `reference`, whose strokes and frame offsets are `aim`, with the joint
-    /// limits of `control`; the first script aims each stroke at its reference beat with a
-    /// guessed lead.
+    /// limits of `control`, judging probes by `criterion`; the first script aims each stroke at
+    /// its reference beat with a guessed lead.
     pub fn new(
         reference: &ReferenceTap,
         aim: &ReferenceAim,
         control: &ControlSettings,
+        criterion: SuccessCriterion,
     ) -> Result<Self, CalibrationError> {
         let rate = reference.features().sample_rate_hz;
         let strokes = aim.strokes().to_vec();
@@ -120,7 +121,7 @@ impl Calibrator {
         let max_len = reference.samples().len() + reference.samples_per_step();
         let analyzer = ClipAnalyzer::new(rate, max_len)?;
         let features = ClipFeatures::with_capacity(max_len);
-        let frame_offsets_s = aim.frame_offsets_s();
+        let frame_offsets_s = aim.aim_offsets_s();
         for ((start, stroke), offset_s) in script
             .starts_s
             .iter_mut()
@@ -133,9 +134,11 @@ impl Calibrator {
             script,
             reference: strokes,
             frame_offsets_s,
+            windows: aim.windows(),
             max_speed_rad_s,
             analyzer,
             features,
+            criterion,
             successes_in_a_row: 0,
         })
     }
@@ -171,7 +174,7 @@ impl Calibrator {
             &self.features.beat_times_s,
         );
         let pairs = pair(&self.reference, &heard);
-        let success = summary.judge().success;
+        let success = summary.judge(&self.criterion).success;
         let mut outcome = ProbeOutcome {
             success,
             paired: pairs.iter().flatten().count(),
@@ -213,10 +216,11 @@ impl Calibrator {
         heard: Option<&StrokeSound>,
         travel_rad: f64,
     ) {
-        let (Some(start), Some(speed), Some(offset)) = (
+        let (Some(start), Some(speed), Some(offset), Some(window)) = (
             self.script.starts_s.get(k).copied(),
             self.script.speeds_rad_s.get(k).copied(),
             self.frame_offsets_s.get_mut(k),
+            self.windows.get(k),
         ) else {
             return;
         };
@@ -225,8 +229,8 @@ impl Calibrator {
                 let mut error_s = h.attack_s - (reference.attack_s + *offset);
                 let frame_error_s = h.beat_s - reference.beat_s;
                 if error_s.abs() < ALIGNED_S && frame_error_s.abs() > 1e-6 {
-                    *offset = (*offset - FRAME_OFFSET_STEP_S * frame_error_s.signum())
-                        .clamp(-FRAME_OFFSET_MAX_S, FRAME_OFFSET_MAX_S);
+                    *offset =
+                        window.clamp(*offset - FRAME_OFFSET_STEP_S * frame_error_s.signum());
                     error_s = h.attack_s - (reference.attack_s + *offset);
                 }
                 let level_db = reference.peak_dbfs - h.peak_dbfs;
@@ -317,11 +321,17 @@ mod tests {
 
     /// A calibrator for `reference`, aimed as the episode scorer aims it.
     fn calibrator_for(reference: &ReferenceTap) -> Result<Calibrator, CalibrationError> {
-        let scorer = ClipScorer::new(&RewardSettings::default(), reference).unwrap();
+        let scorer = ClipScorer::new(
+            &RewardSettings::default(),
+            &SuccessCriterion::SOUNDTAP,
+            reference,
+        )
+        .unwrap();
         Calibrator::new(
             reference,
             scorer.reference_aim(),
             &ControlSettings::default(),
+            SuccessCriterion::SOUNDTAP,
         )
     }
 

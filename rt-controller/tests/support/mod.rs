@@ -17,7 +17,7 @@ use rt_controller::score::{AmplitudeScorer, ClipScorer, tap_scorers};
 use rt_controller::sim::{SimHand, SimMicrophone, SimRig, SimWorld};
 use shared::config::Settings;
 use shared::config::sim::SimSettings;
-use shared::msg::{EpisodeSummary, Transition};
+use shared::msg::{EpisodeSummary, Transition, WeightsOrigin};
 use shared::policy::{ActionMode, Activation, ParamBlock, PolicyLayout, PolicyWeights};
 use shared::reference::ReferenceTap;
 
@@ -88,6 +88,7 @@ impl Fixture {
     pub fn scorers(&self) -> (AmplitudeScorer, ClipScorer) {
         tap_scorers(
             &self.settings.reward,
+            &self.settings.success.criterion(),
             &self.reference,
             44_100,
             N_STEPS as usize,
@@ -125,12 +126,17 @@ impl Fixture {
         PolicySlot::new(
             PolicyWeights::initial(layout(self.obs_dim()), 5).unwrap(),
             0,
+            WeightsOrigin::Initial,
         )
     }
 
     /// A policy whose mean action is `action_rad` whatever it observes.
     pub fn constant_policy(&self, action_rad: f32) -> PolicySlot {
-        PolicySlot::new(constant_weights(self.obs_dim(), action_rad), 0)
+        PolicySlot::new(
+            constant_weights(self.obs_dim(), action_rad),
+            0,
+            WeightsOrigin::Initial,
+        )
     }
 }
 

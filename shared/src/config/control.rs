@@ -37,6 +37,11 @@ pub enum ActionMode {
     Absolute,
     /// The action is the change of the joint target over this step (rad).
     Delta,
+    /// The action is the joint target measured from the pad (rad): the target is the angle
+    /// where the finger last stopped against the pad plus the action, so a policy's stroke
+    /// keeps its timing when the pad moves. The observation's angles are measured from the
+    /// pad too.
+    PadRelative,
 }
 
 /// `[control]`: the fixed-rate loop, the episode, the joint limits, the reset and the watchdog.

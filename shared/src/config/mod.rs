@@ -13,6 +13,7 @@
 //! - [`sim::SimSettings`] (`[sim]`): the simulated world and its domain randomisation.
 //! - [`WarmStartSettings`] (`[warm_start]`): calibration probes, demonstrations and behaviour
 //!   cloning before PPO.
+//! - [`SuccessSettings`] (`[success]`): when an episode matches its reference.
 //! - [`ConfigError`] and [`check_range`], the one range check every section uses.
 //!
 //! # Files
@@ -27,6 +28,7 @@ mod observation;
 pub mod ppo;
 mod reward;
 pub mod sim;
+mod success;
 mod warm_start;
 
 use std::path::Path;
@@ -39,8 +41,9 @@ pub use control::{
     SAFE_VELOCITY_LIMIT_RAD_S,
 };
 pub use ipc::IpcSettings;
-pub use observation::{LOOKAHEAD_STEPS_MAX, ObservationMode, ObservationSettings};
+pub use observation::{AngleSource, LOOKAHEAD_STEPS_MAX, ObservationMode, ObservationSettings};
 pub use reward::{PAPER_HIT_THRESHOLD_DBFS, RewardMode, RewardSettings};
+pub use success::SuccessSettings;
 pub use warm_start::WarmStartSettings;
 
 /// An invalid or unreadable settings file.
@@ -128,6 +131,8 @@ pub struct Settings {
     pub sim: sim::SimSettings,
     /// `[warm_start]`.
     pub warm_start: WarmStartSettings,
+    /// `[success]`: when an episode matches its reference.
+    pub success: SuccessSettings,
 }
 
 impl Settings {
@@ -144,6 +149,7 @@ impl Settings {
             ppo: ppo::PpoSettings::paper(),
             sim: sim::SimSettings::paper(),
             warm_start: WarmStartSettings::paper(),
+            success: SuccessSettings::paper(),
         }
     }
 
@@ -184,12 +190,13 @@ impl Settings {
         self.ppo.validate()?;
         self.sim.validate()?;
         self.warm_start.validate()?;
-        if self.warm_start.enabled && self.control.action_mode != ActionMode::Absolute {
-            return Err(ConfigError::Inconsistent(format!(
-                "`warm_start.enabled` = true needs `control.action_mode` = \"absolute\" (got {:?}): \
-                 the demonstrations are joint targets",
-                self.control.action_mode
-            )));
+        self.success.validate()?;
+        if self.warm_start.enabled && self.control.action_mode == ActionMode::Delta {
+            return Err(ConfigError::Inconsistent(
+                "`warm_start.enabled` = true needs `control.action_mode` = \"absolute\" or \
+                 \"pad_relative\" (got \"delta\"): the demonstrations are joint targets"
+                    .to_owned(),
+            ));
         }
         Ok(())
     }

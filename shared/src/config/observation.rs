@@ -10,10 +10,22 @@ use crate::obs::ObservationLayout;
 pub use crate::obs::ObservationMode;
 
 /// Most reference steps the extended observation may look ahead: paper part (6) + episode phase
-/// (1) + two numbers per lookahead step must fit in `msg::OBS_MAX`.
+/// (1) + two numbers per lookahead step + the beat timing (3) must fit in `msg::OBS_MAX`.
 pub const LOOKAHEAD_STEPS_MAX: u32 = crate::obs::LOOKAHEAD_MAX as u32;
 
-/// `[observation]`: the observation mode and the extended mode's lookahead.
+/// Which joint angle the observation's angles (and the velocities differenced from them in
+/// paper mode) are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AngleSource {
+    /// The angle the hand measures. The default.
+    #[default]
+    Measured,
+    /// The target last commanded, after the safety guard, as the paper's code observed.
+    Commanded,
+}
+
+/// `[observation]`: the observation mode, the extended mode's lookahead and the angle source.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObservationSettings {
@@ -21,6 +33,8 @@ pub struct ObservationSettings {
     pub mode: ObservationMode,
     /// Upcoming reference steps in the extended observation (steps); ignored in paper mode.
     pub lookahead_steps: u32,
+    /// Which angle the observation holds.
+    pub angle_source: AngleSource,
 }
 
 impl Default for ObservationSettings {
@@ -28,15 +42,17 @@ impl Default for ObservationSettings {
         Self {
             mode: ObservationMode::Extended,
             lookahead_steps: 5,
+            angle_source: AngleSource::Measured,
         }
     }
 }
 
 impl ObservationSettings {
-    /// The paper's 6-number observation.
+    /// The paper code's 6-number observation, of commanded angles.
     pub fn paper() -> Self {
         Self {
             mode: ObservationMode::Paper,
+            angle_source: AngleSource::Commanded,
             ..Self::default()
         }
     }
@@ -72,7 +88,7 @@ mod tests {
         };
         assert_eq!(
             sut.validate().unwrap_err().to_string(),
-            "`observation.lookahead_steps` = 0 is out of range: allowed [1, 12]"
+            "`observation.lookahead_steps` = 0 is out of range: allowed [1, 11]"
         );
     }
 

@@ -10,14 +10,37 @@ use serde::{Deserialize, Serialize};
 use super::{ConfigError, check_range};
 use crate::policy::{Activation, HIDDEN_MAX};
 
+/// How the Adam step size moves during training.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LrSchedule {
+    /// `learning_rate` throughout. The default.
+    #[default]
+    Constant,
+    /// rl_games' adaptive schedule, after every epoch: divided by 1.5 when the epoch's mean
+    /// approximate KL exceeds twice `kl_adaptive_target`, multiplied by 1.5 when it falls below
+    /// half of it, within [`LR_ADAPTIVE_MIN`, `LR_ADAPTIVE_MAX`]; it starts at `learning_rate`
+    /// and is checkpointed.
+    KlAdaptive,
+}
+
+/// Smallest step size the adaptive schedule sets (rl_games' bound).
+pub const LR_ADAPTIVE_MIN: f64 = 1e-6;
+/// Largest step size the adaptive schedule sets (rl_games' bound).
+pub const LR_ADAPTIVE_MAX: f64 = 1e-2;
+
 /// PPO hyperparameters (the `[ppo]` section of the settings).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PpoSettings {
     /// Seed of the weight initialisation and of the minibatch shuffling.
     pub seed: u64,
-    /// Adam step size (constant over training).
+    /// Adam step size: throughout, or where the adaptive schedule starts.
     pub learning_rate: f64,
+    /// How the step size moves.
+    pub lr_schedule: LrSchedule,
+    /// Approximate KL per epoch the adaptive schedule keeps the updates near.
+    pub kl_adaptive_target: f64,
     /// Adam epsilon, added to `sqrt(v_hat)` as in PyTorch (CleanRL and SB3 use 1e-5, PyTorch's default is 1e-8).
     pub adam_eps: f64,
     /// Widths of the two hidden layers of each of the actor and the critic (units; the policy
@@ -30,6 +53,9 @@ pub struct PpoSettings {
     pub orthogonal_init: bool,
     /// Initial value of the state-independent log standard deviation of the action (log rad).
     pub log_std_init: f64,
+    /// Floor of the log standard deviation (log rad): the policy never explores less than
+    /// `exp(log_std_min)`, and the controller samples with the floored value.
+    pub log_std_min: f64,
     /// Transitions per rollout: an update starts once whole episodes hold at least this many.
     pub n_steps: usize,
     /// Transitions per minibatch (one Adam step each).
@@ -71,11 +97,14 @@ impl Default for PpoSettings {
         Self {
             seed: 1,
             learning_rate: 3e-5,
+            lr_schedule: LrSchedule::Constant,
+            kl_adaptive_target: 0.01,
             adam_eps: 1e-5,
             hidden: [128, 128],
             activation: Activation::Tanh,
             orthogonal_init: true,
             log_std_init: 0.0,
+            log_std_min: -20.0,
             n_steps: 2048,
             minibatch_size: 64,
             update_epochs: 10,
@@ -102,11 +131,14 @@ impl PpoSettings {
         Self {
             seed: 111,
             learning_rate: 3e-4,
+            lr_schedule: LrSchedule::Constant,
+            kl_adaptive_target: 0.01,
             adam_eps: 1e-8,
             hidden: [128, 128],
             activation: Activation::Relu,
             orthogonal_init: false,
             log_std_init: 0.0,
+            log_std_min: -20.0,
             n_steps: 2000,
             minibatch_size: 40,
             update_epochs: 10,
@@ -133,6 +165,13 @@ impl PpoSettings {
         check_range("ppo.hidden[0]", self.hidden[0], 1, HIDDEN_MAX)?;
         check_range("ppo.hidden[1]", self.hidden[1], 1, HIDDEN_MAX)?;
         check_range("ppo.log_std_init", self.log_std_init, -10.0, 5.0)?;
+        check_range("ppo.log_std_min", self.log_std_min, -20.0, 5.0)?;
+        check_range(
+            "ppo.kl_adaptive_target",
+            self.kl_adaptive_target,
+            1e-6,
+            10.0,
+        )?;
         check_range("ppo.n_steps", self.n_steps, 1, 1_000_000)?;
         check_range("ppo.minibatch_size", self.minibatch_size, 1, self.n_steps)?;
         check_range("ppo.update_epochs", self.update_epochs, 1, 1000)?;

@@ -12,6 +12,8 @@
 //! | `timing_scale_s` | eq. 3 scale of the matched error | eq. 3 scale of the onset-time distance (1 s) |
 //! | `onset_miss_penalty_s` | eq. 3 and the onset-error metric | only the onset-error metric |
 //! | `hit_threshold_dbfs` | eq. 4's epsilon | "did not touch" gate of all end terms (0.0155 peak) |
+//! | `hit_level_scale_db` | eq. 4's loudness grading (0: binary) | not read |
+//! | `paper_reference_gain` | not read | factor on the reference before its step levels (the code's 1/20; 1 here, see the field) |
 
 use serde::{Deserialize, Serialize};
 
@@ -61,6 +63,14 @@ pub struct RewardSettings {
     pub onset_miss_penalty_s: f64,
     /// Peak level the generated clip must reach to count as a hit (dBFS): eq. 4's epsilon.
     pub hit_threshold_dbfs: f64,
+    /// Soundtap mode: peak level error that shrinks the hit by a factor e (dB), so the hit also
+    /// says how close the loudness is; 0 keeps the hit binary.
+    pub hit_level_scale_db: f64,
+    /// Paper mode: the factor on the reference's samples before its step levels are measured.
+    /// The paper's code used 1/20, which compensated its own recording gain; where the reference
+    /// is already at the rig's level (`sim.reference_through_rig`, `sim.reference_gain_db`) the
+    /// faithful reading is 1, which makes eq. 1 highest at the reference's own level.
+    pub paper_reference_gain: f64,
 }
 
 impl Default for RewardSettings {
@@ -75,6 +85,8 @@ impl Default for RewardSettings {
             timing_scale_s: 0.02,
             onset_miss_penalty_s: 0.1,
             hit_threshold_dbfs: -30.0,
+            hit_level_scale_db: 0.0,
+            paper_reference_gain: 1.0,
         }
     }
 }
@@ -124,6 +136,18 @@ impl RewardSettings {
             self.hit_threshold_dbfs,
             -120.0,
             0.0,
+        )?;
+        check_range(
+            "reward.hit_level_scale_db",
+            self.hit_level_scale_db,
+            0.0,
+            100.0,
+        )?;
+        check_range(
+            "reward.paper_reference_gain",
+            self.paper_reference_gain,
+            1e-6,
+            1e6,
         )?;
         if self.w_amp + self.w_onset + self.w_timing + self.w_hit == 0.0 {
             return Err(ConfigError::Inconsistent(

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 /// What an episode sounded like against its reference; published after the episode's transitions.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("soundtap::EpisodeSummary.v1")]
+#[type_name("soundtap::EpisodeSummary.v2")]
 pub struct EpisodeSummary {
     /// Identifies the controller run (see `Transition::run_id`).
     pub run_id: u64,
@@ -14,6 +14,8 @@ pub struct EpisodeSummary {
     pub policy_version: u64,
     /// Controller-clock time of the episode's first step (ns).
     pub t_start_ns: u64,
+    /// Seed of the simulated rig it was played on; [`NO_RIG_SEED`] on hardware.
+    pub rig_seed: u64,
     /// Episode number within the run.
     pub episode: u32,
     /// Number of steps played.
@@ -40,33 +42,70 @@ pub struct EpisodeSummary {
     pub dtw_norm: f32,
     /// Episode flags (`EpisodeFlags` bits).
     pub flags: u32,
-    /// Explicit padding so the layout has no hidden bytes (not serialised).
-    #[serde(skip)]
-    pub pad: u32,
+    /// Mean absolute error of the matched beats' attacks, each timed to the sample, against
+    /// the reference's own attacks timed the same way (ms); NaN when nothing matched.
+    pub attack_error_ms: f32,
 }
 
-/// Largest mean absolute onset error of a successful episode (ms).
-pub const SUCCESS_ONSET_ERROR_MS: f32 = 5.0;
-/// Largest peak level error of a successful episode (dB, either way).
-pub const SUCCESS_PEAK_ERROR_DB: f32 = 2.0;
+/// [`EpisodeSummary::rig_seed`] of an episode played on hardware, with no simulated part.
+pub const NO_RIG_SEED: u64 = u64::MAX;
+
+impl EpisodeSummary {
+    /// Seed of the simulated rig the episode was played on, if any.
+    pub fn simulated_rig_seed(&self) -> Option<u64> {
+        (self.rig_seed != NO_RIG_SEED).then_some(self.rig_seed)
+    }
+}
+
+/// When an episode matches its reference: the bounds of [`EpisodeSummary::judge`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SuccessCriterion {
+    /// Largest mean absolute librosa onset error (ms); librosa's onset frames are 11.6 ms, so
+    /// 5 ms means "the same frame".
+    pub onset_error_ms_max: f32,
+    /// Largest peak level error, either way (dB).
+    pub peak_error_db_max: f32,
+    /// Largest mean absolute attack error, timed to the sample (ms); `None`: not judged (the
+    /// paper's own measure).
+    pub attack_error_ms_max: Option<f32>,
+}
+
+impl SuccessCriterion {
+    /// soundtap's measure: beat count, librosa onsets within 5 ms, peak within 2 dB and
+    /// attacks within 5 ms.
+    pub const SOUNDTAP: Self = Self {
+        onset_error_ms_max: 5.0,
+        peak_error_db_max: 2.0,
+        attack_error_ms_max: Some(5.0),
+    };
+
+    /// The paper's measure: beat count, librosa onsets and peak; attacks are reported, not judged.
+    pub const PAPER: Self = Self {
+        attack_error_ms_max: None,
+        ..Self::SOUNDTAP
+    };
+}
 
 /// How one episode matched the reference ([`EpisodeSummary::judge`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Judgement {
     /// The episode's beat count equals the reference's.
     pub beat_count_ok: bool,
-    /// Beat count right, onset error at most [`SUCCESS_ONSET_ERROR_MS`], peak error at most
-    /// [`SUCCESS_PEAK_ERROR_DB`].
+    /// Beat count right and every error the criterion judges within its bound.
     pub success: bool,
 }
 
 impl EpisodeSummary {
-    /// Judges the episode (a NaN onset error, nothing matched, is no success).
-    pub fn judge(&self) -> Judgement {
+    /// Judges the episode by `criterion`; a NaN error (nothing matched) is no success.
+    pub fn judge(&self, criterion: &SuccessCriterion) -> Judgement {
         let beat_count_ok = self.beat_count == self.reference_beat_count;
+        let attack_ok = criterion
+            .attack_error_ms_max
+            .is_none_or(|max| self.attack_error_ms <= max);
         let success = beat_count_ok
-            && self.onset_error_ms <= SUCCESS_ONSET_ERROR_MS
-            && self.peak_error_db.abs() <= SUCCESS_PEAK_ERROR_DB;
+            && self.onset_error_ms <= criterion.onset_error_ms_max
+            && self.peak_error_db.abs() <= criterion.peak_error_db_max
+            && attack_ok;
         Judgement {
             beat_count_ok,
             success,
@@ -84,17 +123,34 @@ mod tests {
             reference_beat_count: 1,
             onset_error_ms,
             peak_error_db,
+            attack_error_ms: 1.0,
             ..EpisodeSummary::default()
         }
     }
 
     #[test]
     fn success_needs_the_beat_count_the_onset_and_the_peak() {
-        assert!(episode(1, 5.0, -2.0).judge().success);
-        assert!(!episode(2, 1.0, 0.0).judge().success);
-        assert!(!episode(1, 5.1, 0.0).judge().success);
-        assert!(!episode(1, 1.0, 2.1).judge().success);
-        let unmatched = episode(1, f32::NAN, 0.0).judge();
+        let judge = |e: EpisodeSummary| e.judge(&SuccessCriterion::SOUNDTAP);
+        assert!(judge(episode(1, 5.0, -2.0)).success);
+        assert!(!judge(episode(2, 1.0, 0.0)).success);
+        assert!(!judge(episode(1, 5.1, 0.0)).success);
+        assert!(!judge(episode(1, 1.0, 2.1)).success);
+        let unmatched = judge(episode(1, f32::NAN, 0.0));
         assert!(unmatched.beat_count_ok && !unmatched.success);
+    }
+
+    #[test]
+    fn soundtap_success_also_needs_the_attack_and_the_paper_only_reports_it() {
+        let late = EpisodeSummary {
+            attack_error_ms: 5.5,
+            ..episode(1, 0.0, 0.0)
+        };
+        assert!(!late.judge(&SuccessCriterion::SOUNDTAP).success);
+        assert!(late.judge(&SuccessCriterion::PAPER).success);
+        let unmatched = EpisodeSummary {
+            attack_error_ms: f32::NAN,
+            ..episode(1, 0.0, 0.0)
+        };
+        assert!(!unmatched.judge(&SuccessCriterion::SOUNDTAP).success);
     }
 }

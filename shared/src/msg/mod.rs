@@ -16,7 +16,7 @@ mod status;
 mod transition;
 mod weights;
 
-pub use episode::{EpisodeSummary, Judgement, SUCCESS_ONSET_ERROR_MS, SUCCESS_PEAK_ERROR_DB};
+pub use episode::{EpisodeSummary, Judgement, NO_RIG_SEED, SuccessCriterion};
 pub use status::{Heartbeat, Phase, ProcessRole};
 pub use transition::{EpisodeFlags, OBS_MAX, Transition};
-pub use weights::WeightsHeader;
+pub use weights::{WeightsHeader, WeightsOrigin};

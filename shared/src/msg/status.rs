@@ -30,6 +30,8 @@ pub enum Phase {
     Stopping = 5,
     /// Stopped on a fault.
     Faulted = 6,
+    /// Controller: holding the finger at rest until the learner's next policy arrives.
+    Waiting = 7,
 }
 
 /// Liveness and counters of one process.

@@ -1,12 +1,12 @@
 //! [`PolicyFile`]: the deployable policy on disk, and [`PolicyFileError`].
 //!
-//! # Format (version 1)
+//! # Format (version 2)
 //! | offset | bytes | field |
 //! |---|---|---|
 //! | 0 | 8 | magic [`POLICY_FILE_MAGIC`] = `STAPPOL\0` |
 //! | 8 | 2 | format version, u16 little-endian ([`POLICY_FILE_VERSION`]) |
 //! | 10 | 8 | body length `n`, u64 little-endian |
-//! | 18 | n | body, postcard: the [`PolicyLayout`], the weights version (u64), the params (`[f32]`) |
+//! | 18 | n | body, postcard: the [`PolicyLayout`], the weights version (u64), the params (`[f32]`), the seed of the simulated rig it was trained on (`Option<u64>`) |
 //! | 18 + n | 4 | CRC-32 (`crc32fast`) of bytes `[0, 18 + n)`, u32 little-endian |
 //!
 //! Reading checks, in order: magic, version, length, checksum, then the decoded layout and
@@ -23,7 +23,7 @@ use super::{PolicyError, PolicyLayout, PolicyWeights};
 /// First bytes of every policy file.
 pub const POLICY_FILE_MAGIC: [u8; 8] = *b"STAPPOL\0";
 /// The format version this build writes and reads.
-pub const POLICY_FILE_VERSION: u16 = 1;
+pub const POLICY_FILE_VERSION: u16 = 2;
 
 /// Magic, version and body length.
 const HEADER_LEN: usize = 8 + 2 + 8;
@@ -98,13 +98,16 @@ pub enum PolicyFileError {
     },
 }
 
-/// A policy as deployed: its weights and the version they carry.
+/// A policy as deployed: its weights, the version they carry and where they were trained.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PolicyFile {
     /// Version of the weights (0 = an initial policy; the learner's updates count from 1).
     pub weights_version: u64,
     /// The actor's layout and parameters.
     pub weights: PolicyWeights,
+    /// Seed of the simulated rig the policy was trained on (the newest episode's); `None` for
+    /// hardware or when unknown. Held-out evaluations avoid it.
+    pub training_rig_seed: Option<u64>,
 }
 
 /// The body as written (borrowing).
@@ -113,6 +116,7 @@ struct BodyRef<'a> {
     layout: &'a PolicyLayout,
     weights_version: u64,
     params: &'a [f32],
+    training_rig_seed: Option<u64>,
 }
 
 /// The body as read.
@@ -121,16 +125,18 @@ struct Body {
     layout: PolicyLayout,
     weights_version: u64,
     params: Vec<f32>,
+    training_rig_seed: Option<u64>,
 }
 
 impl PolicyFile {
     /// The file's bytes.
     pub fn to_bytes(&self) -> Result<Vec<u8>, PolicyFileError> {
-        encode(
-            self.weights.layout(),
-            self.weights_version,
-            self.weights.params(),
-        )
+        encode(&BodyRef {
+            layout: self.weights.layout(),
+            weights_version: self.weights_version,
+            params: self.weights.params(),
+            training_rig_seed: self.training_rig_seed,
+        })
     }
 
     /// Reads a policy from the bytes of a file; every check of the format comes first.
@@ -146,6 +152,7 @@ impl PolicyFile {
         Ok(Self {
             weights_version: decoded.weights_version,
             weights,
+            training_rig_seed: decoded.training_rig_seed,
         })
     }
 
@@ -197,17 +204,8 @@ impl PolicyFile {
 }
 
 /// The bytes of a file holding these parts (not checked: the reader checks).
-fn encode(
-    layout: &PolicyLayout,
-    weights_version: u64,
-    params: &[f32],
-) -> Result<Vec<u8>, PolicyFileError> {
-    let body = postcard::to_allocvec(&BodyRef {
-        layout,
-        weights_version,
-        params,
-    })
-    .map_err(PolicyFileError::Encode)?;
+fn encode(body: &BodyRef<'_>) -> Result<Vec<u8>, PolicyFileError> {
+    let body = postcard::to_allocvec(body).map_err(PolicyFileError::Encode)?;
     let mut bytes = Vec::with_capacity(HEADER_LEN + body.len() + TRAILER_LEN);
     bytes.extend_from_slice(&POLICY_FILE_MAGIC);
     bytes.extend_from_slice(&POLICY_FILE_VERSION.to_le_bytes());
@@ -284,6 +282,7 @@ mod tests {
         PolicyFile {
             weights_version: 42,
             weights: PolicyWeights::initial(SMALL, 7).unwrap(),
+            training_rig_seed: Some(5),
         }
     }
 
@@ -298,7 +297,7 @@ mod tests {
     fn file_starts_with_magic_and_version() {
         let bytes = sut().to_bytes().unwrap();
         assert_eq!(&bytes[..8], b"STAPPOL\0");
-        assert_eq!(&bytes[8..10], &[1, 0]);
+        assert_eq!(&bytes[8..10], &[2, 0]);
     }
 
     #[test]
@@ -308,6 +307,7 @@ mod tests {
         let file = PolicyFile {
             weights_version: 3,
             weights: PolicyWeights::initial(PolicyLayout::new(6, Activation::Relu), 1).unwrap(),
+            training_rig_seed: None,
         };
         file.save(&path).unwrap();
         assert_eq!(PolicyFile::load(&path).unwrap(), file);
@@ -366,13 +366,13 @@ mod tests {
     #[test]
     fn another_version_is_unsupported() {
         let mut bytes = sut().to_bytes().unwrap();
-        bytes[8] = 2;
+        bytes[8] = 1;
         let err = PolicyFile::from_bytes(&bytes).unwrap_err();
         assert!(matches!(
             err,
             PolicyFileError::UnsupportedVersion {
-                found: 2,
-                supported: 1
+                found: 1,
+                supported: 2
             }
         ));
     }
@@ -422,11 +422,20 @@ mod tests {
         }
     }
 
+    fn body(params: &[f32]) -> BodyRef<'_> {
+        BodyRef {
+            layout: &SMALL,
+            weights_version: 1,
+            params,
+            training_rig_seed: None,
+        }
+    }
+
     #[test]
     fn non_finite_values_with_a_valid_checksum_are_rejected() {
         let mut params = sut().weights.into_params();
         params[20] = f32::INFINITY;
-        let bytes = encode(&SMALL, 1, &params).unwrap();
+        let bytes = encode(&body(&params)).unwrap();
         let err = PolicyFile::from_bytes(&bytes).unwrap_err();
         assert!(matches!(
             err,
@@ -438,7 +447,7 @@ mod tests {
     #[test]
     fn a_parameter_count_that_does_not_fit_the_layout_is_rejected() {
         let params = sut().weights.into_params();
-        let bytes = encode(&SMALL, 1, &params[..params.len() - 1]).unwrap();
+        let bytes = encode(&body(&params[..params.len() - 1])).unwrap();
         assert!(matches!(
             PolicyFile::from_bytes(&bytes),
             Err(PolicyFileError::InvalidWeights(

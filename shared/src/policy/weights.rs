@@ -4,7 +4,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{RngCore, SeedableRng};
 
 use super::{ParamBlock, PolicyError, PolicyLayout, payload_checksum};
-use crate::msg::WeightsHeader;
+use crate::msg::{WeightsHeader, WeightsOrigin};
 
 /// Scale of the output layer's initial weights relative to the hidden layers' (CleanRL
 /// initialises the actor's last layer with gain 0.01), so that the initial mean action is near 0.
@@ -137,7 +137,8 @@ impl PolicyWeights {
         Ok(())
     }
 
-    /// The header of a weights message that carries these parameters as its payload.
+    /// The header of a weights message that carries these parameters as its payload, as the
+    /// weights of an update ([`WeightsOrigin::Update`]; set `origin` for another).
     pub fn weights_header(&self, version: u64, t_send_ns: u64) -> WeightsHeader {
         WeightsHeader {
             version,
@@ -145,6 +146,8 @@ impl PolicyWeights {
             t_send_ns,
             n_params: u32::try_from(self.params.len()).unwrap_or(u32::MAX),
             checksum: payload_checksum(&self.params),
+            origin: WeightsOrigin::Update as u32,
+            pad: 0,
         }
     }
 }

@@ -2,16 +2,16 @@
 //!
 //! - [`amplitude_reward`]: `exp(-|generated - reference| / scale)` for the two levels of one step.
 //! - [`paper_level`], [`paper_reference_level`]: the paper code's step level, `100 mean|x|`
-//!   (the reference's samples first divided by 20). Soundtap's level is the window's RMS in dBFS,
-//!   computed by `shared::features`.
+//!   (the reference's samples first scaled by `reward.paper_reference_gain`; the code divided
+//!   them by 20). Soundtap's level is the window's RMS in dBFS, computed by `shared::features`.
 
 use super::decay;
 
 /// The paper code multiplies a window's mean absolute sample by this to get its level.
 pub const PAPER_LEVEL_GAIN: f64 = 100.0;
 
-/// The paper code divides the reference's samples by 20 before measuring them.
-pub const PAPER_REFERENCE_GAIN: f64 = 1.0 / 20.0;
+/// The paper code divided the reference's samples by 20 before measuring them.
+pub const PAPER_CODE_REFERENCE_GAIN: f64 = 1.0 / 20.0;
 
 /// The paper code's eq. 1 scale (in units of [`paper_level`]).
 pub const PAPER_AMP_SCALE: f64 = 1.0;
@@ -35,9 +35,10 @@ pub fn paper_level(window: &[f32]) -> f64 {
     if level.is_nan() { 0.0 } else { level }
 }
 
-/// The paper code's level of a reference window: [`paper_level`] of the samples divided by 20.
-pub fn paper_reference_level(window: &[f32]) -> f64 {
-    PAPER_REFERENCE_GAIN * paper_level(window)
+/// The paper code's level of a reference window: [`paper_level`] of the samples times `gain`
+/// (the code's [`PAPER_CODE_REFERENCE_GAIN`], or `reward.paper_reference_gain`).
+pub fn paper_reference_level(window: &[f32], gain: f64) -> f64 {
+    gain * paper_level(window)
 }
 
 #[cfg(test)]
@@ -81,8 +82,12 @@ mod tests {
     }
 
     #[test]
-    fn paper_reference_level_divides_the_samples_by_twenty() {
-        assert_eq!(paper_reference_level(&[0.5, -0.5, 0.25, -0.25]), 1.875);
+    fn paper_reference_level_scales_the_samples_by_the_gain() {
+        assert_eq!(
+            paper_reference_level(&[0.5, -0.5, 0.25, -0.25], PAPER_CODE_REFERENCE_GAIN),
+            1.875
+        );
+        assert_eq!(paper_reference_level(&[0.5, -0.5, 0.25, -0.25], 1.0), 37.5);
     }
 
     #[test]

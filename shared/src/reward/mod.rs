@@ -17,7 +17,7 @@
 //! | eq. 1 | `exp(-\|g - r\| / amp_scale_db)` | `exp(-\|g - r\|)` |
 //! | eq. 2 DTW input | normalised DTW of the raw envelopes | DTW cost of max-normalised envelopes of clips whose samples under the threshold were zeroed |
 //! | eq. 3 | ordered matching, `exp(-(mean \|dt\| + penalty * unmatched) / timing_scale_s)` | `exp(-\|\|t_g - t_r\|\| / timing_scale_s)`; 0 when the counts differ |
-//! | eq. 4 | 1 if counts equal and peak >= threshold | the beat count if the counts are equal |
+//! | eq. 4 | 1 if counts equal and peak >= threshold, times `exp(-\|peak - reference peak\| / hit_level_scale_db)` when that scale is set | the beat count if the counts are equal |
 //! | gate | none | peak below the threshold: eq. 2-4 all 0 ("did not touch") |
 //!
 //! The paper code gated on `peak > 0.0155`; here the gate is `peak_dbfs >= threshold` in both
@@ -48,6 +48,16 @@ const DEFAULT_ONSET_CAPACITY: usize = 32;
 fn decay(distance: f64, scale: f64) -> f64 {
     let value = (-distance / scale).exp();
     if value.is_nan() { 0.0 } else { value }
+}
+
+/// How close the generated peak is to the reference's, for soundtap's graded hit:
+/// `exp(-|generated - reference| / scale_db)`, or 1 with a scale of 0 (the binary hit).
+fn level_match(generated_dbfs: f64, reference_dbfs: f64, scale_db: f64) -> f64 {
+    if scale_db > 0.0 {
+        decay((generated_dbfs - reference_dbfs).abs(), scale_db)
+    } else {
+        1.0
+    }
 }
 
 /// The weights of eq. 5 (unitless).
@@ -106,6 +116,8 @@ pub struct EpisodeInputs<'a> {
     pub reference_onsets_s: &'a [f64],
     /// Peak level of the generated clip (dBFS, `20 log10(max |x|)`).
     pub generated_peak_dbfs: f64,
+    /// Peak level of the reference (dBFS); what soundtap's graded hit compares with.
+    pub reference_peak_dbfs: f64,
     /// DTW distance between the generated and the reference onset-strength envelopes (eq. 2;
     /// which DTW depends on the mode, see the module docs).
     pub dtw_distance: f64,
@@ -202,6 +214,10 @@ impl RewardFunction {
                     reference_beats,
                     inputs.generated_peak_dbfs,
                     s.hit_threshold_dbfs,
+                ) * level_match(
+                    inputs.generated_peak_dbfs,
+                    inputs.reference_peak_dbfs,
+                    s.hit_level_scale_db,
                 ),
             ),
             RewardMode::Paper if !touched => (
@@ -255,6 +271,23 @@ mod tests {
     }
 
     #[test]
+    fn a_graded_hit_shrinks_with_the_peak_error_and_a_zero_scale_keeps_it_binary() {
+        let inputs = EpisodeInputs {
+            generated_onsets_s: &[0.25],
+            reference_onsets_s: &[0.25],
+            generated_peak_dbfs: -9.0,
+            reference_peak_dbfs: -6.0,
+            dtw_distance: 0.0,
+        };
+        assert_eq!(soundtap().score_episode(&inputs).hit, 1.0);
+        let mut graded = RewardFunction::new(&RewardSettings {
+            hit_level_scale_db: 3.0,
+            ..RewardSettings::default()
+        });
+        assert_close(graded.score_episode(&inputs).hit, (-1.0f64).exp());
+    }
+
+    #[test]
     fn weights_combine_the_parts_as_eq_5() {
         let sut = RewardWeights {
             amp: 1.0,
@@ -298,6 +331,7 @@ mod tests {
             generated_onsets_s: &[0.26],
             reference_onsets_s: &[0.255],
             generated_peak_dbfs: -10.0,
+            reference_peak_dbfs: -6.0,
             dtw_distance: 0.5,
         });
         assert_eq!(score.onset, -0.5);
@@ -314,6 +348,7 @@ mod tests {
             generated_onsets_s: &[0.3, 0.6],
             reference_onsets_s: &[0.255, 0.65],
             generated_peak_dbfs: -3.0,
+            reference_peak_dbfs: -6.0,
             dtw_distance: 1.25,
         });
         let total = sut.weights().combine(&score.parts(0.4));
@@ -327,6 +362,7 @@ mod tests {
             generated_onsets_s: &[],
             reference_onsets_s: &[0.255, 0.65],
             generated_peak_dbfs: -60.0,
+            reference_peak_dbfs: -6.0,
             dtw_distance: 2.0,
         });
         assert!(!score.touched);
@@ -343,6 +379,7 @@ mod tests {
             generated_onsets_s: &[0.30, 0.62],
             reference_onsets_s: &[0.255, 0.65],
             generated_peak_dbfs: -10.0,
+            reference_peak_dbfs: -6.0,
             dtw_distance: 3.0,
         });
         assert_eq!(score.onset, -3.0);
@@ -361,6 +398,7 @@ mod tests {
             generated_onsets_s: &[0.255],
             reference_onsets_s: &[0.255],
             generated_peak_dbfs: -40.0,
+            reference_peak_dbfs: -6.0,
             dtw_distance: 3.0,
         });
         assert!(!score.touched);
@@ -379,6 +417,7 @@ mod tests {
             generated_onsets_s: &[0.255],
             reference_onsets_s: &[0.255, 0.65],
             generated_peak_dbfs: -10.0,
+            reference_peak_dbfs: -6.0,
             dtw_distance: 1.0,
         });
         assert_eq!(
@@ -396,6 +435,7 @@ mod tests {
                 generated_onsets_s: &[f64::NAN],
                 reference_onsets_s: &[0.255],
                 generated_peak_dbfs: f64::NAN,
+                reference_peak_dbfs: -6.0,
                 dtw_distance: f64::NAN,
             });
             assert!(!score.touched);
@@ -412,6 +452,7 @@ mod tests {
             generated_onsets_s: &[0.255],
             reference_onsets_s: &[0.255],
             generated_peak_dbfs: -6.0,
+            reference_peak_dbfs: -6.0,
             dtw_distance: f64::NAN,
         });
         assert_eq!(score.onset, -ONSET_DTW_MAX);

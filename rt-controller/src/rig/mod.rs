@@ -1,9 +1,9 @@
-//! The devices a command drives, chosen by `--hand` and `--audio`: [`Rig`], built by
-//! [`Rig::build`], with its [`RigClock`] and [`RigError`].
+//! The devices a command drives, chosen by `--hand` and `--audio` ([`spec`]): [`Rig`], built
+//! by [`Rig::build`] at a [`Pace`], with its [`RigClock`] and [`RigError`].
 //!
 //! | `--hand` | `--audio` | hand | microphone | clock |
 //! | --- | --- | --- | --- | --- |
-//! | `sim` | `sim` | `SimHand` | `SimMicrophone` | the world's `SimClock` (faster than real time) |
+//! | `sim` | `sim` | `SimHand` | `SimMicrophone` | the world's `SimClock` (faster than real time); with [`Pace::RealTime`] `MonotonicClock`, both shifted ([`shifted::TimeShifted`]) |
 //! | `serial:PORT` | `cpal[:DEVICE]` | `SerialHand` | `CpalMicrophone` | `MonotonicClock` |
 //! | `serial:PORT` | `sim` | `SerialHand` | `SimMicrophone`, [`shifted::TimeShifted`] | `MonotonicClock` |
 //! | `sim` | `cpal[:DEVICE]` | `SimHand`, [`shifted::TimeShifted`] | `CpalMicrophone` | `MonotonicClock` |
@@ -14,10 +14,11 @@
 //! Every rig with a simulated part draws its world from the run seed and the `[sim]` settings.
 
 pub mod shifted;
+pub mod spec;
 
 use shared::config::Settings;
 
-use super::device_spec::{AudioSpec, HandSpec};
+pub use spec::{AudioSpec, HandSpec};
 use crate::audio::AudioSource;
 use crate::audio::cpal_source::{CpalMicrophone, CpalOpenError, CpalSettings};
 use crate::clock::{Clock, MonotonicClock, SimClock};
@@ -26,13 +27,32 @@ use crate::hand::serial::{SerialHand, SerialHandSettings, SerialOpenError};
 use crate::sim::{SimError, SimRig, SimWorld};
 use shifted::TimeShifted;
 
-/// The loop's clock: simulated when every device is simulated, else the host's.
+/// How fast an all-simulated rig runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Pace {
+    /// As fast as the machine can simulate, on the world's simulated clock.
+    #[default]
+    Fast,
+    /// At the wall clock's speed, as a real hand runs: the simulated devices on
+    /// `CLOCK_MONOTONIC`, so a learner beside it sees the timing of the hardware.
+    RealTime,
+}
+
+/// The loop's clock: simulated when every device is simulated (at [`Pace::Fast`]), else the
+/// host's.
 #[derive(Debug, Clone)]
 pub enum RigClock {
     /// Jumps to each deadline.
     Sim(SimClock),
     /// `CLOCK_MONOTONIC`, sleeping to each deadline.
     Monotonic(MonotonicClock),
+}
+
+impl RigClock {
+    /// True when the clock is the simulated one, which jumps to each deadline.
+    pub fn is_simulated(&self) -> bool {
+        matches!(self, Self::Sim(_))
+    }
 }
 
 impl Clock for RigClock {
@@ -93,16 +113,31 @@ impl std::fmt::Debug for Rig {
 
 impl Rig {
     /// Opens the devices `hand` and `audio` name; simulated parts use `settings.sim` and
-    /// `seed`, the serial hand takes its limits and rest angle from `settings.control`.
+    /// `seed`, the serial hand takes its limits and rest angle from `settings.control`. `pace`
+    /// applies to an all-simulated rig; one with a real device runs at the wall clock's pace.
     pub fn build(
         hand: &HandSpec,
         audio: &AudioSpec,
+        pace: Pace,
         settings: &Settings,
         seed: u64,
     ) -> Result<Self, RigError> {
         let sim = || SimRig::new(&settings.sim, seed).map(SimRig::into_parts);
         let origin_ns = MonotonicClock::read_ns();
         let rig = match (hand, audio) {
+            (HandSpec::Sim, AudioSpec::Sim) if pace == Pace::RealTime => {
+                let (sim_hand, sim_microphone, _, world) = sim()?;
+                Self {
+                    hand: Box::new(TimeShifted::new(sim_hand, origin_ns)),
+                    audio: Box::new(TimeShifted::new(sim_microphone, origin_ns)),
+                    clock: RigClock::Monotonic(MonotonicClock),
+                    simulated_reference_offset_db: Some(world.human_tap_level_offset_db()),
+                    world: Some(world),
+                    description: format!(
+                        "simulated hand and microphone at real-time pace (seed {seed})"
+                    ),
+                }
+            }
             (HandSpec::Sim, AudioSpec::Sim) => {
                 let (sim_hand, sim_microphone, sim_clock, world) = sim()?;
                 Self {
@@ -195,7 +230,14 @@ mod tests {
 
     #[test]
     fn an_all_simulated_rig_runs_on_the_simulated_clock() {
-        let sut = Rig::build(&HandSpec::Sim, &AudioSpec::Sim, &Settings::default(), 3).unwrap();
+        let sut = Rig::build(
+            &HandSpec::Sim,
+            &AudioSpec::Sim,
+            Pace::Fast,
+            &Settings::default(),
+            3,
+        )
+        .unwrap();
         assert!(matches!(sut.clock, RigClock::Sim(_)));
         assert!(sut.world.is_some());
         assert_eq!(sut.audio.sample_rate_hz(), 44_100);
@@ -203,11 +245,27 @@ mod tests {
     }
 
     #[test]
+    fn a_real_time_simulated_rig_runs_on_the_wall_clock() {
+        let sut = Rig::build(
+            &HandSpec::Sim,
+            &AudioSpec::Sim,
+            Pace::RealTime,
+            &Settings::default(),
+            3,
+        )
+        .unwrap();
+        assert!(matches!(sut.clock, RigClock::Monotonic(_)));
+        assert!(sut.world.is_some());
+        assert!(sut.description.contains("real-time pace"));
+    }
+
+    #[test]
     fn a_missing_serial_port_is_an_error_naming_it() {
         let hand = HandSpec::Serial {
             port_path: "/dev/soundtap-no-such-port".to_owned(),
         };
-        let err = Rig::build(&hand, &AudioSpec::Sim, &Settings::default(), 1).unwrap_err();
+        let err = Rig::build(&hand, &AudioSpec::Sim, Pace::Fast, &Settings::default(), 1)
+            .unwrap_err();
         let chain = format!("{:#}", anyhow::Error::from(err));
         assert!(chain.contains("/dev/soundtap-no-such-port"), "{chain}");
     }
@@ -216,7 +274,8 @@ mod tests {
     fn invalid_sim_settings_are_an_error_naming_the_key() {
         let mut settings = Settings::default();
         settings.sim.finger.tau_m_ms.nominal = -1.0;
-        let err = Rig::build(&HandSpec::Sim, &AudioSpec::Sim, &settings, 1).unwrap_err();
+        let err =
+            Rig::build(&HandSpec::Sim, &AudioSpec::Sim, Pace::Fast, &settings, 1).unwrap_err();
         let chain = format!("{:#}", anyhow::Error::from(err));
         assert!(chain.contains("sim.finger.tau_m_ms"), "{chain}");
     }

@@ -1,0 +1,226 @@
+//! [`Session`]: a started control loop on a [`Rig`] with the scorers for one reference, which
+//! plays episodes one at a time ([`Session::play`]), holds the finger at rest between them
+//! ([`Session::rest_one_period`]) and shuts the hand down ([`Session::shutdown`]); and
+//! [`reference_heard_on`], the reference as the rig's microphone hears it.
+
+use anyhow::{Context, bail};
+use shared::config::Settings;
+use shared::msg::SuccessCriterion;
+use shared::reference::ReferenceTap;
+
+use crate::audio::AudioSource;
+use crate::clock::{Clock, MonotonicClock};
+use crate::control::scoring::WeightsSource;
+use crate::control::{ControlLoop, EpisodeReport, Hooks, LoopConfig, ResetFailure};
+use crate::hand::Hand;
+use crate::ipc::publisher::Outbox;
+use crate::policy_slot::PolicySlot;
+use crate::rig::{Rig, RigClock};
+use crate::score::aim::ReferenceAim;
+use crate::score::{AmplitudeScorer, ClipScorer, tap_scorers};
+use crate::shutdown::StopFlag;
+use crate::sim::SimWorld;
+
+/// Resets that may fail in a row before the command gives up.
+pub const MAX_RESET_FAILURES: u32 = 3;
+
+/// Wall time a fast simulated rig waits per period at rest (ns): its own clock jumps, so the
+/// wall clock paces the wait for a learner instead of a busy loop.
+const SIMULATED_REST_WALL_NS: u64 = 2_000_000;
+
+/// The reference as the rig's microphone hears it: with a simulated microphone and
+/// `sim.reference_through_rig`, its level moves by the session's human-tap offset
+/// ([`Rig::simulated_reference_offset_db`]) less the gain it was recorded at
+/// (`sim.reference_gain_db`; samples clipped to full scale); otherwise as it
+/// is. Also returns the offset applied (dB), if any.
+pub fn reference_heard_on(
+    rig: &Rig,
+    settings: &Settings,
+    reference: ReferenceTap,
+) -> anyhow::Result<(ReferenceTap, Option<f64>)> {
+    let offset_db = match rig.simulated_reference_offset_db {
+        Some(rig_db) if settings.sim.reference_through_rig => {
+            rig_db - settings.sim.reference_gain_db
+        }
+        _ => return Ok((reference, None)),
+    };
+    if offset_db == 0.0 {
+        return Ok((reference, None));
+    }
+    let gain = 10f64.powf(offset_db / 20.0) as f32;
+    let samples: Vec<f32> = reference
+        .samples()
+        .iter()
+        .map(|x| (x * gain).clamp(-1.0, 1.0))
+        .collect();
+    let control = &settings.control;
+    let heard =
+        ReferenceTap::from_samples(&samples, control.control_hz, control.episode_duration_s)
+            .context("moving the reference to the simulated microphone's level")?;
+    Ok((heard, Some(offset_db)))
+}
+
+/// The line saying how far [`reference_heard_on`] moved the reference's level.
+pub fn heard_offset_note(offset_db: f64) -> String {
+    format!(
+        "the simulated rig (its pad, room and microphone) hears the reference {offset_db:+.1} dB \
+         from the WAV's level (sim.reference_through_rig)"
+    )
+}
+
+/// The control loop of a command, on any rig.
+pub type RigLoop = ControlLoop<Box<dyn Hand>, Box<dyn AudioSource>, RigClock>;
+
+/// What one call of [`Session::play`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Played {
+    /// An episode ran (possibly cut short by a stop request: see `report.stopped`).
+    Episode(EpisodeReport),
+    /// The reset failed (reported, not retried here); the count in a row is below the limit.
+    ResetFailed(ResetFailure),
+    /// A stop was requested before the episode began.
+    Stopped,
+}
+
+/// A started loop, its scorers and the simulated world, if any.
+pub struct Session {
+    /// The loop.
+    pub control: RigLoop,
+    /// The simulated world, when part of the rig is simulated.
+    pub world: Option<SimWorld>,
+    step_scorer: AmplitudeScorer,
+    clip_scorer: ClipScorer,
+    criterion: SuccessCriterion,
+    stop: StopFlag,
+    reset_failures: u32,
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session")
+            .field("episode", &self.control.episode_number())
+            .field("world", &self.world)
+            .field("reset_failures", &self.reset_failures)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Session {
+    /// Builds the scorers for `reference`, the loop on `rig` with `config` and `policy`, and
+    /// starts it (hand connected and active, microphone running).
+    pub fn start(
+        rig: Rig,
+        settings: &Settings,
+        reference: &ReferenceTap,
+        mut config: LoopConfig,
+        policy: PolicySlot,
+        outbox: Outbox,
+        stop: StopFlag,
+    ) -> anyhow::Result<Self> {
+        let n_steps = config.n_steps as usize;
+        let criterion = settings.success.criterion();
+        let (step_scorer, clip_scorer) = tap_scorers(
+            &settings.reward,
+            &criterion,
+            reference,
+            rig.audio.sample_rate_hz(),
+            n_steps,
+        )
+        .context("scoring against the reference")?;
+        config.reference = std::mem::take(&mut config.reference).with_strokes(clip_scorer.reference_aim());
+        let audio_hz = rig.audio.sample_rate_hz();
+        if audio_hz != settings.control.sample_rate_hz {
+            bail!(
+                "the audio input delivers {audio_hz} Hz but `control.sample_rate_hz` = {}",
+                settings.control.sample_rate_hz
+            );
+        }
+        let mut control = ControlLoop::new(rig.hand, rig.audio, rig.clock, config, policy, outbox)
+            .context("building the control loop")?;
+        control
+            .start()
+            .context("starting the hand and the microphone")?;
+        Ok(Self {
+            control,
+            world: rig.world,
+            step_scorer,
+            clip_scorer,
+            criterion,
+            stop,
+            reset_failures: 0,
+        })
+    }
+
+    /// The reference's strokes and where they are aimed, as the episode scorer measured them.
+    pub fn reference_aim(&self) -> &ReferenceAim {
+        self.clip_scorer.reference_aim()
+    }
+
+    /// When an episode matches the reference (`[success]`).
+    pub fn criterion(&self) -> &SuccessCriterion {
+        &self.criterion
+    }
+
+    /// The stop flag the session checks.
+    pub fn stop_flag(&self) -> &StopFlag {
+        &self.stop
+    }
+
+    /// Plays one episode: begins it in the simulated world, resets, runs the steps, scores and
+    /// publishes, then polls `weights` and swaps. Fails after [`MAX_RESET_FAILURES`] failed
+    /// resets in a row.
+    pub fn play(&mut self, weights: Option<&mut dyn WeightsSource>) -> anyhow::Result<Played> {
+        if self.stop.is_stop_requested() {
+            return Ok(Played::Stopped);
+        }
+        if let Some(world) = &self.world {
+            world.begin_episode();
+        }
+        let mut hooks = Hooks {
+            step_scorer: &mut self.step_scorer,
+            episode_scorer: &mut self.clip_scorer,
+            weights: match weights {
+                Some(source) => Some(&mut *source),
+                None => None,
+            },
+        };
+        match self.control.run_episode(&mut hooks, &self.stop) {
+            Ok(report) => {
+                self.reset_failures = 0;
+                Ok(Played::Episode(report))
+            }
+            Err(ResetFailure::Stopped) => Ok(Played::Stopped),
+            Err(failure) => {
+                self.reset_failures += 1;
+                if self.reset_failures >= MAX_RESET_FAILURES {
+                    bail!(
+                        "the reset failed {} times in a row: {failure}",
+                        self.reset_failures
+                    );
+                }
+                Ok(Played::ResetFailed(failure))
+            }
+        }
+    }
+
+    /// Holds the finger at rest for one control period, keeping the hand link alive, then
+    /// polls `weights` and swaps newer ones in. On a simulated rig running faster than real
+    /// time the wall clock also waits a little, so a wait for the learner does not spin.
+    pub fn rest_one_period(&mut self, weights: &mut dyn WeightsSource) {
+        self.control.hold_rest(1);
+        self.control.swap_weights(Some(weights));
+        if self.control.clock().is_simulated() {
+            let mut wall = MonotonicClock;
+            let now_ns = MonotonicClock::read_ns();
+            wall.sleep_until_ns(now_ns.saturating_add(SIMULATED_REST_WALL_NS));
+        }
+    }
+
+    /// Walks the finger to rest, deactivates the hand (leaves API mode) and stops the
+    /// microphone.
+    pub fn shutdown(&mut self) -> anyhow::Result<()> {
+        self.control
+            .shutdown()
+            .context("deactivating the hand at shutdown")
+    }
+}

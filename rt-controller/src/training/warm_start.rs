@@ -1,0 +1,148 @@
+//! The warm start of a training run (`[warm_start]`, see [`crate::warm_start`]): calibration
+//! probes until the scripted tap matches the reference ([`calibrate`]), then the
+//! demonstrations the learner clones ([`demonstrate`]).
+
+use anyhow::Context;
+use shared::config::WarmStartSettings;
+use shared::msg::EpisodeFlags;
+use shared::obs::ANGLE_RAD;
+
+use super::TrainingObserver;
+use super::player::EpisodePlayer;
+use super::session::Session;
+use crate::control::ScriptedEpisode;
+use crate::warm_start::{Calibrator, ProbeOutcome};
+
+/// What the warm start of a run plays by.
+#[derive(Debug)]
+pub struct WarmStart {
+    /// The script being fitted to the reference.
+    pub calibrator: Calibrator,
+    /// Probe and demonstration counts, demonstration noise.
+    pub settings: WarmStartSettings,
+}
+
+/// How far a calibration got.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Calibration {
+    /// Probes played.
+    pub probes: u32,
+    /// The last probes matched the reference.
+    pub calibrated: bool,
+}
+
+/// Plays probes through `player`, within its episode budget, until the script matches the
+/// reference or `warm_start.max_calibration_episodes` are played. Calibration starts from
+/// `warm`'s current script, so a second run refits the last one.
+pub fn calibrate(
+    session: &mut Session,
+    player: &mut EpisodePlayer<'_>,
+    observer: &dyn TrainingObserver,
+    warm: &mut WarmStart,
+) -> anyhow::Result<Calibration> {
+    let WarmStart {
+        calibrator,
+        settings,
+    } = warm;
+    calibrator.recalibrate();
+    let mut probes = 0;
+    while probes < settings.max_calibration_episodes && !calibrator.is_done() && player.may_play()
+    {
+        session.control.set_script(Some(ScriptedEpisode {
+            script: *calibrator.script(),
+            noise_rad: 0.0,
+            demonstration: false,
+        }));
+        let played = player.play_one(session, observer);
+        session.control.set_script(None);
+        let Some(report) = played? else {
+            continue;
+        };
+        probes += 1;
+        if report.stopped {
+            break;
+        }
+        let max_angle_rad = session
+            .control
+            .transitions()
+            .iter()
+            .filter_map(|t| t.observation().get(ANGLE_RAD))
+            .fold(f64::NEG_INFINITY, |max, &a| max.max(f64::from(a)));
+        let probe = calibrator
+            .observe(
+                session.control.clip().episode_samples(),
+                &report.summary,
+                max_angle_rad,
+            )
+            .context("calibrating the scripted tap")?;
+        observer.note(&describe_probe(probes, &probe));
+    }
+    let calibrated = calibrator.is_done();
+    let script = calibrator.script();
+    observer.note(&format!(
+        "warm start: {} after {probes} probes; starts {:?} s, speeds {:?} rad/s",
+        if calibrated {
+            "calibrated"
+        } else {
+            "calibration stopped"
+        },
+        rounded(script.starts_s.iter().take(script.strokes)),
+        rounded(script.speeds_rad_s.iter().take(script.strokes)),
+    ));
+    Ok(Calibration { probes, calibrated })
+}
+
+/// Plays `warm_start.demo_episodes` clean demonstrations of the fitted script through
+/// `player` (at most twice as many attempts), within its budget; returns how many were clean.
+pub fn demonstrate(
+    session: &mut Session,
+    player: &mut EpisodePlayer<'_>,
+    observer: &dyn TrainingObserver,
+    warm: &WarmStart,
+) -> anyhow::Result<u32> {
+    let settings = &warm.settings;
+    let script = *warm.calibrator.script();
+    let mut clean = 0;
+    let mut attempts = 0;
+    while clean < settings.demo_episodes && attempts < 2 * settings.demo_episodes && player.may_play()
+    {
+        session.control.set_script(Some(ScriptedEpisode {
+            script,
+            noise_rad: settings.demo_noise_rad as f32,
+            demonstration: true,
+        }));
+        attempts += 1;
+        let played = player.play_one(session, observer);
+        session.control.set_script(None);
+        let Some(report) = played? else {
+            continue;
+        };
+        if EpisodeFlags(report.summary.flags).is_clean_demonstration() {
+            clean += 1;
+        }
+        if report.stopped {
+            break;
+        }
+    }
+    observer.note(&format!(
+        "warm start: {clean} demonstrations played for the learner to clone"
+    ));
+    Ok(clean)
+}
+
+/// One probe in a line.
+fn describe_probe(probe: u32, outcome: &ProbeOutcome) -> String {
+    format!(
+        "warm start: probe {probe}: {} strokes heard, attack error {:+.1} ms, level error \
+         {:+.1} dB{}",
+        outcome.paired,
+        outcome.worst_attack_error_ms,
+        outcome.worst_level_error_db,
+        if outcome.success { ", matches" } else { "" }
+    )
+}
+
+/// Values rounded to 3 decimals, for display.
+fn rounded<'a>(values: impl Iterator<Item = &'a f64>) -> Vec<f64> {
+    values.map(|v| (v * 1e3).round() / 1e3).collect()
+}
