@@ -50,6 +50,8 @@ fn settings(n_steps: usize, minibatch_size: usize) -> PpoSettings {
         orthogonal_init: true,
         log_std_init: 0.0,
         log_std_min: -20.0,
+        log_std_anneal_to: 0.0,
+        log_std_anneal_transitions: 0,
         n_steps,
         minibatch_size,
         update_epochs: 10,

@@ -555,7 +555,10 @@ mod tests {
         let (_dir, path) = saved_checkpoint();
         let manifest = path.join(MANIFEST_FILE);
         let text = std::fs::read_to_string(&manifest).unwrap();
-        let text = text.replace("\"format_version\": 1", "\"format_version\": 99");
+        let text = text.replace(
+            &format!("\"format_version\": {FORMAT_VERSION}"),
+            "\"format_version\": 99",
+        );
         std::fs::write(&manifest, text).unwrap();
         let err = load(&path, None).err().unwrap();
         assert!(

@@ -249,7 +249,8 @@ mod tests {
             .create()
             .unwrap();
         let sut = LearnerIpc::<ipc::Service>::open(&prefix, layout.n_params()).unwrap();
-        sut.publish_weights(&weights, 4, WeightsOrigin::Update, 123).unwrap();
+        sut.publish_weights(&weights, 4, WeightsOrigin::Update, 123)
+            .unwrap();
         let sample = subscriber.receive().unwrap().expect("a weights sample");
         let header = *sample.user_header();
         assert_eq!(header.version, 4);
@@ -264,7 +265,8 @@ mod tests {
         let layout = PolicyLayout::new(6, Activation::Relu);
         let weights = PolicyWeights::initial(layout, 3).unwrap();
         let sut = LearnerIpc::<ipc::Service>::open(&prefix, layout.n_params()).unwrap();
-        sut.publish_weights(&weights, 1, WeightsOrigin::Initial, 5).unwrap();
+        sut.publish_weights(&weights, 1, WeightsOrigin::Initial, 5)
+            .unwrap();
         let node = services::node::<ipc::Service>("test-controller").unwrap();
         let subscriber = services::weights(&node, &prefix)
             .unwrap()

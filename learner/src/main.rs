@@ -113,6 +113,10 @@ struct ServeArgs {
     /// Stop after this many updates.
     #[arg(long)]
     updates: Option<u64>,
+    /// Clone the warm start's demonstrations but never run a PPO update: the clone-only
+    /// ablation, against which PPO's own contribution is measured.
+    #[arg(long)]
+    clone_only: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -247,6 +251,7 @@ fn run_serve(args: &ServeArgs) -> Result<()> {
             .settings()?
             .map(|s| s.warm_start)
             .filter(|w| w.enabled),
+        clone_only: args.clone_only,
     };
     let stop = stop_flag()?;
     let bar = update_bar(args.updates)?;

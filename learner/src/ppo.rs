@@ -334,7 +334,8 @@ pub fn update(
             && let Some(sum) = &epoch_kl_sum
         {
             let epoch_kl = f64::from(scalar(sum)) / epoch_minibatches.max(1) as f64;
-            *learning_rate = adapt_learning_rate(*learning_rate, epoch_kl, settings.kl_adaptive_target);
+            *learning_rate =
+                adapt_learning_rate(*learning_rate, epoch_kl, settings.kl_adaptive_target);
         }
         if let Some(l) = last.as_ref()
             && settings.target_kl > 0.0
@@ -587,11 +588,17 @@ mod tests {
 
     #[test]
     fn the_adaptive_step_follows_the_kl_within_its_bounds() {
-        assert_eq!(adapt_learning_rate(3e-4, 0.05, 0.01), 2e-4);
+        assert!((adapt_learning_rate(3e-4, 0.05, 0.01) - 2e-4).abs() < 1e-12);
         assert!((adapt_learning_rate(3e-4, 0.001, 0.01) - 4.5e-4).abs() < 1e-12);
         assert_eq!(adapt_learning_rate(3e-4, 0.01, 0.01), 3e-4);
-        assert_eq!(adapt_learning_rate(LR_ADAPTIVE_MAX, 0.0, 0.01), LR_ADAPTIVE_MAX);
-        assert_eq!(adapt_learning_rate(LR_ADAPTIVE_MIN, 1.0, 0.01), LR_ADAPTIVE_MIN);
+        assert_eq!(
+            adapt_learning_rate(LR_ADAPTIVE_MAX, 0.0, 0.01),
+            LR_ADAPTIVE_MAX
+        );
+        assert_eq!(
+            adapt_learning_rate(LR_ADAPTIVE_MIN, 1.0, 0.01),
+            LR_ADAPTIVE_MIN
+        );
     }
 
     #[test]

@@ -3,8 +3,15 @@
 //!
 //! Per wake-up (the controller's transitions-ready event, or a 100 ms timeout): drain transitions
 //! into the [`RolloutCollector`], drain episode summaries into `episodes.csv`, publish a heartbeat
-//! (at most once a second), and for every full rollout: a [`TrainingSession::update`] (update,
-//! `policy.bin`, `updates.csv`, due checkpoints), then publish the weights with their new version.
+//! (at most once a second), clone the warm start's demonstrations once they have all arrived,
+//! and for every full rollout: a [`TrainingSession::update`] (update, `policy.bin`,
+//! `updates.csv`, due checkpoints), then publish the weights with their new version
+//! ([`WeightsOrigin`] says whether they are the initial weights, a clone or an update).
+//!
+//! A controller that plays a version newer than this learner's (a learner that restarted from
+//! an older checkpoint) makes it carry on from past that version: it republishes its weights as
+//! the next one and drops the older lineage's episodes
+//! ([`RolloutCollector::start_lineage_at`]).
 //! On a stop request (Ctrl-C) or after the requested number of updates it saves a final
 //! checkpoint and returns. The run directory's files are those of [`crate::session`].
 
@@ -41,6 +48,9 @@ pub struct ServeOptions {
     /// The warm start to clone the demonstrations by, once `demo_episodes` have arrived;
     /// `None` when it is off.
     pub warm_start: Option<WarmStartSettings>,
+    /// Clone the demonstrations but never run a PPO update (the `clone-only` ablation): full
+    /// rollouts are dropped, counted as stale.
+    pub clone_only: bool,
 }
 
 /// A failure of the training loop.
@@ -74,13 +84,18 @@ pub fn serve<S: Service>(
     let layout = policy_layout(session.trainer());
     let ipc = LearnerIpc::<S>::open(&options.prefix, layout.n_params())?;
     tracing::info!(prefix = %options.prefix, %layout, "learner ready");
-    let start_origin = if session.trainer().counters().updates > 0 || options.session.resume.is_some()
-    {
-        WeightsOrigin::Update
-    } else {
-        WeightsOrigin::Initial
-    };
-    publish(&ipc, session.trainer(), &session.save_policy()?, start_origin)?;
+    let start_origin =
+        if session.trainer().counters().updates > 0 || options.session.resume.is_some() {
+            WeightsOrigin::Update
+        } else {
+            WeightsOrigin::Initial
+        };
+    publish(
+        &ipc,
+        session.trainer(),
+        &session.save_policy()?,
+        start_origin,
+    )?;
 
     let settings = session.trainer().settings().clone();
     let mut collector = RolloutCollector::new(session.trainer().obs_dim(), settings.max_policy_lag);
@@ -119,7 +134,12 @@ pub fn serve<S: Service>(
                 discarded_episodes = discarded,
                 "the controller plays a newer version than this learner's; carrying on from it"
             );
-            publish(&ipc, session.trainer(), &session.save_policy()?, start_origin)?;
+            publish(
+                &ipc,
+                session.trainer(),
+                &session.save_policy()?,
+                start_origin,
+            )?;
         }
         let mut episode_error: Option<SessionError> = None;
         ipc.drain_episodes(|e| {
@@ -154,12 +174,21 @@ pub fn serve<S: Service>(
             );
             publish(&ipc, session.trainer(), &weights, WeightsOrigin::Clone)?;
         }
+        if options.clone_only {
+            collector.take_if_ready(settings.n_steps);
+            continue;
+        }
         while more_updates(&session)
             && let Some(rollout) = collector.take_if_ready(settings.n_steps)
         {
             ipc.publish_heartbeat(heartbeat(session.trainer(), &collector, Phase::Updating))?;
             let updated = session.update(&rollout, collector.dropped())?;
-            publish(&ipc, session.trainer(), &updated.weights, WeightsOrigin::Update)?;
+            publish(
+                &ipc,
+                session.trainer(),
+                &updated.weights,
+                WeightsOrigin::Update,
+            )?;
             on_update(&Progress {
                 row: updated.row,
                 session_updates: session.session_updates(),

@@ -154,8 +154,7 @@ impl TrainingSession {
         let updates = run_dir.join(UPDATES_FILE);
         let update_log = UpdateLog::open(&updates).map_err(io(&updates))?;
         let episodes = run_dir.join(EPISODES_FILE);
-        let episode_log =
-            EpisodeLog::open(&episodes, options.criterion).map_err(io(&episodes))?;
+        let episode_log = EpisodeLog::open(&episodes, options.criterion).map_err(io(&episodes))?;
         Ok(Self {
             run_dir: run_dir.clone(),
             trainer,

@@ -108,13 +108,14 @@ impl Trainer {
         self.counters.updates += 1;
         self.counters.policy_version += 1;
         self.counters.transitions += batch.len as u64;
+        self.hold_log_std_under_its_ceiling();
         stats
     }
 
     /// Clones the warm start's demonstrations into the actor and critic ([`bc::fit`]), after
     /// updating the normaliser from them, and sets the action's log standard deviation to
-    /// `warm.log_std`; the policy version then advances by one. PPO's optimiser and step size
-    /// start afresh on the clone.
+    /// `warm.log_std`; the policy version then advances by one. PPO's optimiser starts afresh
+    /// on the clone, its step size at `warm.ppo_learning_rate`.
     pub fn clone_demonstrations(
         &mut self,
         demos: &[Vec<Transition>],
@@ -145,9 +146,25 @@ impl Trainer {
         self.model.log_std =
             Param::from_tensor(Tensor::<1>::full([1], warm.log_std as f32, &self.device));
         self.optimizer = adam(&self.settings);
-        self.learning_rate = self.settings.learning_rate;
+        self.learning_rate = warm.ppo_learning_rate;
         self.counters.policy_version += 1;
         stats
+    }
+
+    /// Lowers the log-std to the annealing ceiling of the transitions trained on, if it is
+    /// above it (`ppo.log_std_anneal_*`); keeps its `ParamId`, so Adam's state stays attached.
+    fn hold_log_std_under_its_ceiling(&mut self) {
+        let Some(ceiling) = self.settings.log_std_ceiling(self.counters.transitions) else {
+            return;
+        };
+        let ceiling = ceiling as f32;
+        if self.model.log_std.val().into_scalar::<f32>() > ceiling {
+            self.model.log_std = self
+                .model
+                .log_std
+                .clone()
+                .map(|tensor| Tensor::<1>::full([1], ceiling, &tensor.device()).require_grad());
+        }
     }
 
     /// Carries on the version count from `version`: the current weights become that version

@@ -242,14 +242,14 @@ impl Evaluation<'_> {
 }
 
 /// The scripted probe of [`Evaluation::reach`]: one stroke from rest to the upper joint limit at
-/// the velocity limit.
+/// the velocity limit. It also finds the pad: the finger stops against it.
 pub fn full_speed_probe(control: &ControlSettings) -> ScriptedEpisode {
-    let mut script = ScriptedTap::new(crate::script::TapKind::Single, control.velocity_limit_rad_s);
-    script.rest_rad = control.rest_angle_rad;
-    script.reach_rad = control.angle_max_rad;
-    script.starts_s[0] = REACH_PROBE_START_S;
     ScriptedEpisode {
-        script,
+        script: ScriptedTap::single_stroke(
+            control,
+            REACH_PROBE_START_S,
+            control.velocity_limit_rad_s,
+        ),
         noise_rad: 0.0,
         demonstration: false,
     }

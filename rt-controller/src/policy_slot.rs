@@ -146,7 +146,8 @@ mod tests {
         for episode in 0..3u32 {
             for step in 0..steps {
                 if episode == 0 && step == 20 {
-                    sut.offer(1, WeightsOrigin::Update, &params_with_bias(0.5)).unwrap();
+                    sut.offer(1, WeightsOrigin::Update, &params_with_bias(0.5))
+                        .unwrap();
                 }
                 played.push((episode, sut.version(), mean_action(&sut)));
             }
@@ -174,8 +175,10 @@ mod tests {
     #[test]
     fn a_newer_offer_replaces_an_older_pending_one() {
         let mut sut = slot();
-        sut.offer(1, WeightsOrigin::Update, &params_with_bias(0.1)).unwrap();
-        sut.offer(2, WeightsOrigin::Update, &params_with_bias(0.2)).unwrap();
+        sut.offer(1, WeightsOrigin::Update, &params_with_bias(0.1))
+            .unwrap();
+        sut.offer(2, WeightsOrigin::Update, &params_with_bias(0.2))
+            .unwrap();
         assert_eq!(sut.swap_if_pending(), Some(2));
         assert_eq!(sut.current().block(ParamBlock::L3Bias), &[0.2]);
         assert_eq!(sut.pending_version(), None);
@@ -184,7 +187,8 @@ mod tests {
     #[test]
     fn a_stale_version_is_refused() {
         let mut sut = slot();
-        sut.offer(3, WeightsOrigin::Update, &params_with_bias(0.1)).unwrap();
+        sut.offer(3, WeightsOrigin::Update, &params_with_bias(0.1))
+            .unwrap();
         assert_eq!(
             sut.offer(3, WeightsOrigin::Update, &params_with_bias(0.2)),
             Err(SlotError::Stale {
@@ -204,7 +208,10 @@ mod tests {
         let mut sut = slot();
         let mut bad = params_with_bias(0.0);
         bad[100] = f32::NAN;
-        assert!(matches!(sut.offer(1, WeightsOrigin::Update, &bad), Err(SlotError::Invalid(_))));
+        assert!(matches!(
+            sut.offer(1, WeightsOrigin::Update, &bad),
+            Err(SlotError::Invalid(_))
+        ));
         assert!(matches!(
             sut.offer(1, WeightsOrigin::Update, &bad[..10]),
             Err(SlotError::Invalid(_))

@@ -10,6 +10,8 @@
 //! chosen so the first tap sounds near 0.25 s and a double's second one about 0.35 s later,
 //! like the human references.
 
+use shared::config::ControlSettings;
+
 /// Something that maps episode time to a joint target: the open-loop shape of a policy.
 pub trait OpenLoopPolicy {
     /// Joint target (rad) at `t_s` seconds into the episode.
@@ -94,6 +96,36 @@ impl ScriptedTap {
     }
 }
 
+impl ScriptedTap {
+    /// One stroke from `control`'s rest angle to its upper joint limit at `speed_rad_s`,
+    /// starting at `start_s`: a probe that reaches the pad wherever it is.
+    pub fn single_stroke(control: &ControlSettings, start_s: f64, speed_rad_s: f64) -> Self {
+        Self::single_stroke_between(
+            control.rest_angle_rad,
+            control.angle_max_rad,
+            start_s,
+            speed_rad_s,
+        )
+    }
+
+    /// One stroke from `rest_rad` to `reach_rad` at `speed_rad_s`, starting at `start_s`.
+    pub fn single_stroke_between(
+        rest_rad: impl Into<f64>,
+        reach_rad: impl Into<f64>,
+        start_s: f64,
+        speed_rad_s: impl Into<f64>,
+    ) -> Self {
+        Self {
+            starts_s: [start_s; MAX_STROKES],
+            speeds_rad_s: [speed_rad_s.into().max(Self::MIN_SPEED_RAD_S); MAX_STROKES],
+            strokes: 1,
+            rest_rad: rest_rad.into(),
+            reach_rad: reach_rad.into(),
+            dwell_s: Self::DEFAULT_DWELL_S,
+        }
+    }
+}
+
 impl OpenLoopPolicy for ScriptedTap {
     fn target_rad(&self, t_s: f64) -> f64 {
         let current = self
@@ -154,6 +186,19 @@ mod tests {
         assert!((sut.target_rad(second + 0.05) - (sut.rest_rad + 0.1)).abs() < 1e-9);
         assert!(
             (sut.target_rad(ScriptedTap::FIRST_START_S + 0.05) - (sut.rest_rad + 0.2)).abs() < 1e-9
+        );
+    }
+
+    #[test]
+    fn a_single_stroke_runs_from_rest_to_the_upper_limit_at_its_speed() {
+        let control = ControlSettings::default();
+        let sut = ScriptedTap::single_stroke(&control, 0.2, 8.0);
+        assert_eq!(sut.strokes, 1);
+        assert_eq!(sut.target_rad(0.1), control.rest_angle_rad);
+        assert!((sut.target_rad(0.21) - (control.rest_angle_rad + 0.08)).abs() < 1e-9);
+        assert_eq!(
+            sut.target_rad(0.2 + 0.9 / 8.0 + 0.01),
+            control.angle_max_rad
         );
     }
 

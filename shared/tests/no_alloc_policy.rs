@@ -122,5 +122,8 @@ fn policy_step_work_allocates_nothing_in_paper_mode() {
 
 #[test]
 fn policy_step_work_allocates_nothing_in_extended_mode() {
-    assert_allocation_free(ObservationLayout::extended(shared::obs::LOOKAHEAD_MAX), Activation::Tanh);
+    assert_allocation_free(
+        ObservationLayout::extended(shared::obs::LOOKAHEAD_MAX),
+        Activation::Tanh,
+    );
 }

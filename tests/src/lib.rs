@@ -16,10 +16,26 @@ use std::sync::OnceLock;
 
 /// Writes `dir/policy-only.toml`, the default settings with the warm start off, and returns
 /// its path: for tests of the transport and the logs, where the policy plays from the first
-/// episode.
+/// episode (with [`initial_policy_file`], since the controller plays no weights nobody gave it).
 pub fn policy_only_config(dir: &Path) -> PathBuf {
     let path = dir.join("policy-only.toml");
     std::fs::write(&path, "[warm_start]\nenabled = false\n").expect("writing policy-only.toml");
+    path
+}
+
+/// Writes `dir/initial-policy.bin`, untrained weights of the default settings' layout at
+/// version 0, and returns its path: what `train --policy` plays from the first episode in the
+/// tests of the transport and the logs.
+pub fn initial_policy_file(dir: &Path) -> PathBuf {
+    let path = dir.join("initial-policy.bin");
+    let layout = rt_controller::cli::train::initial_layout(&shared::config::Settings::default());
+    shared::policy::PolicyFile {
+        weights_version: 0,
+        weights: shared::policy::PolicyWeights::initial(layout, 1).expect("initial weights"),
+        training_rig_seed: None,
+    }
+    .save(&path)
+    .expect("writing initial-policy.bin");
     path
 }
 

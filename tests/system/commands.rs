@@ -36,7 +36,7 @@ fn policy_file(dir: &Path) -> String {
 }
 
 #[test]
-fn tap_with_json_prints_the_five_means_as_its_last_line_and_saves_the_clips() {
+fn tap_with_json_prints_the_six_means_as_its_last_line_and_saves_the_clips() {
     let dir = tempfile::tempdir().unwrap();
     let policy = policy_file(dir.path());
     let wavs = dir.path().join("clips");
@@ -71,6 +71,7 @@ fn tap_with_json_prints_the_five_means_as_its_last_line_and_saves_the_clips() {
     assert_eq!(
         keys,
         [
+            "attack_error_ms",
             "beat_count_accuracy",
             "dtw_norm",
             "onset_error_ms",
@@ -91,7 +92,8 @@ fn tap_with_json_prints_the_five_means_as_its_last_line_and_saves_the_clips() {
             .count(),
         2
     );
-    for episode in ["episode-000.wav", "episode-001.wav"] {
+    // Episode 0 is the probe that finds the pad; the two evaluation episodes follow it.
+    for episode in ["episode-001.wav", "episode-002.wav"] {
         let reader = hound::WavReader::open(wavs.join(episode)).unwrap();
         assert_eq!(reader.spec().sample_rate, 44_100);
         assert_eq!(reader.len(), 44_100);
@@ -141,7 +143,7 @@ fn tap_with_a_policy_for_other_settings_names_the_observation_settings() {
     assert_eq!(output.status.code(), Some(1));
     let message = stderr(&output);
     assert!(
-        message.contains("takes 17 observation entries"),
+        message.contains("takes 20 observation entries"),
         "{message}"
     );
     assert!(message.contains("observation.mode"), "{message}");
@@ -236,7 +238,11 @@ fn tap_with_wait_key_plays_one_episode_per_enter_and_stops_at_the_end_of_input()
     let episodes = stdout.lines().filter(|l| l.starts_with("episode ")).count();
     assert_eq!(episodes, 1, "{stdout}");
     assert!(
-        stdout.lines().last().unwrap().starts_with("1 episodes:"),
+        stdout
+            .lines()
+            .last()
+            .unwrap()
+            .starts_with("training rig, 1 episodes:"),
         "{stdout}"
     );
     assert_eq!(

@@ -9,7 +9,9 @@ use std::process::Command;
 
 use integration_tests::child::Running;
 use integration_tests::learner::{Received, TestLearner};
-use integration_tests::{controller_binary, policy_only_config, unique_prefix};
+use integration_tests::{
+    controller_binary, initial_policy_file, policy_only_config, unique_prefix,
+};
 use rt_controller::cli::train::initial_layout;
 use rt_controller::clock::{Clock, MonotonicClock};
 use shared::config::Settings;
@@ -28,6 +30,8 @@ fn train(prefix: &str, run_dir: &Path, extra: &[&str]) -> Command {
         .arg(run_dir)
         .arg("--config")
         .arg(policy_only_config(run_dir))
+        .arg("--policy")
+        .arg(initial_policy_file(run_dir))
         .args(extra);
     command
 }
@@ -68,7 +72,7 @@ fn check_episode(episode: u32, transitions: &[Transition]) {
         );
         assert_eq!(t.run_id, run_id);
         assert_eq!(t.t_step_ns, t0_ns + k as u64 * PERIOD_NS);
-        assert_eq!(t.obs_len, 17);
+        assert_eq!(t.obs_len, 20);
         assert!(t.observation().iter().all(|v| v.is_finite()), "step {k}");
         let values = [
             t.action,

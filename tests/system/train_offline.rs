@@ -7,7 +7,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use integration_tests::{controller_binary, learner_binary, policy_only_config, unique_prefix};
+use integration_tests::{
+    controller_binary, initial_policy_file, learner_binary, policy_only_config, unique_prefix,
+};
 use shared::episode_log::{EpisodeLogReader, LogRecord};
 use shared::policy::PolicyFile;
 
@@ -29,6 +31,8 @@ fn controller_log(dir: &Path) -> PathBuf {
         )))
         .arg("--config")
         .arg(policy_only_config(dir))
+        .arg("--policy")
+        .arg(initial_policy_file(dir))
         .arg("--run-dir")
         .arg(&run_dir)
         .output()
@@ -109,7 +113,7 @@ fn offline_training_on_a_controller_log_updates_and_writes_the_run_directory() {
     assert_eq!(csv_rows(&run_dir.join("episodes.csv")).len(), 8);
     let policy = PolicyFile::load(run_dir.join("policy.bin")).unwrap();
     assert_eq!(policy.weights_version, *versions.last().unwrap());
-    assert_eq!(policy.weights.layout().obs_dim, 17);
+    assert_eq!(policy.weights.layout().obs_dim, 20);
     assert!(run_dir.join("checkpoints").is_dir());
 
     // A second session resumes the first and raises the version further.

@@ -108,15 +108,23 @@ fn training(out: &mut String, inputs: &ReportInputs<'_>) {
             duration(monotonic_span_s(start_ns)),
         ));
     }
-    let w = inputs.window.min(n);
+    let policy = episodes.policy_returns();
+    let returns: Vec<f64> = policy.iter().map(|&(_, r)| r).collect();
+    let p = returns.len();
+    rows.push((
+        "episodes the policy played (the rest are the warm start's probes and demonstrations)"
+            .to_owned(),
+        p.to_string(),
+    ));
+    let w = inputs.window.min(p);
     let mean = |r: &[f64]| r.iter().sum::<f64>() / r.len().max(1) as f64;
     rows.push((
-        format!("mean return of the first {w} episodes"),
-        number(mean(episodes.returns.get(..w).unwrap_or_default())),
+        format!("mean return of the policy's first {w} episodes"),
+        number(mean(returns.get(..w).unwrap_or_default())),
     ));
     rows.push((
-        format!("mean return of the last {w} episodes"),
-        number(mean(episodes.returns.get(n - w..).unwrap_or_default())),
+        format!("mean return of the policy's last {w} episodes"),
+        number(mean(returns.get(p - w..).unwrap_or_default())),
     ));
     if let Some((i, best)) = inputs
         .stats
@@ -124,10 +132,35 @@ fn training(out: &mut String, inputs: &ReportInputs<'_>) {
         .enumerate()
         .max_by(|a, b| a.1.mean.total_cmp(&b.1.mean))
     {
+        let episode = policy.get(i).map_or(i + 1, |&(x, _)| x as usize);
         rows.push((
-            format!("best moving average ({} episodes)", inputs.window),
-            format!("{} at episode {}", number(best.mean), i + 1),
+            format!("best moving average ({} policy episodes)", inputs.window),
+            format!("{} at episode {episode}", number(best.mean)),
         ));
+    }
+    if let Some(success) = episodes.policy_success() {
+        let share = |s: &[bool]| s.iter().filter(|&&m| m).count() as f64 / s.len().max(1) as f64;
+        rows.push((
+            "policy episodes that matched the reference".to_owned(),
+            format!("{:.0} %", 100.0 * share(&success)),
+        ));
+        rows.push((
+            format!("of the policy's last {w} episodes"),
+            format!(
+                "{:.0} %",
+                100.0 * share(success.get(p - w..).unwrap_or_default())
+            ),
+        ));
+        if let Some(first) = episodes.success.as_ref().and_then(|s| {
+            s.iter()
+                .zip(&episodes.scripted)
+                .position(|(&m, &sc)| m && !sc)
+        }) {
+            rows.push((
+                "episodes played up to the policy's first match (every episode counts)".to_owned(),
+                (first + 1).to_string(),
+            ));
+        }
     }
     let files = inputs.files;
     rows.push((

@@ -56,7 +56,7 @@ use self::markdown::{Figure, FigureStatus, ReportInputs};
 use self::run_files::RunFiles;
 use self::run_metrics::{EpisodeMetrics, UpdateMetrics, update_markers};
 use self::settings_summary::SettingsSummary;
-use self::smoothing::{centred_window_stats, smoothing_window};
+use self::smoothing::{centred_window_stats, smoothing_window, trailing_means};
 
 /// A figure of the report: its file and its title (in the PNG and in `report.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -188,8 +188,18 @@ pub fn generate(options: &ReportOptions) -> Result<ReportSummary, ReportError> {
         .as_deref()
         .map(UpdateMetrics::read)
         .transpose()?;
-    let window = smoothing_window(episodes.returns.len());
-    let stats = centred_window_stats(&episodes.returns, window);
+    let policy = episodes.policy_returns();
+    let policy_returns: Vec<f64> = policy.iter().map(|&(_, r)| r).collect();
+    let window = smoothing_window(policy_returns.len());
+    let stats = centred_window_stats(&policy_returns, window);
+    let match_share = episodes.policy_success().map(|success| {
+        let matched: Vec<f64> = success.iter().map(|&m| f64::from(u8::from(m))).collect();
+        trailing_means(&matched, window)
+            .into_iter()
+            .zip(&policy)
+            .map(|(share, &(x, _))| (x, share))
+            .collect::<Vec<_>>()
+    });
     let markers = match (&episodes.policy_versions, updates.as_ref()) {
         (
             Some(episode_versions),
@@ -211,9 +221,12 @@ pub fn generate(options: &ReportOptions) -> Result<ReportSummary, ReportError> {
     };
     let curve_path = out_dir.join(LEARNING_CURVE.file_name);
     LearningCurve {
-        returns: &episodes.returns,
+        episodes: episodes.returns.len(),
+        policy: &policy,
         stats: &stats,
         window,
+        scripted: &episodes.scripted_returns(),
+        match_share: match_share.as_deref(),
         update_markers: &markers,
     }
     .draw(&curve_path, LEARNING_CURVE.title)
@@ -292,9 +305,20 @@ pub(crate) mod fixture {
     /// Writes `episodes.csv` (returns rising from about -40 towards 0 with an alternating
     /// wiggle) and `updates.csv` (one row per version step) into `dir`.
     pub fn write_csvs(dir: &Path) {
-        let mut episodes = EpisodeLog::open(&dir.join("episodes.csv"), shared::msg::SuccessCriterion::SOUNDTAP).unwrap();
+        let mut episodes = EpisodeLog::open(
+            &dir.join("episodes.csv"),
+            shared::msg::SuccessCriterion::SOUNDTAP,
+        )
+        .unwrap();
         for n in 0..EPISODES {
             let wiggle = if n % 2 == 0 { 4.0 } else { -4.0 };
+            // The first three are the warm start's probes; late policy episodes match.
+            let flags = if n < 3 {
+                shared::msg::EpisodeFlags::SCRIPTED.0
+            } else {
+                u32::from(n == 7)
+            };
+            let matched = n >= EPISODES / 2;
             episodes
                 .append(&EpisodeSummary {
                     episode: n,
@@ -302,8 +326,11 @@ pub(crate) mod fixture {
                     t_start_ns: 5_000_000_000 + u64::from(n) * 1_500_000_000,
                     n_steps: 50,
                     episode_return: -40.0 * (-(n as f32) / 20.0).exp() + wiggle,
-                    flags: u32::from(n == 7),
-                    onset_error_ms: f32::NAN,
+                    flags,
+                    beat_count: 1,
+                    reference_beat_count: 1,
+                    onset_error_ms: if matched { 0.0 } else { f32::NAN },
+                    attack_error_ms: if matched { 1.0 } else { f32::NAN },
                     ..EpisodeSummary::default()
                 })
                 .unwrap();
@@ -538,7 +565,11 @@ mod tests {
     #[test]
     fn an_episodes_csv_with_only_a_header_is_an_error() {
         let dir = tempfile::tempdir().unwrap();
-        crate::metrics::EpisodeLog::open(&dir.path().join("episodes.csv"), shared::msg::SuccessCriterion::SOUNDTAP).unwrap();
+        crate::metrics::EpisodeLog::open(
+            &dir.path().join("episodes.csv"),
+            shared::msg::SuccessCriterion::SOUNDTAP,
+        )
+        .unwrap();
         let err = generate(&options(dir.path())).unwrap_err();
         assert!(matches!(err, ReportError::NoEpisodes(_)), "{err}");
     }

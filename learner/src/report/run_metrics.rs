@@ -7,16 +7,28 @@ use std::path::Path;
 use super::ReportError;
 use super::csv_table::CsvTable;
 
+/// The flag bits of a warm-start episode (`EpisodeFlags::SCRIPTED | DEMONSTRATION`): who
+/// played it, not a fault.
+const SCRIPT_FLAGS: u64 = 0xC0;
+/// `EpisodeFlags::SCRIPTED`: the warm start's script played the episode.
+const SCRIPTED_FLAG: u64 = 0x40;
+
 /// What the report reads from `episodes.csv`, one entry per row in file order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeMetrics {
     /// Episode returns (the `return` column).
     pub returns: Vec<f64>,
+    /// True for the warm start's probes and demonstrations (the `played_by` column, or the
+    /// `SCRIPTED` flag in files without it): the script played them, not the policy.
+    pub scripted: Vec<bool>,
+    /// Whether each episode matched its reference (`success`), if recorded.
+    pub success: Option<Vec<bool>>,
     /// Policy version that played each episode (`policy_version`).
     pub policy_versions: Option<Vec<u64>>,
     /// Controller-clock start of each episode (`t_start_ns`, ns).
     pub start_ns: Option<Vec<u64>>,
-    /// Episodes with a non-zero `flags` cell (corrupted, as the controller saw them).
+    /// Episodes with a fault flag (corrupted, as the controller saw them); the warm start's
+    /// own flags are no fault.
     pub flagged: Option<usize>,
 }
 
@@ -27,19 +39,60 @@ impl EpisodeMetrics {
         if table.is_empty() {
             return Err(ReportError::NoEpisodes(path.to_path_buf()));
         }
-        let returns = table.column("return")?.ok_or_else(|| ReportError::Csv {
+        let returns: Vec<f64> = table.column("return")?.ok_or_else(|| ReportError::Csv {
             path: path.to_path_buf(),
             line: 1,
             reason: "no `return` column".to_owned(),
         })?;
+        let flags = table.column::<u64>("flags")?;
+        let scripted = match (table.column::<String>("played_by")?, &flags) {
+            (Some(played_by), _) => played_by.iter().map(|p| p != "policy").collect(),
+            (None, Some(flags)) => flags.iter().map(|f| f & SCRIPTED_FLAG != 0).collect(),
+            (None, None) => vec![false; returns.len()],
+        };
         Ok(Self {
             returns,
+            scripted,
+            success: table
+                .column::<u8>("success")?
+                .map(|cells| cells.iter().map(|&c| c != 0).collect()),
             policy_versions: table.column("policy_version")?,
             start_ns: table.column("t_start_ns")?,
-            flagged: table
-                .column::<u64>("flags")?
-                .map(|flags| flags.iter().filter(|&&f| f != 0).count()),
+            flagged: flags.map(|flags| flags.iter().filter(|&&f| f & !SCRIPT_FLAGS != 0).count()),
         })
+    }
+
+    /// The policy's episodes: `(episode number from 1, return)`.
+    pub fn policy_returns(&self) -> Vec<(f64, f64)> {
+        self.of_policy(true)
+    }
+
+    /// The warm start's episodes: `(episode number from 1, return)`.
+    pub fn scripted_returns(&self) -> Vec<(f64, f64)> {
+        self.of_policy(false)
+    }
+
+    fn of_policy(&self, policy: bool) -> Vec<(f64, f64)> {
+        self.returns
+            .iter()
+            .zip(&self.scripted)
+            .enumerate()
+            .filter(|(_, (_, scripted))| **scripted != policy)
+            .map(|(i, (r, _))| (i as f64 + 1.0, *r))
+            .collect()
+    }
+
+    /// Whether each of the policy's episodes matched the reference, in order, if recorded.
+    pub fn policy_success(&self) -> Option<Vec<bool>> {
+        let success = self.success.as_ref()?;
+        Some(
+            success
+                .iter()
+                .zip(&self.scripted)
+                .filter(|(_, scripted)| !**scripted)
+                .map(|(s, _)| *s)
+                .collect(),
+        )
     }
 }
 
@@ -123,11 +176,29 @@ mod tests {
         assert!((episodes.returns[0] - -36.0).abs() < 1e-4);
         assert_eq!(episodes.policy_versions.as_ref().unwrap()[10], 1);
         assert_eq!(episodes.flagged, Some(1));
+        assert_eq!(episodes.scripted_returns().len(), 3);
+        assert_eq!(episodes.policy_returns().len(), EPISODES as usize - 3);
+        assert_eq!(episodes.policy_returns()[0].0, 4.0);
+        let success = episodes.policy_success().unwrap();
+        assert_eq!(success.len(), EPISODES as usize - 3);
+        assert!(success[success.len() - 1]);
         let updates = UpdateMetrics::read(&dir.path().join("updates.csv")).unwrap();
         assert_eq!(updates.count, (EPISODES / EPISODES_PER_UPDATE - 1) as usize);
         assert_eq!(updates.policy_versions.unwrap(), [1, 2, 3, 4, 5]);
         assert_eq!(updates.last_global_step, Some(2500));
         assert_eq!(updates.wall_s.unwrap().last(), Some(&75.0));
+    }
+
+    #[test]
+    fn an_older_file_tells_the_scripts_episodes_by_their_flag() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("episodes.csv");
+        std::fs::write(&path, "return,flags\n1,64\n2,192\n3,0\n4,1\n").unwrap();
+        let sut = EpisodeMetrics::read(&path).unwrap();
+        assert_eq!(sut.scripted, [true, true, false, false]);
+        assert_eq!(sut.flagged, Some(1));
+        assert_eq!(sut.success, None);
+        assert_eq!(sut.policy_returns(), [(3.0, 3.0), (4.0, 4.0)]);
     }
 
     #[test]

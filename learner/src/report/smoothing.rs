@@ -35,6 +35,22 @@ pub fn centred_window_stats(values: &[f64], window: usize) -> Vec<WindowStats> {
         .collect()
 }
 
+/// For every index `i`, the mean of `values[i + 1 - window ..= i]`, cut at the start (a window
+/// of 0 counts as 1): what the last `window` values looked like at each point.
+pub fn trailing_means(values: &[f64], window: usize) -> Vec<f64> {
+    let window = window.max(1);
+    (0..values.len())
+        .map(|i| {
+            stats(
+                values
+                    .get((i + 1).saturating_sub(window)..=i)
+                    .unwrap_or_default(),
+            )
+            .mean
+        })
+        .collect()
+}
+
 fn stats(window: &[f64]) -> WindowStats {
     let n = window.len().max(1) as f64;
     let mean = window.iter().sum::<f64>() / n;
@@ -48,6 +64,15 @@ fn stats(window: &[f64]) -> WindowStats {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn trailing_means_look_back_over_the_window() {
+        assert_eq!(
+            trailing_means(&[1.0, 0.0, 1.0, 1.0], 2),
+            [1.0, 0.5, 0.5, 1.0]
+        );
+        assert_eq!(trailing_means(&[], 3), Vec::<f64>::new());
+    }
 
     fn assert_close(sut: &[WindowStats], expected: &[(f64, f64)]) {
         assert_eq!(sut.len(), expected.len());

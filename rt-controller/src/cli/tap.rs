@@ -1,7 +1,9 @@
 //! `rt-controller tap`: a trained policy plays a reference, and how well it matched.
 //! [`TapArgs`] are the options, [`run`] the command, [`TapReport`] what it reports.
 //!
-//! Each of `--episodes` episodes takes the policy's mean action (no sampling) on the rig
+//! Before the first episode on each rig one probe, the scripted tap at the velocity limit,
+//! finds the pad and measures how loud the rig can tap. Each of `--episodes` episodes then
+//! takes the policy's mean action (no sampling) on the rig
 //! (`--hand`, `--audio`; the simulator by default, its noise on, seeded by `--seed`, every
 //! episode's noise drawn from the evaluation streams, never from training's). An episode is
 //! judged by the settings' `[success]` bounds: the beat count right, the librosa onset error,
@@ -156,11 +158,23 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
     let mut rows = Vec::new();
     let mut rig = evaluation.session_on(args.seed, false, args.after_episodes)?;
     say_heard_offset(&rig);
+    // The full-speed probe finds the pad, as a lab touches it once before playing, and says
+    // how loud the rig can tap.
+    if let Some(reach) = evaluation.reach(&mut rig)? {
+        eprintln!(
+            "training rig: its full-speed tap peaks {:+.1} dB from the reference",
+            reach.full_speed_peak_error_db
+        );
+    }
     let played = play(&mut rig, args, args.save_wav.as_deref());
     let shutdown = rig.session.shutdown();
     let episodes = played?;
     shutdown?;
-    rows.extend(episodes.iter().map(|e| EpisodeRow::of(e, args.seed, &criterion)));
+    rows.extend(
+        episodes
+            .iter()
+            .map(|e| EpisodeRow::of(e, args.seed, &criterion)),
+    );
     let mut report = TapReport {
         training_rig: TapSummary::of(&episodes, &criterion),
         held_out: None,
@@ -331,7 +345,8 @@ fn save_clip(dir: &Path, episode: u32, rig: &RigSession) -> anyhow::Result<()> {
 
 /// One rig's means in a line.
 fn summary_line(summary: &TapSummary) -> String {
-    let ms = |v: Option<f64>| v.map_or_else(|| "none matched".to_owned(), |ms| format!("{ms:.2} ms"));
+    let ms =
+        |v: Option<f64>| v.map_or_else(|| "none matched".to_owned(), |ms| format!("{ms:.2} ms"));
     format!(
         "success {:.0} %, beat count right {:.0} %, onset error {}, attack error {}, |peak \
          error| {:.2} dB, dtw {:.3}",

@@ -251,10 +251,15 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         }
     };
     let progress = Progress::new(args.episodes, &prefix, outbox);
-    let plan = plan_of(args, &settings, &reference, session.reference_aim(), &progress);
-    let trained = plan.and_then(|plan| {
-        crate::training::train(&mut session, &mut weights, plan, &progress)
-    });
+    let plan = plan_of(
+        args,
+        &settings,
+        &reference,
+        session.reference_aim(),
+        &progress,
+    );
+    let trained =
+        plan.and_then(|plan| crate::training::train(&mut session, &mut weights, plan, &progress));
     let shutdown = session.shutdown();
     let stats = publisher.finish().context("stopping the publisher")?;
     let mut summary = trained?;

@@ -48,9 +48,9 @@ use crate::hand::{FingerState, Hand, HandError};
 use crate::ipc::publisher::Outbox;
 use crate::policy_slot::PolicySlot;
 use crate::safety::{SafetyError, SafetyGuard, SafetyLimits, WatchdogLimits};
+use contact::PadContact;
 use schedule::{Schedule, ScheduleError};
 use scoring::StepScorer;
-use contact::PadContact;
 use window::{ClipError, ClipSpec, EpisodeClip};
 
 use crate::script::{OpenLoopPolicy, ScriptedTap};
@@ -445,6 +445,13 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
     /// The pad's contact angle as the loop measured it.
     pub fn pad_contact(&self) -> &PadContact {
         &self.contact
+    }
+
+    /// True when the policy's actions are measured from the pad (`pad_relative`) and the
+    /// finger has not touched it yet: a probe should find it first.
+    pub fn needs_pad(&self) -> bool {
+        self.config.action_meaning == ActionMeaning::PadRelative
+            && self.contact.estimate_rad().is_none()
     }
 
     /// Reads the measured state; on failure keeps the last one and flags the episode.

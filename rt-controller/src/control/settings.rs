@@ -22,8 +22,8 @@ use shared::reference::ReferenceTap;
 use thiserror::Error;
 
 use super::{LoopConfig, ReferenceTracks, ResetSpec};
-use crate::score::aim::ReferenceAim;
 use crate::safety::{SafetyLimits, WatchdogLimits};
+use crate::score::aim::ReferenceAim;
 
 /// A still finger lies this close to the rest angle (rad): the sensor's noise and the position
 /// controller's deadband stay well inside it.

@@ -18,7 +18,6 @@ pub mod spec;
 
 use shared::config::Settings;
 
-pub use spec::{AudioSpec, HandSpec};
 use crate::audio::AudioSource;
 use crate::audio::cpal_source::{CpalMicrophone, CpalOpenError, CpalSettings};
 use crate::clock::{Clock, MonotonicClock, SimClock};
@@ -26,6 +25,7 @@ use crate::hand::Hand;
 use crate::hand::serial::{SerialHand, SerialHandSettings, SerialOpenError};
 use crate::sim::{SimError, SimRig, SimWorld};
 use shifted::TimeShifted;
+pub use spec::{AudioSpec, HandSpec};
 
 /// How fast an all-simulated rig runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
@@ -264,8 +264,8 @@ mod tests {
         let hand = HandSpec::Serial {
             port_path: "/dev/soundtap-no-such-port".to_owned(),
         };
-        let err = Rig::build(&hand, &AudioSpec::Sim, Pace::Fast, &Settings::default(), 1)
-            .unwrap_err();
+        let err =
+            Rig::build(&hand, &AudioSpec::Sim, Pace::Fast, &Settings::default(), 1).unwrap_err();
         let chain = format!("{:#}", anyhow::Error::from(err));
         assert!(chain.contains("/dev/soundtap-no-such-port"), "{chain}");
     }

@@ -75,8 +75,7 @@ impl ReferenceAim {
     ) -> Result<Self, FeatureError> {
         let rate = reference.features().sample_rate_hz;
         let beats_s = reference.beat_times_s();
-        let mut windows =
-            frame_windows_s(reference.samples(), rate, beats_s, analyzer, features)?;
+        let mut windows = frame_windows_s(reference.samples(), rate, beats_s, analyzer, features)?;
         if let Some(bound_s) = attack_bound_s {
             windows.iter_mut().for_each(|w| *w = w.within(bound_s));
         }

@@ -109,13 +109,24 @@ mod tests {
     }
 
     #[test]
-    fn paper_eq_1_compares_100_mean_abs_with_the_reference_scaled_by_a_twentieth() {
+    fn paper_eq_1_compares_100_mean_abs_with_the_reference_at_its_own_level() {
         let mut sut = AmplitudeScorer::new(&RewardSettings::paper(), &reference());
-        assert!((sut.reference_levels()[10] - 1.25).abs() < 1e-9);
-        // 100 * 0.0125 = 1.25: equal levels.
-        assert!((sut.amplitude_reward(10, &[0.0125; SPP]) - 1.0).abs() < 1e-6);
-        let off = sut.amplitude_reward(10, &[0.0225; SPP]);
+        assert!((sut.reference_levels()[10] - 25.0).abs() < 1e-9);
+        // 100 * 0.25 = 25: equal levels, highest at the reference's own loudness.
+        assert!((sut.amplitude_reward(10, &[0.25; SPP]) - 1.0).abs() < 1e-6);
+        let off = sut.amplitude_reward(10, &[0.26; SPP]);
         assert!((off - (-1.0f32).exp()).abs() < 1e-5, "{off}");
+    }
+
+    #[test]
+    fn the_paper_codes_twentieth_is_a_setting() {
+        let settings = RewardSettings {
+            paper_reference_gain: shared::reward::amplitude::PAPER_CODE_REFERENCE_GAIN,
+            ..RewardSettings::paper()
+        };
+        let mut sut = AmplitudeScorer::new(&settings, &reference());
+        assert!((sut.reference_levels()[10] - 1.25).abs() < 1e-9);
+        assert!((sut.amplitude_reward(10, &[0.0125; SPP]) - 1.0).abs() < 1e-6);
     }
 
     #[test]

@@ -16,8 +16,10 @@
 //! The end terms' inputs depend on the mode. Soundtap scores `dtw_norm` and, for eq. 3, each
 //! beat's attack timed to the sample against the reference beat's aimed attack
 //! ([`ReferenceAim`]: its own attack, moved inside its onset frame's window when it sits near an
-//! edge): librosa's beats come in 11.6 ms frames, which would give the timing term no slope
-//! inside a frame. Paper scores the onsets and the DTW cost of the clips after
+//! edge), plus the librosa beats' own error: librosa's beats come in 11.6 ms frames, which
+//! alone would give the timing term no slope inside a frame, while the attack alone would not
+//! see a beat that librosa places in another frame (a motor sound just before the attack, say).
+//! Paper scores the onsets and the DTW cost of the clips after
 //! [`PaperPreprocess`].
 //!
 //! A clip that cannot be analysed (a non-finite sample) scores the worst end terms, NaN
@@ -160,13 +162,11 @@ impl ClipScorer {
             self.timing_scale_s,
         );
         let (generated_onsets_s, reference_onsets_s, dtw_distance) = match &mut self.paper {
-            None => {
-                (
-                    self.generated_attacks_s.as_slice(),
-                    reference.attack_targets_s.as_slice(),
-                    dtw_norm,
-                )
-            }
+            None => (
+                self.generated_attacks_s.as_slice(),
+                reference.attack_targets_s.as_slice(),
+                dtw_norm,
+            ),
             Some(paper) => {
                 paper.generated.process(&mut self.analyzer, clip)?;
                 let cost = self
@@ -185,6 +185,7 @@ impl ClipScorer {
             reference_onsets_s,
             generated_peak_dbfs: self.features.peak_dbfs,
             reference_peak_dbfs: reference.peak_dbfs,
+            beat_error_s: matched.mean_abs_error_s.unwrap_or(0.0),
             dtw_distance,
         });
         Ok(EpisodeScore {

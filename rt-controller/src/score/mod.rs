@@ -99,12 +99,28 @@ mod tests {
 
     #[test]
     fn scorers_are_built_for_a_matching_rate_and_length() {
-        assert!(tap_scorers(&RewardSettings::default(), &SuccessCriterion::SOUNDTAP, &reference(), 44_100, 50).is_ok());
+        assert!(
+            tap_scorers(
+                &RewardSettings::default(),
+                &SuccessCriterion::SOUNDTAP,
+                &reference(),
+                44_100,
+                50
+            )
+            .is_ok()
+        );
     }
 
     #[test]
     fn another_audio_rate_is_refused() {
-        let err = tap_scorers(&RewardSettings::default(), &SuccessCriterion::SOUNDTAP, &reference(), 48_000, 50).unwrap_err();
+        let err = tap_scorers(
+            &RewardSettings::default(),
+            &SuccessCriterion::SOUNDTAP,
+            &reference(),
+            48_000,
+            50,
+        )
+        .unwrap_err();
         assert_eq!(
             err,
             ScorerError::SampleRate {
@@ -116,7 +132,14 @@ mod tests {
 
     #[test]
     fn another_episode_length_is_refused() {
-        let err = tap_scorers(&RewardSettings::default(), &SuccessCriterion::SOUNDTAP, &reference(), 44_100, 100).unwrap_err();
+        let err = tap_scorers(
+            &RewardSettings::default(),
+            &SuccessCriterion::SOUNDTAP,
+            &reference(),
+            44_100,
+            100,
+        )
+        .unwrap_err();
         assert_eq!(
             err,
             ScorerError::Steps {

@@ -33,13 +33,17 @@ use anyhow::bail;
 use shared::msg::{EpisodeFlags, SuccessCriterion, WeightsOrigin};
 
 use crate::clock::MonotonicClock;
-use crate::control::EpisodeReport;
 use crate::control::scoring::WeightsSource;
+use crate::control::{EpisodeReport, ScriptedEpisode};
 use crate::policy_slot::PolicySlot;
+use crate::script::ScriptedTap;
 pub use player::{EpisodePlayer, TrainSummary};
 use refresh::MatchWindow;
 pub use session::{Played, Session, reference_heard_on};
 use warm_start::WarmStart;
+
+/// Start of the pad-finding probe's stroke (s).
+const PAD_PROBE_START_S: f64 = 0.2;
 
 /// How long the controller waits for a clone before playing the demonstrations again (ns): a
 /// clone takes a few seconds, so a learner that started late or restarted missed them.
@@ -109,6 +113,9 @@ pub fn train(
             slot.version() > 0
         })?;
     }
+    if plan.warm_start.is_none() && session.control.needs_pad() {
+        run.find_pad(session)?;
+    }
     match plan.warm_start.as_mut() {
         Some(warm) => run.warm_up(session, warm)?,
         None if !plan.starts_from_policy_file && session.control.policy().version() == 0 => {
@@ -120,7 +127,11 @@ pub fn train(
         }
         None => {}
     }
-    run.play_policy(session, plan.warm_start.as_mut(), MatchWindow::new(window_len))?;
+    run.play_policy(
+        session,
+        plan.warm_start.as_mut(),
+        MatchWindow::new(window_len),
+    )?;
     Ok(run.player.into_summary())
 }
 
@@ -182,6 +193,40 @@ impl Run<'_, '_> {
                 clean_steps_since_swap = 0;
                 self.observer
                     .note(&format!("policy version {version} swapped in"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Plays one probe, a full-speed stroke from rest to the upper joint limit, so the finger
+    /// stops against the pad and the loop knows where it is (pad-relative actions).
+    fn find_pad(&mut self, session: &mut Session) -> anyhow::Result<()> {
+        let control = session.control.config().safety;
+        let probe = ScriptedEpisode {
+            script: ScriptedTap::single_stroke_between(
+                control.rest_angle_rad,
+                control.angle_max_rad,
+                PAD_PROBE_START_S,
+                control.velocity_limit_rad_s,
+            ),
+            noise_rad: 0.0,
+            demonstration: false,
+        };
+        while self.player.may_play() && session.control.needs_pad() {
+            session.control.set_script(Some(probe));
+            let played = self.player.play_one(session, self.observer);
+            session.control.set_script(None);
+            if played?.is_none() {
+                continue;
+            }
+            match session.control.pad_contact().estimate_rad() {
+                Some(pad_rad) => self
+                    .observer
+                    .note(&format!("the finger found the pad at {pad_rad:.3} rad")),
+                None => bail!(
+                    "a full-speed stroke to the upper joint limit never stopped against the \
+                     pad: is the pad within the finger's reach?"
+                ),
             }
         }
         Ok(())

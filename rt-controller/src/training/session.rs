@@ -127,7 +127,8 @@ impl Session {
             n_steps,
         )
         .context("scoring against the reference")?;
-        config.reference = std::mem::take(&mut config.reference).with_strokes(clip_scorer.reference_aim());
+        config.reference =
+            std::mem::take(&mut config.reference).with_strokes(clip_scorer.reference_aim());
         let audio_hz = rig.audio.sample_rate_hz();
         if audio_hz != settings.control.sample_rate_hz {
             bail!(

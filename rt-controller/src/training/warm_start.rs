@@ -5,7 +5,6 @@
 use anyhow::Context;
 use shared::config::WarmStartSettings;
 use shared::msg::EpisodeFlags;
-use shared::obs::ANGLE_RAD;
 
 use super::TrainingObserver;
 use super::player::EpisodePlayer;
@@ -46,8 +45,7 @@ pub fn calibrate(
     } = warm;
     calibrator.recalibrate();
     let mut probes = 0;
-    while probes < settings.max_calibration_episodes && !calibrator.is_done() && player.may_play()
-    {
+    while probes < settings.max_calibration_episodes && !calibrator.is_done() && player.may_play() {
         session.control.set_script(Some(ScriptedEpisode {
             script: *calibrator.script(),
             noise_rad: 0.0,
@@ -62,17 +60,12 @@ pub fn calibrate(
         if report.stopped {
             break;
         }
-        let max_angle_rad = session
-            .control
-            .transitions()
-            .iter()
-            .filter_map(|t| t.observation().get(ANGLE_RAD))
-            .fold(f64::NEG_INFINITY, |max, &a| max.max(f64::from(a)));
+        let pad_rad = session.control.pad_contact().estimate_rad().map(f64::from);
         let probe = calibrator
             .observe(
                 session.control.clip().episode_samples(),
                 &report.summary,
-                max_angle_rad,
+                pad_rad,
             )
             .context("calibrating the scripted tap")?;
         observer.note(&describe_probe(probes, &probe));
@@ -104,7 +97,9 @@ pub fn demonstrate(
     let script = *warm.calibrator.script();
     let mut clean = 0;
     let mut attempts = 0;
-    while clean < settings.demo_episodes && attempts < 2 * settings.demo_episodes && player.may_play()
+    while clean < settings.demo_episodes
+        && attempts < 2 * settings.demo_episodes
+        && player.may_play()
     {
         session.control.set_script(Some(ScriptedEpisode {
             script,
@@ -134,10 +129,13 @@ pub fn demonstrate(
 fn describe_probe(probe: u32, outcome: &ProbeOutcome) -> String {
     format!(
         "warm start: probe {probe}: {} strokes heard, attack error {:+.1} ms, level error \
-         {:+.1} dB{}",
+         {:+.1} dB{}{}",
         outcome.paired,
         outcome.worst_attack_error_ms,
         outcome.worst_level_error_db,
+        outcome
+            .alpha
+            .map_or_else(String::new, |a| format!(", loudness exponent {a:.2}")),
         if outcome.success { ", matches" } else { "" }
     )
 }

@@ -1,23 +1,28 @@
 //! [`Calibrator`]: fits the scripted tap to the reference on the rig, one probe episode at a
-//! time.
+//! time, with nothing assumed about the rig but its control settings.
 //!
-//! The script has one stroke per reference beat. After each probe the strokes are paired with
-//! the beats heard (in order when the counts agree, else each reference beat with the nearest
-//! unused one) and each paired stroke is corrected:
-//! - **timing**: the start moves by the attack's error against the reference's attack (both
-//!   timed to the sample, [`crate::score::attack`]) plus a frame offset. The offset starts at the
-//!   middle of the window of attacks that keep the reference's beat in its frame
-//!   ([`crate::score::aim`]); once the attacks agree within 2 ms but the librosa beat still falls in
-//!   another frame than the reference's, it moves by 4 ms towards the reference's frame (at
-//!   most ±12 ms);
-//! - **level**: the speed scales by `10^(ΔdB / (20 α))` with the assumed loudness exponent
-//!   `α` = 1.2 (loudness ~ speed^α), within `[0.5, control.velocity_limit_rad_s]` rad/s; the
-//!   start then also moves by the change of the travel time to the pad, `d (1/v' - 1/v)`,
-//!   `d` being the stroke's travel (highest measured angle minus rest);
-//! - a stroke nobody heard is sped up by 40 % (it was too soft to count, or missed the pad).
+//! The script has one stroke per reference beat. Two models are fitted from the probes:
+//! - **loudness**: a stroke's peak rises with its ramp speed as `peak = c + 20 α log10(v)`. The
+//!   first probe strikes at the velocity limit, the second at [`SLOPE_SPEED_RATIO`] of it; the
+//!   two peaks give each stroke's `α` (within [`ALPHA_MIN`], [`ALPHA_MAX`]) and `c`. Every
+//!   further probe refits both over all the stroke's probes (least squares).
+//! - **lead**: the time from a stroke's start to its attack is the travel to the pad at the
+//!   ramp speed plus a lag, `lead = d / v + lag`, with `d` the pad's contact angle as the loop
+//!   measured it (where the finger stopped, `PadContact`) less the rest angle, and `lag` the
+//!   latest probe's lead less its travel time. Before the first probe, `d` is taken as the whole
+//!   joint range and the lag as zero.
 //!
-//! A probe that succeeds (by [`EpisodeSummary::judge`]) leaves the script as it is;
-//! calibration is done after two successes in a row.
+//! After each probe the strokes are paired with the beats heard (in order when the counts
+//! agree, else each reference beat with the nearest unused one) and each paired stroke is set
+//! for the next probe: its speed to the one the loudness model puts at the reference's level
+//! (within `[MIN_SPEED_RAD_S, control.velocity_limit_rad_s]`), its start to the aimed attack
+//! ([`crate::score::aim`]) less the lead at that speed, moved by the attack's remaining error.
+//! Once the attacks agree within 2 ms but the librosa beat still falls in another frame than
+//! the reference's, the aim moves by 4 ms towards the reference's frame, within its window. A
+//! stroke nobody heard is sped up by 40 % (it was too soft to count, or missed the pad).
+//!
+//! A probe that succeeds (by [`EpisodeSummary::judge`]) leaves the script as it is; calibration
+//! is done after two successes in a row, once both slope probes were played.
 
 use shared::config::ControlSettings;
 use shared::features::{ClipAnalyzer, ClipFeatures, FeatureError};
@@ -29,15 +34,15 @@ use crate::score::aim::{ReferenceAim, ShiftWindow};
 use crate::score::attack::{StrokeSound, measure_strokes};
 use crate::script::{MAX_STROKES, ScriptedTap};
 
-/// Assumed exponent of loudness against impact speed.
-const LOUDNESS_EXPONENT: f64 = 1.2;
+/// Speed of the second slope probe, as a share of the first's (the velocity limit): far enough
+/// apart that the level difference stands well above the rig's episode-to-episode spread.
+pub const SLOPE_SPEED_RATIO: f64 = 0.6;
+/// Smallest loudness exponent the fit accepts (a peak that barely grows with speed).
+pub const ALPHA_MIN: f64 = 0.3;
+/// Largest loudness exponent the fit accepts.
+pub const ALPHA_MAX: f64 = 4.0;
 /// Slowest stroke the calibration sets (rad/s).
 const MIN_SPEED_RAD_S: f64 = 0.5;
-/// First guess of a stroke's speed (rad/s).
-const INITIAL_SPEED_RAD_S: f64 = 6.0;
-/// First guess of the time from a stroke's start to its sound (s): a travel of 0.6 rad at the
-/// initial speed plus the joint's lag.
-const INITIAL_LEAD_S: f64 = 0.135;
 /// Factor on the speed of a stroke nobody heard.
 const UNHEARD_SPEED_FACTOR: f64 = 1.4;
 /// Attack error below which the frame offset may move (s).
@@ -46,10 +51,13 @@ const ALIGNED_S: f64 = 0.002;
 const FRAME_OFFSET_STEP_S: f64 = 0.004;
 /// Farthest a heard beat may be from a reference beat to be paired with it (s).
 const PAIRING_WINDOW_S: f64 = 0.15;
-/// Shortest travel assumed for the travel-time correction (rad).
+/// Shortest travel assumed for the lead model (rad).
 const MIN_TRAVEL_RAD: f64 = 0.05;
 /// Successes in a row that end the calibration.
 const SUCCESSES_TO_FINISH: u32 = 2;
+/// Probes that measure the loudness slope before any fit: the velocity limit, then
+/// [`SLOPE_SPEED_RATIO`] of it.
+const SLOPE_PROBES: u32 = 2;
 
 /// Why the script cannot be fitted to a reference.
 #[derive(Debug, Error, PartialEq)]
@@ -76,6 +84,45 @@ pub struct ProbeOutcome {
     pub worst_attack_error_ms: f64,
     /// Largest level error of a paired stroke (dB, signed: loud is positive).
     pub worst_level_error_db: f64,
+    /// The first stroke's fitted loudness exponent, once two speeds were heard.
+    pub alpha: Option<f64>,
+}
+
+/// One stroke's loudness model: the `(log10 speed, peak dBFS)` of every probe it was heard in.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct LevelModel {
+    points: Vec<(f64, f64)>,
+}
+
+impl LevelModel {
+    fn add(&mut self, speed_rad_s: f64, peak_dbfs: f64) {
+        if speed_rad_s > 0.0 && peak_dbfs.is_finite() {
+            self.points.push((speed_rad_s.log10(), peak_dbfs));
+        }
+    }
+
+    /// The fitted `(20 α, c)` of `peak = c + 20 α log10(v)`, once two speeds were heard.
+    fn fit(&self) -> Option<(f64, f64)> {
+        let n = self.points.len() as f64;
+        let (sx, sy) = self
+            .points
+            .iter()
+            .fold((0.0, 0.0), |(sx, sy), (x, y)| (sx + x, sy + y));
+        let (mx, my) = (sx / n.max(1.0), sy / n.max(1.0));
+        let sxx: f64 = self.points.iter().map(|(x, _)| (x - mx).powi(2)).sum();
+        if sxx < 1e-6 {
+            return None;
+        }
+        let sxy: f64 = self.points.iter().map(|(x, y)| (x - mx) * (y - my)).sum();
+        let slope = (sxy / sxx).clamp(20.0 * ALPHA_MIN, 20.0 * ALPHA_MAX);
+        Some((slope, my - slope * mx))
+    }
+
+    /// The speed whose fitted peak is `peak_dbfs`, if the model is fitted.
+    fn speed_for(&self, peak_dbfs: f64) -> Option<f64> {
+        let (slope, intercept) = self.fit()?;
+        Some(10f64.powf((peak_dbfs - intercept) / slope))
+    }
 }
 
 /// The scripted tap being fitted to one reference, and what fitting it needs.
@@ -86,6 +133,10 @@ pub struct Calibrator {
     frame_offsets_s: [f64; MAX_STROKES],
     windows: [ShiftWindow; MAX_STROKES],
     max_speed_rad_s: f64,
+    levels: [LevelModel; MAX_STROKES],
+    lag_s: [f64; MAX_STROKES],
+    travel_rad: f64,
+    probes: u32,
     analyzer: ClipAnalyzer,
     features: ClipFeatures,
     criterion: SuccessCriterion,
@@ -94,8 +145,9 @@ pub struct Calibrator {
 
 impl Calibrator {
     /// A calibrator for `reference`, whose strokes and frame offsets are `aim`, with the joint
-    /// limits of `control`, judging probes by `criterion`; the first script aims each stroke at
-    /// its reference beat with a guessed lead.
+    /// limits of `control`, judging probes by `criterion`; the first probe strikes every
+    /// stroke at the velocity limit, aimed with the lead of a travel over the whole joint
+    /// range.
     pub fn new(
         reference: &ReferenceTap,
         aim: &ReferenceAim,
@@ -110,37 +162,34 @@ impl Calibrator {
             _ => {}
         }
         let max_speed_rad_s = control.velocity_limit_rad_s.max(MIN_SPEED_RAD_S);
-        let mut script = ScriptedTap {
-            starts_s: [0.0; MAX_STROKES],
-            speeds_rad_s: [INITIAL_SPEED_RAD_S.min(max_speed_rad_s); MAX_STROKES],
-            strokes: strokes.len(),
-            rest_rad: control.rest_angle_rad,
-            reach_rad: control.angle_max_rad,
-            dwell_s: ScriptedTap::DEFAULT_DWELL_S,
-        };
         let max_len = reference.samples().len() + reference.samples_per_step();
-        let analyzer = ClipAnalyzer::new(rate, max_len)?;
-        let features = ClipFeatures::with_capacity(max_len);
-        let frame_offsets_s = aim.aim_offsets_s();
-        for ((start, stroke), offset_s) in script
-            .starts_s
-            .iter_mut()
-            .zip(&strokes)
-            .zip(&frame_offsets_s)
-        {
-            *start = (stroke.attack_s + offset_s - INITIAL_LEAD_S).max(0.0);
-        }
-        Ok(Self {
-            script,
+        let mut sut = Self {
+            script: ScriptedTap {
+                starts_s: [0.0; MAX_STROKES],
+                speeds_rad_s: [max_speed_rad_s; MAX_STROKES],
+                strokes: strokes.len(),
+                rest_rad: control.rest_angle_rad,
+                reach_rad: control.angle_max_rad,
+                dwell_s: ScriptedTap::DEFAULT_DWELL_S,
+            },
             reference: strokes,
-            frame_offsets_s,
+            frame_offsets_s: aim.aim_offsets_s(),
             windows: aim.windows(),
             max_speed_rad_s,
-            analyzer,
-            features,
+            levels: Default::default(),
+            lag_s: [0.0; MAX_STROKES],
+            travel_rad: (control.angle_max_rad - control.rest_angle_rad).max(MIN_TRAVEL_RAD),
+            probes: 0,
+            analyzer: ClipAnalyzer::new(rate, max_len)?,
+            features: ClipFeatures::with_capacity(max_len),
             criterion,
             successes_in_a_row: 0,
-        })
+        };
+        for k in 0..sut.reference.len() {
+            sut.aim_stroke(k, 0.0);
+        }
+        sut.keep_strokes_in_order();
+        Ok(sut)
     }
 
     /// The script to play next.
@@ -154,18 +203,18 @@ impl Calibrator {
         self.successes_in_a_row = 0;
     }
 
-    /// True once enough probes in a row have matched the reference.
+    /// True once both slope probes were played and enough probes in a row have matched.
     pub fn is_done(&self) -> bool {
-        self.successes_in_a_row >= SUCCESSES_TO_FINISH
+        self.probes >= SLOPE_PROBES && self.successes_in_a_row >= SUCCESSES_TO_FINISH
     }
 
-    /// Learns from one probe: `clip` is its aligned audio, `summary` its score and
-    /// `max_angle_rad` the highest joint angle measured during it.
+    /// Learns from one probe: `clip` is its aligned audio, `summary` its score and `pad_rad`
+    /// the pad's contact angle as the loop measured it, if the finger has touched it.
     pub fn observe(
         &mut self,
         clip: &[f32],
         summary: &EpisodeSummary,
-        max_angle_rad: f64,
+        pad_rad: Option<f64>,
     ) -> Result<ProbeOutcome, CalibrationError> {
         self.analyzer.analyze_into(clip, &mut self.features)?;
         let heard = measure_strokes(
@@ -175,31 +224,56 @@ impl Calibrator {
         );
         let pairs = pair(&self.reference, &heard);
         let success = summary.judge(&self.criterion).success;
+        if let Some(pad_rad) = pad_rad {
+            self.travel_rad = (pad_rad - self.script.rest_rad).max(MIN_TRAVEL_RAD);
+        }
+        self.probes += 1;
         let mut outcome = ProbeOutcome {
             success,
             paired: pairs.iter().flatten().count(),
             worst_attack_error_ms: 0.0,
             worst_level_error_db: 0.0,
+            alpha: None,
         };
-        let travel_rad = (max_angle_rad - self.script.rest_rad).max(MIN_TRAVEL_RAD);
+        let played = self.script;
         let references = self.reference.clone();
         for (k, (reference, paired)) in references.iter().zip(&pairs).enumerate() {
             let heard_stroke = paired.and_then(|j| heard.get(j));
-            if let Some(h) = heard_stroke {
-                let attack_error_s = h.attack_s - reference.attack_s;
-                let level_error_db = h.peak_dbfs - reference.peak_dbfs;
-                if attack_error_s.abs() > outcome.worst_attack_error_ms.abs() * 1e-3 {
-                    outcome.worst_attack_error_ms = attack_error_s * 1e3;
+            let (Some(&start), Some(&speed)) = (played.starts_s.get(k), played.speeds_rad_s.get(k))
+            else {
+                continue;
+            };
+            let Some(h) = heard_stroke else {
+                if !success && let Some(v) = self.script.speeds_rad_s.get_mut(k) {
+                    *v =
+                        (speed * UNHEARD_SPEED_FACTOR).clamp(MIN_SPEED_RAD_S, self.max_speed_rad_s);
                 }
-                if level_error_db.abs() > outcome.worst_level_error_db.abs() {
-                    outcome.worst_level_error_db = level_error_db;
-                }
+                continue;
+            };
+            let attack_error_s = h.attack_s - reference.attack_s;
+            let level_error_db = h.peak_dbfs - reference.peak_dbfs;
+            if attack_error_s.abs() > outcome.worst_attack_error_ms.abs() * 1e-3 {
+                outcome.worst_attack_error_ms = attack_error_s * 1e3;
             }
-            if !success {
-                self.correct_stroke(k, reference, heard_stroke, travel_rad);
+            if level_error_db.abs() > outcome.worst_level_error_db.abs() {
+                outcome.worst_level_error_db = level_error_db;
+            }
+            if let Some(model) = self.levels.get_mut(k) {
+                model.add(speed, h.peak_dbfs);
+            }
+            if let Some(lag) = self.lag_s.get_mut(k) {
+                *lag = h.attack_s - start - self.travel_rad / speed;
+            }
+            if !success || self.probes < SLOPE_PROBES {
+                self.set_stroke(k, reference, h);
             }
         }
-        self.successes_in_a_row = if success {
+        outcome.alpha = self
+            .levels
+            .first()
+            .and_then(LevelModel::fit)
+            .map(|(slope, _)| slope / 20.0);
+        self.successes_in_a_row = if success && self.probes >= SLOPE_PROBES {
             self.successes_in_a_row + 1
         } else {
             0
@@ -208,45 +282,48 @@ impl Calibrator {
         Ok(outcome)
     }
 
-    /// Moves stroke `k`'s start and speed after a probe where it sounded as `heard`.
-    fn correct_stroke(
-        &mut self,
-        k: usize,
-        reference: &StrokeSound,
-        heard: Option<&StrokeSound>,
-        travel_rad: f64,
-    ) {
-        let (Some(start), Some(speed), Some(offset), Some(window)) = (
-            self.script.starts_s.get(k).copied(),
-            self.script.speeds_rad_s.get(k).copied(),
-            self.frame_offsets_s.get_mut(k),
-            self.windows.get(k),
+    /// Sets stroke `k` for the next probe after it sounded as `heard`: the second slope probe
+    /// plays it at [`SLOPE_SPEED_RATIO`] of the velocity limit; later ones at the speed the
+    /// loudness model puts at the reference's level. Its start aims the attack with the lead
+    /// model, corrected by what was left of the attack's error.
+    fn set_stroke(&mut self, k: usize, reference: &StrokeSound, heard: &StrokeSound) {
+        let (Some(offset), Some(window)) = (self.frame_offsets_s.get_mut(k), self.windows.get(k))
+        else {
+            return;
+        };
+        let frame_error_s = heard.beat_s - reference.beat_s;
+        let error_s = heard.attack_s - (reference.attack_s + *offset);
+        if error_s.abs() < ALIGNED_S && frame_error_s.abs() > 1e-6 {
+            *offset = window.clamp(*offset - FRAME_OFFSET_STEP_S * frame_error_s.signum());
+        }
+        let speed = if self.probes < SLOPE_PROBES {
+            self.max_speed_rad_s * SLOPE_SPEED_RATIO
+        } else {
+            self.levels
+                .get(k)
+                .and_then(|model| model.speed_for(reference.peak_dbfs))
+                .unwrap_or(self.max_speed_rad_s)
+        };
+        if let Some(v) = self.script.speeds_rad_s.get_mut(k) {
+            *v = speed.clamp(MIN_SPEED_RAD_S, self.max_speed_rad_s);
+        }
+        self.aim_stroke(k, 0.0);
+    }
+
+    /// Starts stroke `k` so that, by the lead model at its speed, its attack meets the
+    /// reference's aimed attack moved by `shift_s`.
+    fn aim_stroke(&mut self, k: usize, shift_s: f64) {
+        let (Some(reference), Some(offset), Some(lag), Some(&speed)) = (
+            self.reference.get(k),
+            self.frame_offsets_s.get(k),
+            self.lag_s.get(k),
+            self.script.speeds_rad_s.get(k),
         ) else {
             return;
         };
-        let (new_speed, attack_shift_s) = match heard {
-            Some(h) => {
-                let mut error_s = h.attack_s - (reference.attack_s + *offset);
-                let frame_error_s = h.beat_s - reference.beat_s;
-                if error_s.abs() < ALIGNED_S && frame_error_s.abs() > 1e-6 {
-                    *offset =
-                        window.clamp(*offset - FRAME_OFFSET_STEP_S * frame_error_s.signum());
-                    error_s = h.attack_s - (reference.attack_s + *offset);
-                }
-                let level_db = reference.peak_dbfs - h.peak_dbfs;
-                let factor = 10f64.powf(level_db / (20.0 * LOUDNESS_EXPONENT));
-                (speed * factor, error_s)
-            }
-            None => (speed * UNHEARD_SPEED_FACTOR, 0.0),
-        };
-        let new_speed = new_speed.clamp(MIN_SPEED_RAD_S, self.max_speed_rad_s);
-        let travel_change_s = travel_rad * (1.0 / new_speed - 1.0 / speed);
-        if let (Some(s), Some(v)) = (
-            self.script.starts_s.get_mut(k),
-            self.script.speeds_rad_s.get_mut(k),
-        ) {
-            *s = (start - attack_shift_s - travel_change_s).max(0.0);
-            *v = new_speed;
+        let lead_s = self.travel_rad / speed.max(MIN_SPEED_RAD_S) + lag;
+        if let Some(start) = self.script.starts_s.get_mut(k) {
+            *start = (reference.attack_s + offset + shift_s - lead_s).max(0.0);
         }
     }
 
@@ -341,69 +418,111 @@ mod tests {
         calibrator_for(&reference).unwrap()
     }
 
+    fn summary(peak_error_db: f32, matched: bool) -> EpisodeSummary {
+        EpisodeSummary {
+            beat_count: 1,
+            reference_beat_count: 1,
+            onset_error_ms: if matched { 0.0 } else { 23.2 },
+            attack_error_ms: if matched { 0.5 } else { 20.0 },
+            peak_error_db,
+            ..EpisodeSummary::default()
+        }
+    }
+
+    /// The amplitude of a tap `db` louder than 0.5.
+    fn louder(db: f64) -> f32 {
+        0.5 * 10f64.powf(db / 20.0) as f32
+    }
+
     #[test]
-    fn the_first_script_aims_one_stroke_per_reference_beat_ahead_of_it() {
+    fn the_first_probe_strikes_at_the_velocity_limit_with_the_lead_of_the_whole_range() {
         let sut = calibrator(0.3);
+        let control = ControlSettings::default();
         assert_eq!(sut.script().strokes, 1);
+        assert_eq!(sut.script().speeds_rad_s[0], control.velocity_limit_rad_s);
         let aim_s = sut.frame_offsets_s[0];
-        assert!(aim_s.abs() <= 0.006, "{aim_s}");
-        assert!((sut.script().starts_s[0] - (0.3 + aim_s - INITIAL_LEAD_S)).abs() < 0.002);
+        assert!(aim_s.abs() <= 0.005, "{aim_s}");
+        let lead_s =
+            (control.angle_max_rad - control.rest_angle_rad) / control.velocity_limit_rad_s;
+        assert!((sut.script().starts_s[0] - (0.3 + aim_s - lead_s)).abs() < 0.002);
     }
 
     #[test]
-    fn a_late_soft_probe_moves_the_stroke_earlier_and_faster() {
+    fn two_slope_probes_fit_the_loudness_exponent_and_the_lead_from_the_measured_pad() {
         let mut sut = calibrator(0.3);
-        let before = *sut.script();
-        let summary = EpisodeSummary {
-            beat_count: 1,
-            reference_beat_count: 1,
-            onset_error_ms: 23.2,
-            peak_error_db: -6.0,
-            ..EpisodeSummary::default()
-        };
-        let outcome = sut.observe(&tap_clip(0.32, 0.25), &summary, 0.7).unwrap();
-        assert!(!outcome.success);
-        assert_eq!(outcome.paired, 1);
+        let first = *sut.script();
+        // The full-speed probe lands 20 ms late and 3 dB loud; the pad stopped the finger at
+        // 0.6 rad.
+        let one = sut
+            .observe(
+                &tap_clip(0.32, louder(3.0)),
+                &summary(3.0, false),
+                Some(0.6),
+            )
+            .unwrap();
+        assert!((one.worst_attack_error_ms - 20.0).abs() < 1.0, "{one:?}");
+        assert_eq!(one.alpha, None);
+        let second = *sut.script();
+        assert!((second.speeds_rad_s[0] - 0.6 * first.speeds_rad_s[0]).abs() < 1e-9);
+        // The lead model: travel 0.6 - 0.087 rad at the new speed plus the lag the first probe
+        // showed, ending at the aimed attack.
+        let travel = 0.6 - first.rest_rad;
+        let lag = (0.32 - first.starts_s[0]) - travel / first.speeds_rad_s[0];
+        let aimed = 0.3 + sut.frame_offsets_s[0];
+        let expected = aimed - (travel / second.speeds_rad_s[0] + lag);
+        assert!((second.starts_s[0] - expected).abs() < 0.002, "{second:?}");
+        // At 0.6 of the speed the tap is 6 dB quieter: alpha = 6 / (20 log10(1 / 0.6)) = 1.35.
+        let two = sut
+            .observe(
+                &tap_clip(aimed, louder(-3.0)),
+                &summary(-3.0, false),
+                Some(0.6),
+            )
+            .unwrap();
+        let alpha = two.alpha.unwrap();
+        let expected_alpha = 6.0 / (20.0 * (1.0 / 0.6f64).log10());
+        assert!((alpha - expected_alpha).abs() < 0.05, "{alpha}");
+        // The speed that the fit puts at the reference's level: 3 dB below full speed.
+        let third = sut.script();
+        let expected_speed = first.speeds_rad_s[0] * 10f64.powf(-3.0 / (20.0 * expected_alpha));
         assert!(
-            (outcome.worst_attack_error_ms - 20.0).abs() < 1.0,
-            "{outcome:?}"
-        );
-        assert!(
-            (outcome.worst_level_error_db + 6.0).abs() < 0.5,
-            "{outcome:?}"
-        );
-        let after = sut.script();
-        let expected_speed = (before.speeds_rad_s[0] * 10f64.powf(6.0 / 24.0)).min(8.0);
-        assert!(
-            (after.speeds_rad_s[0] - expected_speed).abs() < 0.2,
-            "{after:?}"
-        );
-        let travel_change_s =
-            (0.7 - after.rest_rad) * (1.0 / after.speeds_rad_s[0] - 1.0 / before.speeds_rad_s[0]);
-        let expected_start =
-            before.starts_s[0] - (0.020 - sut.frame_offsets_s[0]) - travel_change_s;
-        assert!(
-            (after.starts_s[0] - expected_start).abs() < 0.001,
-            "{after:?}"
+            (third.speeds_rad_s[0] - expected_speed).abs() < 0.1,
+            "{third:?}"
         );
     }
 
     #[test]
-    fn two_matching_probes_in_a_row_finish_and_leave_the_script_alone() {
+    fn matching_probes_finish_only_after_the_slope_probes() {
         let mut sut = calibrator(0.3);
-        let before = *sut.script();
-        let summary = EpisodeSummary {
-            beat_count: 1,
-            reference_beat_count: 1,
-            onset_error_ms: 0.0,
-            peak_error_db: 0.5,
-            ..EpisodeSummary::default()
-        };
-        sut.observe(&tap_clip(0.301, 0.5), &summary, 0.7).unwrap();
+        // A full-speed probe that matches still leads to the slope probe at a lower speed.
+        sut.observe(&tap_clip(0.301, 0.5), &summary(0.5, true), Some(0.6))
+            .unwrap();
         assert!(!sut.is_done());
-        sut.observe(&tap_clip(0.301, 0.5), &summary, 0.7).unwrap();
+        let slope_probe = *sut.script();
+        assert!(slope_probe.speeds_rad_s[0] < 8.0);
+        // From the second probe on, matching probes leave the script alone; two in a row end it.
+        sut.observe(&tap_clip(0.301, 0.5), &summary(0.5, true), Some(0.6))
+            .unwrap();
+        assert!(!sut.is_done());
+        assert_eq!(*sut.script(), slope_probe);
+        sut.observe(&tap_clip(0.301, 0.5), &summary(0.5, true), Some(0.6))
+            .unwrap();
         assert!(sut.is_done());
-        assert_eq!(*sut.script(), before);
+    }
+
+    #[test]
+    fn an_unheard_stroke_is_sped_up() {
+        let mut sut = calibrator(0.3);
+        sut.observe(&tap_clip(0.301, 0.5), &summary(0.0, false), Some(0.6))
+            .unwrap();
+        let before = sut.script().speeds_rad_s[0];
+        let silence = vec![0.0f32; 44_100];
+        let quiet = EpisodeSummary {
+            beat_count: 0,
+            ..summary(-60.0, false)
+        };
+        sut.observe(&silence, &quiet, None).unwrap();
+        assert!((sut.script().speeds_rad_s[0] - (before * 1.4).min(8.0)).abs() < 1e-9);
     }
 
     #[test]

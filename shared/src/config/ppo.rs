@@ -56,6 +56,12 @@ pub struct PpoSettings {
     /// Floor of the log standard deviation (log rad): the policy never explores less than
     /// `exp(log_std_min)`, and the controller samples with the floored value.
     pub log_std_min: f64,
+    /// Exploration from random weights narrows towards this log standard deviation (log rad):
+    /// after every update the log-std is held at most at a ceiling that moves from
+    /// `log_std_init` to this value over `log_std_anneal_transitions`.
+    pub log_std_anneal_to: f64,
+    /// Transitions over which the ceiling moves (0: no ceiling, the log-std is PPO's alone).
+    pub log_std_anneal_transitions: u64,
     /// Transitions per rollout: an update starts once whole episodes hold at least this many.
     pub n_steps: usize,
     /// Transitions per minibatch (one Adam step each).
@@ -105,6 +111,8 @@ impl Default for PpoSettings {
             orthogonal_init: true,
             log_std_init: 0.0,
             log_std_min: -20.0,
+            log_std_anneal_to: 0.0,
+            log_std_anneal_transitions: 0,
             n_steps: 2048,
             minibatch_size: 64,
             update_epochs: 10,
@@ -126,6 +134,16 @@ impl Default for PpoSettings {
 }
 
 impl PpoSettings {
+    /// The ceiling of the log standard deviation after `transitions` trained on, if the
+    /// exploration anneals (`log_std_anneal_transitions` > 0).
+    pub fn log_std_ceiling(&self, transitions: u64) -> Option<f64> {
+        (self.log_std_anneal_transitions > 0).then(|| {
+            let progress =
+                (transitions as f64 / self.log_std_anneal_transitions as f64).clamp(0.0, 1.0);
+            self.log_std_init + (self.log_std_anneal_to - self.log_std_init) * progress
+        })
+    }
+
     /// The paper's Table I and what its public code did where the table is silent.
     pub fn paper() -> Self {
         Self {
@@ -139,6 +157,8 @@ impl PpoSettings {
             orthogonal_init: false,
             log_std_init: 0.0,
             log_std_min: -20.0,
+            log_std_anneal_to: 0.0,
+            log_std_anneal_transitions: 0,
             n_steps: 2000,
             minibatch_size: 40,
             update_epochs: 10,
@@ -166,6 +186,7 @@ impl PpoSettings {
         check_range("ppo.hidden[1]", self.hidden[1], 1, HIDDEN_MAX)?;
         check_range("ppo.log_std_init", self.log_std_init, -10.0, 5.0)?;
         check_range("ppo.log_std_min", self.log_std_min, -20.0, 5.0)?;
+        check_range("ppo.log_std_anneal_to", self.log_std_anneal_to, -20.0, 5.0)?;
         check_range(
             "ppo.kl_adaptive_target",
             self.kl_adaptive_target,
@@ -221,6 +242,20 @@ mod tests {
         );
         assert_eq!(sut.activation, Activation::Relu);
         assert_eq!(sut.log_std_init, 0.0);
+    }
+
+    #[test]
+    fn the_log_std_ceiling_moves_from_the_initial_value_to_its_target() {
+        let sut = PpoSettings {
+            log_std_init: -2.0,
+            log_std_anneal_to: -4.0,
+            log_std_anneal_transitions: 1000,
+            ..PpoSettings::default()
+        };
+        assert_eq!(sut.log_std_ceiling(0), Some(-2.0));
+        assert_eq!(sut.log_std_ceiling(500), Some(-3.0));
+        assert_eq!(sut.log_std_ceiling(5000), Some(-4.0));
+        assert_eq!(PpoSettings::default().log_std_ceiling(500), None);
     }
 
     #[test]

@@ -86,7 +86,10 @@ mod tests {
             SuccessSettings::default().criterion(),
             SuccessCriterion::SOUNDTAP
         );
-        assert_eq!(SuccessSettings::paper().criterion(), SuccessCriterion::PAPER);
+        assert_eq!(
+            SuccessSettings::paper().criterion(),
+            SuccessCriterion::PAPER
+        );
     }
 
     #[test]

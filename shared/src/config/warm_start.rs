@@ -34,6 +34,9 @@ pub struct WarmStartSettings {
     /// around the clone. Small enough that the exploration noise alone does not move a beat
     /// into the next onset frame.
     pub log_std: f64,
+    /// PPO's Adam step size from a clone on (it replaces `ppo.learning_rate`, which is the step
+    /// size from random weights): where the adaptive schedule starts, or throughout.
+    pub ppo_learning_rate: f64,
     /// Policy episodes in the window the refresh watches (0: never refresh). When fewer than
     /// `refresh_success_below` of a full window matched the reference (the pad moved, say),
     /// `train` fits the script again from where it was, demonstrates it, and the learner
@@ -54,6 +57,7 @@ impl Default for WarmStartSettings {
             bc_epochs: 200,
             bc_learning_rate: 1e-3,
             log_std: -5.5,
+            ppo_learning_rate: 3e-5,
             refresh_window_episodes: 25,
             refresh_success_below: 0.3,
         }
@@ -87,6 +91,12 @@ impl WarmStartSettings {
             1e-1,
         )?;
         check_range("warm_start.log_std", self.log_std, -7.0, 1.0)?;
+        check_range(
+            "warm_start.ppo_learning_rate",
+            self.ppo_learning_rate,
+            1e-8,
+            1.0,
+        )?;
         check_range(
             "warm_start.refresh_window_episodes",
             self.refresh_window_episodes,

@@ -118,6 +118,10 @@ pub struct EpisodeInputs<'a> {
     pub generated_peak_dbfs: f64,
     /// Peak level of the reference (dBFS); what soundtap's graded hit compares with.
     pub reference_peak_dbfs: f64,
+    /// Soundtap mode: the mean absolute error of the librosa beats matched to the reference's
+    /// (s; 0 when none matched), added to eq. 3's error, so the timing term also asks for the
+    /// reference's onset frames; not read in paper mode.
+    pub beat_error_s: f64,
     /// DTW distance between the generated and the reference onset-strength envelopes (eq. 2;
     /// which DTW depends on the mode, see the module docs).
     pub dtw_distance: f64,
@@ -208,7 +212,10 @@ impl RewardFunction {
         let (onset, timing, hit) = match s.mode {
             RewardMode::Soundtap => (
                 onset_strength_reward(inputs.dtw_distance),
-                matched,
+                TimingScore {
+                    reward: matched.reward * decay(inputs.beat_error_s.abs(), s.timing_scale_s),
+                    ..matched
+                },
                 hit_reward(
                     generated_beats,
                     reference_beats,
@@ -277,6 +284,7 @@ mod tests {
             reference_onsets_s: &[0.25],
             generated_peak_dbfs: -9.0,
             reference_peak_dbfs: -6.0,
+            beat_error_s: 0.0,
             dtw_distance: 0.0,
         };
         assert_eq!(soundtap().score_episode(&inputs).hit, 1.0);
@@ -285,6 +293,22 @@ mod tests {
             ..RewardSettings::default()
         });
         assert_close(graded.score_episode(&inputs).hit, (-1.0f64).exp());
+    }
+
+    #[test]
+    fn a_beat_in_another_onset_frame_costs_timing_in_soundtap_mode_only() {
+        let inputs = EpisodeInputs {
+            generated_onsets_s: &[0.25],
+            reference_onsets_s: &[0.25],
+            generated_peak_dbfs: -6.0,
+            reference_peak_dbfs: -6.0,
+            beat_error_s: 0.0232,
+            dtw_distance: 0.0,
+        };
+        let timing = soundtap().score_episode(&inputs).timing;
+        assert_close(timing.reward, (-0.0232f64 / 0.02).exp());
+        assert_eq!(timing.mean_abs_error_s, Some(0.0));
+        assert_eq!(paper().score_episode(&inputs).timing.reward, 1.0);
     }
 
     #[test]
@@ -332,6 +356,7 @@ mod tests {
             reference_onsets_s: &[0.255],
             generated_peak_dbfs: -10.0,
             reference_peak_dbfs: -6.0,
+            beat_error_s: 0.0,
             dtw_distance: 0.5,
         });
         assert_eq!(score.onset, -0.5);
@@ -349,6 +374,7 @@ mod tests {
             reference_onsets_s: &[0.255, 0.65],
             generated_peak_dbfs: -3.0,
             reference_peak_dbfs: -6.0,
+            beat_error_s: 0.0,
             dtw_distance: 1.25,
         });
         let total = sut.weights().combine(&score.parts(0.4));
@@ -363,6 +389,7 @@ mod tests {
             reference_onsets_s: &[0.255, 0.65],
             generated_peak_dbfs: -60.0,
             reference_peak_dbfs: -6.0,
+            beat_error_s: 0.0,
             dtw_distance: 2.0,
         });
         assert!(!score.touched);
@@ -380,6 +407,7 @@ mod tests {
             reference_onsets_s: &[0.255, 0.65],
             generated_peak_dbfs: -10.0,
             reference_peak_dbfs: -6.0,
+            beat_error_s: 0.0,
             dtw_distance: 3.0,
         });
         assert_eq!(score.onset, -3.0);
@@ -399,6 +427,7 @@ mod tests {
             reference_onsets_s: &[0.255],
             generated_peak_dbfs: -40.0,
             reference_peak_dbfs: -6.0,
+            beat_error_s: 0.0,
             dtw_distance: 3.0,
         });
         assert!(!score.touched);
@@ -418,6 +447,7 @@ mod tests {
             reference_onsets_s: &[0.255, 0.65],
             generated_peak_dbfs: -10.0,
             reference_peak_dbfs: -6.0,
+            beat_error_s: 0.0,
             dtw_distance: 1.0,
         });
         assert_eq!(
@@ -436,6 +466,7 @@ mod tests {
                 reference_onsets_s: &[0.255],
                 generated_peak_dbfs: f64::NAN,
                 reference_peak_dbfs: -6.0,
+                beat_error_s: 0.0,
                 dtw_distance: f64::NAN,
             });
             assert!(!score.touched);
@@ -453,6 +484,7 @@ mod tests {
             reference_onsets_s: &[0.255],
             generated_peak_dbfs: -6.0,
             reference_peak_dbfs: -6.0,
+            beat_error_s: 0.0,
             dtw_distance: f64::NAN,
         });
         assert_eq!(score.onset, -ONSET_DTW_MAX);

@@ -1,0 +1,236 @@
+//! Training as on a real hand: the real `learner serve` and `rt-controller train` without
+//! `--lockstep`, the simulated rig at real-time pace (`--pace real-time`), so episodes follow
+//! each other at the wall clock's speed and the learner's weights are swapped in as they arrive.
+//! The test watches the run's episode summaries as a third party.
+//!
+//! - The warm start's script plays until the learner's clone of its demonstrations arrives;
+//!   no episode is played by untrained weights; then the clone and two PPO updates reach the
+//!   controller.
+//! - A learner killed with SIGKILL mid-run and restarted with `--resume` carries on: it
+//!   publishes past the version the controller plays, and newer versions keep arriving.
+
+use std::path::Path;
+use std::process::Command;
+
+use integration_tests::child::Running;
+use integration_tests::learner::Received;
+use integration_tests::observer::Observer;
+use integration_tests::{controller_binary, learner_binary, unique_prefix};
+use rt_controller::clock::{Clock, MonotonicClock};
+use shared::msg::{EpisodeFlags, EpisodeSummary};
+
+const S: u64 = 1_000_000_000;
+/// Settings both processes read: the default warm start with a quick clone, a rollout of five
+/// 50-step episodes, a small network, a checkpoint after every update.
+const CONFIG: &str = "[warm_start]\nbc_epochs = 30\n[ppo]\nn_steps = 250\nminibatch_size = 50\n\
+                      update_epochs = 2\nhidden = [32, 32]\ncheckpoint_every_updates = 1\n";
+/// Longest wait for anything; only a failing run comes near it.
+const TIMEOUT_NS: u64 = 240 * S;
+
+/// Writes the settings into `dir` and returns the file.
+fn config(dir: &Path) -> std::path::PathBuf {
+    let path = dir.join("free.toml");
+    std::fs::write(&path, CONFIG).unwrap();
+    path
+}
+
+fn learner(prefix: &str, config: &Path, run_dir: &Path, resume: bool) -> Running {
+    let mut command = Command::new(learner_binary());
+    command
+        .args(["serve", "--prefix", prefix, "--config"])
+        .arg(config)
+        .arg("--run-dir")
+        .arg(run_dir)
+        .env("RAYON_NUM_THREADS", "1");
+    if resume {
+        command.arg("--resume").arg(run_dir);
+    }
+    Running::spawn(&mut command)
+}
+
+fn controller(prefix: &str, config: &Path, run_dir: &Path) -> Running {
+    Running::spawn(
+        Command::new(controller_binary())
+            .args([
+                "train",
+                "--pace",
+                "real-time",
+                "--seed",
+                "2",
+                "--prefix",
+                prefix,
+            ])
+            .arg("--config")
+            .arg(config)
+            .arg("--run-dir")
+            .arg(run_dir),
+    )
+}
+
+/// Receives until `done` holds for the summaries (true), a child has exited or the timeout
+/// passes (false).
+fn receive_until(
+    observer: &Observer,
+    received: &mut Received,
+    children: &mut [&mut Running],
+    done: impl Fn(&[EpisodeSummary]) -> bool,
+) -> bool {
+    let mut clock = MonotonicClock;
+    let give_up_ns = clock.now_ns() + TIMEOUT_NS;
+    loop {
+        observer.receive(received);
+        if done(&received.summaries) {
+            return true;
+        }
+        let now_ns = clock.now_ns();
+        if now_ns >= give_up_ns || children.iter_mut().any(|c| c.try_status().is_some()) {
+            return false;
+        }
+        clock.sleep_until_ns(now_ns + 20_000_000);
+    }
+}
+
+/// Versions of the episodes the policy played (not the warm start's script), in order.
+fn policy_versions(summaries: &[EpisodeSummary]) -> Vec<u64> {
+    summaries
+        .iter()
+        .filter(|s| !EpisodeFlags(s.flags).contains(EpisodeFlags::SCRIPTED))
+        .map(|s| s.policy_version)
+        .collect()
+}
+
+/// The distinct versions of `versions`, in order of first appearance.
+fn distinct(versions: &[u64]) -> Vec<u64> {
+    let mut out: Vec<u64> = Vec::new();
+    for &v in versions {
+        if !out.contains(&v) {
+            out.push(v);
+        }
+    }
+    out
+}
+
+/// Ctrl-C to both, as a terminal sends it; what each said, for the failure messages.
+fn stop(mut children: Vec<Running>) -> Vec<String> {
+    for child in &mut children {
+        if child.try_status().is_none() {
+            child.signal(libc::SIGINT);
+        }
+    }
+    children
+        .into_iter()
+        .map(|child| {
+            let finished = child.finish(60 * S);
+            let notes: Vec<&String> = finished
+                .stdout
+                .iter()
+                .filter(|l| !l.starts_with("episode "))
+                .collect();
+            format!(
+                "{}; notes {notes:?}; stderr:\n{}",
+                finished.status, finished.stderr
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn without_lockstep_the_script_plays_until_the_clone_and_then_updates_arrive() {
+    let prefix = unique_prefix("train-free");
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let config = config(dir.path());
+    let (_, _) = (learner_binary(), controller_binary());
+    let observer = Observer::open(&prefix);
+    let mut learner = learner(&prefix, &config, &run_dir, false);
+    let mut controller = controller(&prefix, &config, &run_dir);
+    let mut received = Received::default();
+    // The clone and two updates: three trained versions after the learner's initial one.
+    let reached = receive_until(
+        &observer,
+        &mut received,
+        &mut [&mut learner, &mut controller],
+        |summaries| distinct(&policy_versions(summaries)).len() >= 3,
+    );
+    let outcomes = stop(vec![controller, learner]);
+    let versions = policy_versions(&received.summaries);
+    assert!(
+        reached,
+        "policy episodes by version {versions:?}; controller {}; learner {}",
+        outcomes[0], outcomes[1]
+    );
+    // The script played first; the policy's first episode was played by the clone (version 2,
+    // after the learner's initial 1), never by untrained weights.
+    assert!(
+        EpisodeFlags(received.summaries[0].flags).contains(EpisodeFlags::SCRIPTED),
+        "{:?}",
+        received.summaries[0]
+    );
+    let trained = distinct(&versions);
+    assert_eq!(trained[0], 2, "{versions:?}");
+    assert!(
+        trained.windows(2).all(|w| w[1] > w[0]),
+        "versions went back: {versions:?}"
+    );
+    assert!(trained.len() >= 3, "{versions:?}");
+}
+
+#[test]
+fn a_learner_killed_with_sigkill_and_resumed_keeps_training_the_controller() {
+    let prefix = unique_prefix("train-resume");
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("run");
+    let config = config(dir.path());
+    let (_, _) = (learner_binary(), controller_binary());
+    let observer = Observer::open(&prefix);
+    let mut first = learner(&prefix, &config, &run_dir, false);
+    let mut controller = controller(&prefix, &config, &run_dir);
+    let mut received = Received::default();
+    // The clone and one update have reached the controller.
+    let trained = receive_until(
+        &observer,
+        &mut received,
+        &mut [&mut first, &mut controller],
+        |summaries| distinct(&policy_versions(summaries)).len() >= 2,
+    );
+    assert!(
+        trained,
+        "before the kill: {:?}",
+        policy_versions(&received.summaries)
+    );
+    first.signal(libc::SIGKILL);
+    let killed = first.finish(30 * S);
+    assert!(!killed.status.success());
+    let before = *policy_versions(&received.summaries).iter().max().unwrap();
+
+    let mut resumed = learner(&prefix, &config, &run_dir, true);
+    // Two versions newer than any played before the kill: the resumed learner's first (its
+    // checkpoint carried on past the controller's version) and at least one more update.
+    let went_on = receive_until(
+        &observer,
+        &mut received,
+        &mut [&mut resumed, &mut controller],
+        |summaries| {
+            distinct(&policy_versions(summaries))
+                .iter()
+                .filter(|&&v| v > before)
+                .count()
+                >= 2
+        },
+    );
+    let outcomes = stop(vec![controller, resumed]);
+    let versions = policy_versions(&received.summaries);
+    assert!(
+        went_on,
+        "played up to v{before} before the kill, then {versions:?}; controller {}; learner {}",
+        outcomes[0], outcomes[1]
+    );
+    // Training goes on by the policy: the last episodes were the newest policy's, not the
+    // warm start's script fitted again and again.
+    let last = received.summaries.last().unwrap();
+    assert!(
+        !EpisodeFlags(last.flags).contains(EpisodeFlags::SCRIPTED) && last.policy_version > before,
+        "last episode {last:?}; controller {}",
+        outcomes[0]
+    );
+}
