@@ -78,8 +78,10 @@ const OFFLINE_EXAMPLES: &str = "Examples:
 /// Which built-in settings to start from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Preset {
-    /// The project's defaults (CleanRL where the paper leaves a choice).
+    /// The project's defaults: PPO refining the warm start's clone.
     Default,
+    /// PPO from random weights.
+    FromScratch,
     /// The paper's Table I and its code's choices.
     Paper,
 }
@@ -178,6 +180,7 @@ impl SessionArgs {
             (Some(path), _) => Settings::load(path)?,
             (None, Some(Preset::Default)) => Settings::default(),
             (None, Some(Preset::Paper)) => Settings::paper(),
+            (None, Some(Preset::FromScratch)) => Settings::from_scratch(),
         };
         settings.validate().context("invalid settings")?;
         Ok(Some(settings))

@@ -10,7 +10,7 @@ use learner::synthetic::TargetTask;
 use learner::trainer::Trainer;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use shared::config::ppo::PpoSettings;
+use shared::config::ppo::{LrSchedule, PpoSettings};
 use shared::policy::PolicyScratch;
 
 const OBS_DIM: usize = 6;
@@ -79,10 +79,15 @@ fn assert_learned(returns: &[f32]) {
 
 #[test]
 fn ppo_raises_the_return_of_a_synthetic_target_task_within_a_few_updates() {
+    // Every setting the bound depends on is pinned: a unit-std start at a constant step size.
     let (returns, trainer) = train(&PpoSettings {
         n_steps: 500,
         minibatch_size: 50,
         learning_rate: 3e-3,
+        lr_schedule: LrSchedule::Constant,
+        target_kl: 0.0,
+        log_std_init: 0.0,
+        log_std_anneal_transitions: 0,
         ..PpoSettings::default()
     });
     assert_learned(&returns);

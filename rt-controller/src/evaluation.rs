@@ -276,6 +276,30 @@ pub fn play_one(rig: &mut RigSession) -> anyhow::Result<Option<EpisodeReport>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::script::TapKind;
+    use crate::sim::reference::synthesize;
+
+    /// The bundled-style single tap, as loaded.
+    fn single_tap(settings: &Settings) -> ReferenceTap {
+        let samples: Vec<f32> = synthesize(TapKind::Single, 1)
+            .iter()
+            .map(|&x| f32::from(x) / 32768.0)
+            .collect();
+        let control = &settings.control;
+        ReferenceTap::from_samples(&samples, control.control_hz, control.episode_duration_s)
+            .unwrap()
+    }
+
+    /// The samples the microphone heard in the full-speed probe, the first episode of `rig`.
+    fn probe_clip(mut rig: RigSession, control: &ControlSettings) -> Vec<f32> {
+        rig.session
+            .control
+            .set_script(Some(full_speed_probe(control)));
+        play_one(&mut rig).unwrap().unwrap();
+        let clip = rig.session.control.clip().episode_samples().to_vec();
+        rig.session.shutdown().unwrap();
+        clip
+    }
 
     fn episode(beats: u32, onset_error_ms: f32, peak_error_db: f32, dtw: f32) -> EpisodeSummary {
         EpisodeSummary {
@@ -349,5 +373,78 @@ mod tests {
         assert_eq!(sut.speeds_rad_s[0], control.velocity_limit_rad_s);
         assert_eq!(sut.reach_rad, control.angle_max_rad);
         assert_eq!(sut.rest_rad, control.rest_angle_rad);
+    }
+
+    #[test]
+    fn evaluation_episodes_hear_other_noise_than_the_training_episodes_of_the_same_rig() {
+        let settings = Settings::default();
+        let reference = single_tap(&settings);
+        let weights = PolicyWeights::initial(
+            crate::cli::train::initial_layout(&settings),
+            settings.ppo.seed,
+        )
+        .unwrap();
+        let evaluation = Evaluation {
+            settings: &settings,
+            hand: &HandSpec::Sim,
+            audio: &AudioSpec::Sim,
+            pace: Pace::Fast,
+            reference: &reference,
+            policy: (&weights, 1),
+            stop: StopFlag::new(),
+        };
+        let seed = 1;
+        let evaluated = probe_clip(
+            evaluation.session_on(seed, false, 0).unwrap(),
+            &settings.control,
+        );
+        // The same rig and episode, started as training starts it: the training noise streams.
+        let rig = Rig::build(&HandSpec::Sim, &AudioSpec::Sim, Pace::Fast, &settings, seed).unwrap();
+        let (heard, _) = reference_heard_on(&rig, &settings, reference.clone()).unwrap();
+        let config = LoopConfig::from_settings(
+            &settings,
+            &heard,
+            MonotonicClock::read_ns(),
+            seed,
+            ActionMode::Deterministic,
+        )
+        .unwrap();
+        let outbox = Outbox::detached(config.n_steps as usize + 2);
+        let session = Session::start(
+            rig,
+            &settings,
+            &heard,
+            config,
+            PolicySlot::new(weights.clone(), 1, WeightsOrigin::Update),
+            outbox.clone(),
+            StopFlag::new(),
+        )
+        .unwrap();
+        let trained = probe_clip(
+            RigSession {
+                session,
+                outbox,
+                heard_offset_db: None,
+            },
+            &settings.control,
+        );
+        assert!(evaluated.iter().any(|&x| x != 0.0), "the probe is heard");
+        // A rig replays its streams exactly, so the difference is the streams' and nothing else.
+        let evaluated_again = probe_clip(
+            evaluation.session_on(seed, false, 0).unwrap(),
+            &settings.control,
+        );
+        assert_eq!(evaluated, evaluated_again);
+        assert_eq!(evaluated.len(), trained.len());
+        let differing = evaluated
+            .iter()
+            .zip(&trained)
+            .filter(|(a, b)| a != b)
+            .count();
+        assert!(
+            differing > evaluated.len() / 2,
+            "evaluation replays training noise: {differing} of {} samples differ",
+            evaluated.len()
+        );
     }
 }

@@ -819,3 +819,90 @@ fn the_clip_scorer_scores_the_episode_clip_the_loop_recorded() {
     assert_eq!(summary.dtw_norm, score.dtw_norm);
     assert_eq!(summary.reward_hit, score.reward_hit);
 }
+
+#[test]
+fn pad_relative_targets_are_measured_from_the_pad_the_loop_found() {
+    let mut fixture = deterministic();
+    fixture.settings.control.action_mode = shared::config::ActionMode::PadRelative;
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, world) = fixture.started(fixture.constant_policy(-0.2), outbox.clone());
+    let mut scorers = fixture.scorers();
+    let angle_max_rad = fixture.settings.control.angle_max_rad as f32;
+    // Before any contact the origin is the upper joint limit: the target lies past the pad, so
+    // the finger stops against it and the loop learns where it is.
+    assert!(sut.needs_pad());
+    run_episode(&mut sut, &mut scorers, None);
+    let (first, _) = published(&outbox);
+    let settled = &first[N_STEPS as usize - 5..];
+    for t in settled {
+        assert!((t.commanded_rad - (angle_max_rad - 0.2)).abs() < 1e-5);
+    }
+    assert!(!sut.needs_pad());
+    let pad_rad = sut.pad_contact().estimate_rad().unwrap();
+    let true_pad_rad = world.pad_angle_rad() as f32;
+    assert!(
+        (pad_rad - true_pad_rad).abs() < 0.02,
+        "found the pad at {pad_rad} rad, it is at {true_pad_rad} rad"
+    );
+    // From then on the same action holds the finger 0.2 rad short of the pad found.
+    run_episode(&mut sut, &mut scorers, None);
+    let (second, _) = published(&outbox);
+    for t in &second[N_STEPS as usize - 5..] {
+        assert!(
+            (t.commanded_rad - (pad_rad - 0.2)).abs() < 1e-5,
+            "{}",
+            t.commanded_rad
+        );
+    }
+    assert_eq!(sut.pad_contact().estimate_rad(), Some(pad_rad));
+}
+
+/// The published transitions and summary of one episode of a constant 0.8 rad target, with
+/// eq. 3 and 4 paid as `end_terms_at` says and the reference's attacks at `attacks_s`.
+fn end_terms_of(
+    end_terms_at: shared::config::EndTermsAt,
+    attacks_s: &[f32],
+) -> (Vec<Transition>, EpisodeSummary) {
+    let mut fixture = deterministic();
+    fixture.settings.reward.end_terms_at = end_terms_at;
+    let mut config = fixture.config();
+    config.reference.attacks_s = attacks_s.to_vec();
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, _world) =
+        fixture.started_with(fixture.constant_policy(0.8), outbox.clone(), config, |h| h);
+    run_steps(&mut sut, &mut fixture.scorers());
+    let (transitions, mut summaries) = published(&outbox);
+    (transitions, summaries.remove(0))
+}
+
+#[test]
+fn eq_3_and_4_are_paid_at_the_steps_of_the_references_attacks_or_at_the_last_step() {
+    use shared::config::EndTermsAt;
+    let paid_at = |transitions: &[Transition], part: fn(&Transition) -> f32| -> Vec<(u32, f32)> {
+        transitions
+            .iter()
+            .filter(|t| part(t) != 0.0)
+            .map(|t| (t.step, part(t)))
+            .collect()
+    };
+    let (transitions, summary) = end_terms_of(EndTermsAt::Beats, &[0.31, 0.62]);
+    assert!(summary.reward_hit > 0.0, "the tap is heard");
+    let half_hit = summary.reward_hit / 2.0;
+    assert_eq!(
+        paid_at(&transitions, |t| t.reward_hit),
+        [(15, half_hit), (31, half_hit)]
+    );
+    let timing_steps: Vec<u32> = paid_at(&transitions, |t| t.reward_timing)
+        .iter()
+        .map(|&(step, _)| step)
+        .collect();
+    assert!(timing_steps.iter().all(|step| [15, 31].contains(step)));
+    let timing_paid: f32 = transitions.iter().map(|t| t.reward_timing).sum();
+    assert!((timing_paid - summary.reward_timing).abs() < 1e-6);
+
+    let (transitions, summary) = end_terms_of(EndTermsAt::LastStep, &[0.31, 0.62]);
+    assert_eq!(
+        paid_at(&transitions, |t| t.reward_hit),
+        [(N_STEPS - 1, summary.reward_hit)]
+    );
+}

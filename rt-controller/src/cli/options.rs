@@ -15,8 +15,11 @@ use crate::rig::{AudioSpec, HandSpec, Pace};
 /// A built-in settings preset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Preset {
-    /// soundtap's defaults (`shared/config/default.toml`).
+    /// soundtap's defaults (`shared/config/default.toml`): the warm start's clone, refined by
+    /// PPO.
     Default,
+    /// PPO from random weights (`shared/config/from-scratch.toml`).
+    FromScratch,
     /// The paper's setup (`shared/config/paper.toml`).
     Paper,
 }
@@ -47,6 +50,7 @@ impl SettingsArgs {
         let mut settings = match (&self.config, self.preset) {
             (Some(path), _) => Settings::load(path)?,
             (None, Some(Preset::Paper)) => Settings::paper(),
+            (None, Some(Preset::FromScratch)) => Settings::from_scratch(),
             (None, Some(Preset::Default) | None) => Settings::default(),
         };
         settings.sim.draw_rig |= self.draw_rig;

@@ -11,6 +11,7 @@
 //! hand link never idles. Nothing between the steps allocates in the loop itself; what the
 //! scoring hooks do is theirs to document.
 
+use shared::config::EndTermsAt;
 use shared::msg::{EpisodeFlags, EpisodeSummary, NO_RIG_SEED, Phase};
 
 use super::ControlLoop;
@@ -20,6 +21,7 @@ use crate::clock::Clock;
 use crate::hand::{Hand, HandError};
 use crate::ipc::weights::WeightsPoll;
 use crate::safety::TripReason;
+use crate::script::MAX_STROKES;
 use crate::shutdown::StopFlag;
 
 /// When the reset phase counts the finger as still and the room as quiet.
@@ -266,25 +268,22 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             attack_error_ms: score.attack_error_ms,
             ..EpisodeSummary::default()
         };
-        let last = self.recorded.checked_sub(1);
+        let Some(last) = self.recorded.checked_sub(1) else {
+            return self.publish(summary, flags, stopped);
+        };
+        let beat_share = self.beat_shares(last);
         let clip = &self.clip;
         for (i, t) in self.transitions.iter_mut().take(self.recorded).enumerate() {
             let amp = clip
                 .window(t.step)
                 .map_or(0.0, |window| step_scorer.amplitude_reward(t.step, window));
-            let done = Some(i) == last;
-            let parts = if done {
-                RewardParts {
-                    amp,
-                    onset: score.reward_onset,
-                    timing: score.reward_timing,
-                    hit: score.reward_hit,
-                }
-            } else {
-                RewardParts {
-                    amp,
-                    ..RewardParts::default()
-                }
+            let done = i == last;
+            let share = beat_share(i);
+            let parts = RewardParts {
+                amp,
+                onset: if done { score.reward_onset } else { 0.0 },
+                timing: score.reward_timing * share,
+                hit: score.reward_hit * share,
             };
             t.reward_amp = parts.amp;
             t.reward_onset = parts.onset;
@@ -299,8 +298,40 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         summary.reward_onset = score.reward_onset;
         summary.reward_timing = score.reward_timing;
         summary.reward_hit = score.reward_hit;
-        summary.flags = flags.0;
+        self.publish(summary, flags, stopped)
+    }
 
+    /// The share of eq. 3 and 4 step `i` of an episode whose last recorded step is `last` is
+    /// paid: all of them at the last step, or with `end_terms_at = beats` one share per
+    /// reference attack at the step whose window holds it (a step past `last` pays at `last`).
+    fn beat_shares(&self, last: usize) -> impl Fn(usize) -> f32 + use<H, A, C> {
+        let period_s = self.period_s;
+        let attacks = self.config.reference.attacks_s.len();
+        let mut steps = [last; MAX_STROKES];
+        let beats = match self.config.end_terms_at {
+            EndTermsAt::Beats if attacks > 0 => {
+                for (slot, &t_s) in steps.iter_mut().zip(&self.config.reference.attacks_s) {
+                    *slot = ((t_s / period_s).floor().max(0.0) as usize).min(last);
+                }
+                attacks.min(MAX_STROKES)
+            }
+            _ => 1,
+        };
+        move |i| {
+            let hits = steps.iter().take(beats).filter(|&&s| s == i).count();
+            hits as f32 / beats as f32
+        }
+    }
+
+    /// Phase 4 done: hands the transitions and the summary to the outbox and moves on to the
+    /// next episode.
+    fn publish(
+        &mut self,
+        mut summary: EpisodeSummary,
+        flags: EpisodeFlags,
+        stopped: bool,
+    ) -> EpisodeReport {
+        summary.flags = flags.0;
         self.contact.end_episode();
         let recorded = self.transitions.get(..self.recorded).unwrap_or_default();
         let published = self.outbox.push_episode(recorded, &summary).is_ok();

@@ -36,7 +36,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
 use rand_distr::StandardNormal;
 use shared::config::ActionMode as ActionMeaning;
-use shared::config::AngleSource;
+use shared::config::{AngleSource, EndTermsAt};
 use shared::msg::{EpisodeFlags, OBS_MAX, Phase, Transition};
 use shared::obs::{ObsError, ObsInput, ObservationBuilder, ObservationLayout};
 use shared::policy::{ActionMode, PolicyScratch};
@@ -107,6 +107,8 @@ pub struct LoopConfig {
     pub seed: u64,
     /// Seed of the simulated rig, recorded in every episode summary; `None` on hardware.
     pub rig_seed: Option<u64>,
+    /// Where the episode-end terms of eq. 3 and 4 are paid (config `reward.end_terms_at`).
+    pub end_terms_at: EndTermsAt,
     /// Reference tracks for the extended observation (ignored in paper mode).
     pub reference: ReferenceTracks,
 }

@@ -138,6 +138,7 @@ impl LoopConfig {
             action_meaning: control.action_mode,
             seed,
             rig_seed: None,
+            end_terms_at: settings.reward.end_terms_at,
             reference: ReferenceTracks::from_reference(reference),
         })
     }
@@ -188,7 +189,7 @@ mod tests {
         );
         assert_eq!(sut.jitter_tolerance_samples, 44);
         assert_eq!(sut.observation, ObservationLayout::extended(5));
-        assert_eq!(sut.action_meaning, ActionMeaning::Absolute);
+        assert_eq!(sut.action_meaning, ActionMeaning::PadRelative);
         assert_eq!((sut.run_id, sut.seed), (7, 3));
         assert_eq!(sut.reference.amp_dbfs.len(), 50);
         assert_eq!(sut.reference.onset.len(), 50);

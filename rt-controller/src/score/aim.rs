@@ -19,8 +19,6 @@ use crate::script::MAX_STROKES;
 
 /// Step of the trial shifts (s).
 const SHIFT_STEP_S: f64 = 0.0005;
-/// Largest trial shift either way (s): a little over one frame.
-const SHIFT_MAX_S: f64 = 0.012;
 /// Closest two beat times count as the same frame (s).
 const SAME_FRAME_S: f64 = 1e-6;
 
@@ -119,58 +117,92 @@ pub fn frame_windows_s(
     analyzer: &mut ClipAnalyzer,
     features: &mut ClipFeatures,
 ) -> Result<[ShiftWindow; MAX_STROKES], FeatureError> {
+    let landing = landing_windows_s(reference, sample_rate_hz, beat_times_s, analyzer, features)?;
+    Ok(landing.map(Option::unwrap_or_default))
+}
+
+/// For each of `targets_s` (beat times, at most [`MAX_STROKES`] used), the range of shifts of
+/// `clip` (s, late positive, within ±12 ms) over which its beat of that rank falls on the
+/// target, with the clip's beat count equal to the targets'; the range nearest to no shift
+/// when there are several, `None` when no shift lands it. With the clip's own beats as the
+/// targets this is each beat's frame window; with the reference's beats and a recording of the
+/// rig, how far the rig's stroke must move to sound in the reference's frames.
+pub fn landing_windows_s(
+    clip: &[f32],
+    sample_rate_hz: u32,
+    targets_s: &[f64],
+    analyzer: &mut ClipAnalyzer,
+    features: &mut ClipFeatures,
+) -> Result<[Option<ShiftWindow>; MAX_STROKES], FeatureError> {
     let rate = f64::from(sample_rate_hz);
-    let steps = (SHIFT_MAX_S / SHIFT_STEP_S).round() as i64;
-    let beats = beat_times_s.len().min(MAX_STROKES);
-    let mut lowest = [0i64; MAX_STROKES];
-    let mut highest = [0i64; MAX_STROKES];
-    let mut still_early = [true; MAX_STROKES];
-    let mut still_late = [true; MAX_STROKES];
-    let mut shifted = vec![0.0f32; reference.len()];
-    for distance in 1..=steps {
-        for direction in [-1i64, 1] {
-            let step = direction * distance;
-            let shift_samples = (step as f64 * SHIFT_STEP_S * rate).round() as i64;
-            shift_into(reference, shift_samples, &mut shifted);
-            analyzer.analyze_into(&shifted, features)?;
-            let same_count = features.beat_times_s.len() == beat_times_s.len();
-            for k in 0..beats {
-                let open = if direction < 0 {
-                    &mut still_early
-                } else {
-                    &mut still_late
-                };
-                let Some(open_k) = open.get_mut(k) else {
-                    continue;
-                };
-                let kept = same_count
-                    && matches!(
-                        (features.beat_times_s.get(k), beat_times_s.get(k)),
-                        (Some(a), Some(b)) if (a - b).abs() < SAME_FRAME_S
-                    );
-                if !*open_k || !kept {
-                    *open_k = false;
-                    continue;
-                }
-                let bound = if direction < 0 {
-                    lowest.get_mut(k)
-                } else {
-                    highest.get_mut(k)
-                };
-                if let Some(bound) = bound {
-                    *bound = step;
-                }
+    let steps = SHIFT_STEPS_MAX as i64;
+    let beats = targets_s.len().min(MAX_STROKES);
+    let mut lands = [[false; 2 * SHIFT_STEPS_MAX + 1]; MAX_STROKES];
+    let mut shifted = vec![0.0f32; clip.len()];
+    for step in -steps..=steps {
+        let shift_samples = (step as f64 * SHIFT_STEP_S * rate).round() as i64;
+        shift_into(clip, shift_samples, &mut shifted);
+        analyzer.analyze_into(&shifted, features)?;
+        if features.beat_times_s.len() != targets_s.len() {
+            continue;
+        }
+        for (k, lands_k) in lands.iter_mut().enumerate().take(beats) {
+            let on_target = matches!(
+                (features.beat_times_s.get(k), targets_s.get(k)),
+                (Some(a), Some(b)) if (a - b).abs() < SAME_FRAME_S
+            );
+            if let Some(slot) = usize::try_from(step + steps)
+                .ok()
+                .and_then(|i| lands_k.get_mut(i))
+            {
+                *slot = on_target;
             }
         }
     }
-    let mut windows = [ShiftWindow::default(); MAX_STROKES];
-    for ((window, lo), hi) in windows.iter_mut().zip(lowest).zip(highest).take(beats) {
-        *window = ShiftWindow {
+    let mut windows = [None; MAX_STROKES];
+    for (window, lands_k) in windows.iter_mut().zip(&lands).take(beats) {
+        *window = nearest_run(lands_k, steps).map(|(lo, hi)| ShiftWindow {
             early_s: lo as f64 * SHIFT_STEP_S,
             late_s: hi as f64 * SHIFT_STEP_S,
-        };
+        });
     }
     Ok(windows)
+}
+
+/// Steps either side of no shift that [`landing_windows_s`] tries: 12 ms, a little over one
+/// frame.
+const SHIFT_STEPS_MAX: usize = 24;
+
+/// The run of `true` in `lands` (index `i` is shift step `i - steps`) nearest to step 0, as
+/// (first, last) shift steps.
+fn nearest_run(lands: &[bool], steps: i64) -> Option<(i64, i64)> {
+    let mut best: Option<(i64, i64)> = None;
+    let mut i = 0;
+    while i < lands.len() {
+        if !lands.get(i).copied().unwrap_or(false) {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        while lands.get(i + 1).copied().unwrap_or(false) {
+            i += 1;
+        }
+        let run = (start as i64 - steps, i as i64 - steps);
+        let distance = |(lo, hi): (i64, i64)| {
+            if lo > 0 {
+                lo
+            } else if hi < 0 {
+                -hi
+            } else {
+                0
+            }
+        };
+        if best.is_none_or(|b| distance(run) < distance(b)) {
+            best = Some(run);
+        }
+        i += 1;
+    }
+    best
 }
 
 /// Writes `samples` delayed by `shift_samples` (advanced when negative) into `out`, which has
@@ -223,7 +255,10 @@ mod tests {
         for at in [11_000, 11_150, 11_300, 11_450] {
             let clip = tap_at(at);
             let aim_s = windows(&clip)[0].middle_s();
-            assert!(aim_s.abs() <= SHIFT_MAX_S, "{aim_s}");
+            assert!(
+                aim_s.abs() <= SHIFT_STEP_S * SHIFT_STEPS_MAX as f64,
+                "{aim_s}"
+            );
             let aimed = at as i64 + (aim_s * 44_100.0).round() as i64;
             let beat = |attack: i64| {
                 let c = tap_at(attack as usize);
@@ -249,6 +284,37 @@ mod tests {
             assert!(bounded.middle_s().abs() <= 0.005, "{bounded:?}");
             assert_eq!(bounded.clamp(0.02), bounded.late_s);
         }
+    }
+
+    #[test]
+    fn a_clip_one_frame_late_lands_on_the_reference_beat_once_moved_earlier() {
+        let reference = tap_at(11_100);
+        let mut analyzer = ClipAnalyzer::new(RATE, reference.len()).unwrap();
+        let mut features = ClipFeatures::with_capacity(reference.len());
+        analyzer.analyze_into(&reference, &mut features).unwrap();
+        let targets = features.beat_times_s.clone();
+        let late = tap_at(11_100 + 512);
+        let window = landing_windows_s(&late, RATE, &targets, &mut analyzer, &mut features)
+            .unwrap()[0]
+            .unwrap();
+        assert!(window.late_s < 0.0, "{window:?}");
+        let moved = (11_100.0 + 512.0 + window.middle_s() * 44_100.0) as usize;
+        let c = tap_at(moved);
+        analyzer.analyze_into(&c, &mut features).unwrap();
+        assert_eq!(features.beat_times_s, targets);
+        assert_eq!(
+            nearest_run(&[false, true, true, false, true], 2),
+            Some((-1, 0))
+        );
+        assert_eq!(
+            nearest_run(&[true, false, false, false, false, true], 2),
+            Some((-2, -2))
+        );
+        assert_eq!(
+            nearest_run(&[false, false, false, false, true], 2),
+            Some((2, 2))
+        );
+        assert_eq!(nearest_run(&[false; 5], 2), None);
     }
 
     #[test]

@@ -133,6 +133,22 @@ impl ClipScorer {
         &self.reference.aim
     }
 
+    /// Aims eq. 3 at `attacks_s` (s, one per reference beat, in order) instead of the
+    /// reference's aim: where the warm start found the rig's own tap keeps the reference's
+    /// frames. Beats past `attacks_s` keep their aim; allocates nothing.
+    pub fn aim_at(&mut self, attacks_s: &[f64]) {
+        self.reference
+            .attack_targets_s
+            .iter_mut()
+            .zip(attacks_s)
+            .for_each(|(target, &attack)| *target = attack);
+    }
+
+    /// Where eq. 3 aims each beat's attack now (s).
+    pub fn attack_targets_s(&self) -> &[f64] {
+        &self.reference.attack_targets_s
+    }
+
     fn score(&mut self, clip: &[f32]) -> Result<EpisodeScore, FeatureError> {
         self.analyzer.analyze_into(clip, &mut self.features)?;
         let reference = &self.reference;
@@ -329,7 +345,13 @@ mod tests {
         assert!(score.dtw_norm > 0.0);
         assert_eq!(score.reward_onset, -score.dtw_norm);
         assert!(score.reward_timing < 0.2);
-        assert_eq!(score.reward_hit, 1.0);
+        // The right beat count, graded by the 6 dB level error over the default 2 dB scale.
+        let graded = (-score.peak_error_db.abs() / 2.0).exp();
+        assert!(
+            (score.reward_hit - graded).abs() < 1e-4,
+            "{}",
+            score.reward_hit
+        );
     }
 
     #[test]

@@ -385,7 +385,7 @@ mod tests {
     use crate::script::{ScriptedTap, TapKind};
     use shared::config::sim::Span;
 
-    const GOLDEN_CRC: u32 = 1_155_138_237;
+    const GOLDEN_CRC: u32 = 1_280_088_704;
 
     fn ready(settings: &SimSettings, seed: u64) -> SimRig {
         let mut rig = SimRig::new(settings, seed).unwrap();

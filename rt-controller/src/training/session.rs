@@ -157,6 +157,12 @@ impl Session {
         self.clip_scorer.reference_aim()
     }
 
+    /// Aims eq. 3 at `attacks_s`, where the warm start found the rig's own tap best placed
+    /// ([`ClipScorer::aim_at`]).
+    pub fn aim_attacks(&mut self, attacks_s: &[f64]) {
+        self.clip_scorer.aim_at(attacks_s);
+    }
+
     /// When an episode matches the reference (`[success]`).
     pub fn criterion(&self) -> &SuccessCriterion {
         &self.criterion

@@ -31,8 +31,9 @@ pub struct Calibration {
 }
 
 /// Plays probes through `player`, within its episode budget, until the script matches the
-/// reference or `warm_start.max_calibration_episodes` are played. Calibration starts from
-/// `warm`'s current script, so a second run refits the last one.
+/// reference or `warm_start.max_calibration_episodes` are played, then aims eq. 3 where the
+/// calibration aimed the script. Calibration starts from `warm`'s current script, so a second
+/// run refits the last one.
 pub fn calibrate(
     session: &mut Session,
     player: &mut EpisodePlayer<'_>,
@@ -71,6 +72,7 @@ pub fn calibrate(
         observer.note(&describe_probe(probes, &probe));
     }
     let calibrated = calibrator.is_done();
+    session.aim_attacks(&calibrator.aimed_attacks_s());
     let script = calibrator.script();
     observer.note(&format!(
         "warm start: {} after {probes} probes; starts {:?} s, speeds {:?} rad/s",

@@ -16,10 +16,13 @@
 //! agree, else each reference beat with the nearest unused one) and each paired stroke is set
 //! for the next probe: its speed to the one the loudness model puts at the reference's level
 //! (within `[MIN_SPEED_RAD_S, control.velocity_limit_rad_s]`), its start to the aimed attack
-//! ([`crate::score::aim`]) less the lead at that speed, moved by the attack's remaining error.
-//! Once the attacks agree within 2 ms but the librosa beat still falls in another frame than
-//! the reference's, the aim moves by 4 ms towards the reference's frame, within its window. A
-//! stroke nobody heard is sped up by 40 % (it was too soft to count, or missed the pad).
+//! ([`crate::score::aim`]) less the lead at that speed. The aim is measured on the rig's own
+//! sound: the rig's tap rises differently from a person's (the motor is heard before it), so
+//! its librosa beat may fall in another frame than the reference's for the same attack. Each
+//! probe is shifted in time and analysed again ([`landing_windows_s`]) to find the attacks that
+//! put each beat in the reference beat's frame; the aim is the middle of those that also keep
+//! the attack within the success bound of the reference's. A stroke nobody heard is sped up by
+//! 40 % (it was too soft to count, or missed the pad).
 //!
 //! A probe that succeeds (by [`EpisodeSummary::judge`]) leaves the script as it is; calibration
 //! is done after two successes in a row, once both slope probes were played.
@@ -30,7 +33,7 @@ use shared::msg::{EpisodeSummary, SuccessCriterion};
 use shared::reference::ReferenceTap;
 use thiserror::Error;
 
-use crate::score::aim::{ReferenceAim, ShiftWindow};
+use crate::score::aim::{ReferenceAim, ShiftWindow, landing_windows_s};
 use crate::score::attack::{StrokeSound, measure_strokes};
 use crate::script::{MAX_STROKES, ScriptedTap};
 
@@ -45,10 +48,6 @@ pub const ALPHA_MAX: f64 = 4.0;
 const MIN_SPEED_RAD_S: f64 = 0.5;
 /// Factor on the speed of a stroke nobody heard.
 const UNHEARD_SPEED_FACTOR: f64 = 1.4;
-/// Attack error below which the frame offset may move (s).
-const ALIGNED_S: f64 = 0.002;
-/// Step of the frame offset (s).
-const FRAME_OFFSET_STEP_S: f64 = 0.004;
 /// Farthest a heard beat may be from a reference beat to be paired with it (s).
 const PAIRING_WINDOW_S: f64 = 0.15;
 /// Shortest travel assumed for the lead model (rad).
@@ -131,7 +130,6 @@ pub struct Calibrator {
     script: ScriptedTap,
     reference: Vec<StrokeSound>,
     frame_offsets_s: [f64; MAX_STROKES],
-    windows: [ShiftWindow; MAX_STROKES],
     max_speed_rad_s: f64,
     levels: [LevelModel; MAX_STROKES],
     lag_s: [f64; MAX_STROKES],
@@ -174,7 +172,6 @@ impl Calibrator {
             },
             reference: strokes,
             frame_offsets_s: aim.aim_offsets_s(),
-            windows: aim.windows(),
             max_speed_rad_s,
             levels: Default::default(),
             lag_s: [0.0; MAX_STROKES],
@@ -195,6 +192,16 @@ impl Calibrator {
     /// The script to play next.
     pub fn script(&self) -> &ScriptedTap {
         &self.script
+    }
+
+    /// Where each stroke's attack is aimed (s): the reference's attack moved to the middle of
+    /// the attacks that put the rig's beat in the reference's frame within the success bound.
+    pub fn aimed_attacks_s(&self) -> Vec<f64> {
+        self.reference
+            .iter()
+            .zip(&self.frame_offsets_s)
+            .map(|(stroke, offset)| stroke.attack_s + offset)
+            .collect()
     }
 
     /// Starts calibrating again from the current script (after the rig changed): the next
@@ -224,6 +231,14 @@ impl Calibrator {
         );
         let pairs = pair(&self.reference, &heard);
         let success = summary.judge(&self.criterion).success;
+        let reference_beats: Vec<f64> = self.reference.iter().map(|r| r.beat_s).collect();
+        let landing = landing_windows_s(
+            clip,
+            self.features.sample_rate_hz,
+            &reference_beats,
+            &mut self.analyzer,
+            &mut self.features,
+        )?;
         if let Some(pad_rad) = pad_rad {
             self.travel_rad = (pad_rad - self.script.rest_rad).max(MIN_TRAVEL_RAD);
         }
@@ -265,7 +280,8 @@ impl Calibrator {
                 *lag = h.attack_s - start - self.travel_rad / speed;
             }
             if !success || self.probes < SLOPE_PROBES {
-                self.set_stroke(k, reference, h);
+                let window = landing.get(k).copied().flatten();
+                self.set_stroke(k, reference, h, window);
             }
         }
         outcome.alpha = self
@@ -282,19 +298,35 @@ impl Calibrator {
         Ok(outcome)
     }
 
-    /// Sets stroke `k` for the next probe after it sounded as `heard`: the second slope probe
-    /// plays it at [`SLOPE_SPEED_RATIO`] of the velocity limit; later ones at the speed the
-    /// loudness model puts at the reference's level. Its start aims the attack with the lead
-    /// model, corrected by what was left of the attack's error.
-    fn set_stroke(&mut self, k: usize, reference: &StrokeSound, heard: &StrokeSound) {
-        let (Some(offset), Some(window)) = (self.frame_offsets_s.get_mut(k), self.windows.get(k))
-        else {
-            return;
-        };
-        let frame_error_s = heard.beat_s - reference.beat_s;
-        let error_s = heard.attack_s - (reference.attack_s + *offset);
-        if error_s.abs() < ALIGNED_S && frame_error_s.abs() > 1e-6 {
-            *offset = window.clamp(*offset - FRAME_OFFSET_STEP_S * frame_error_s.signum());
+    /// Sets stroke `k` for the next probe after it sounded as `heard`, where `landing` is the
+    /// range of shifts of its sound that put its beat in the reference beat's frame: the second
+    /// slope probe plays it at [`SLOPE_SPEED_RATIO`] of the velocity limit, later ones at the
+    /// speed the loudness model puts at the reference's level. Its start aims the attack with
+    /// the lead model at the middle of the attacks that land in the frame and keep within the
+    /// success bound.
+    fn set_stroke(
+        &mut self,
+        k: usize,
+        reference: &StrokeSound,
+        heard: &StrokeSound,
+        landing: Option<ShiftWindow>,
+    ) {
+        let bound_s = self
+            .criterion
+            .attack_error_ms_max
+            .map(|ms| f64::from(ms) * 1e-3);
+        if let (Some(landing), Some(offset)) = (landing, self.frame_offsets_s.get_mut(k)) {
+            let from_reference = heard.attack_s - reference.attack_s;
+            let lands = ShiftWindow {
+                early_s: from_reference + landing.early_s,
+                late_s: from_reference + landing.late_s,
+            };
+            let bounded = bound_s.map_or(lands, |b| lands.within(b));
+            *offset = if bounded.early_s <= bounded.late_s {
+                bounded.middle_s()
+            } else {
+                bound_s.map_or(lands.middle_s(), |b| lands.middle_s().clamp(-b, b))
+            };
         }
         let speed = if self.probes < SLOPE_PROBES {
             self.max_speed_rad_s * SLOPE_SPEED_RATIO

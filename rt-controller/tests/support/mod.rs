@@ -48,12 +48,15 @@ pub fn bundled_reference(settings: &Settings) -> ReferenceTap {
 }
 
 impl Fixture {
-    /// The default settings in the nominal, fault-free simulated world.
+    /// The default settings in the nominal, fault-free simulated world, with absolute joint
+    /// targets: the loop's tests command known targets.
     pub fn new() -> Self {
-        Self::with_settings(Settings {
+        let mut settings = Settings {
             sim: SimSettings::paper(),
             ..Settings::default()
-        })
+        };
+        settings.control.action_mode = shared::config::ActionMode::Absolute;
+        Self::with_settings(settings)
     }
 
     /// `settings` against the bundled single tap.

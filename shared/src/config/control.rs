@@ -32,15 +32,15 @@ const HAND_LINK_TIMEOUT_MIN_PERIODS: u64 = 2;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ActionMode {
-    /// The action is the absolute joint target (rad), as in the paper. The default.
-    #[default]
+    /// The action is the absolute joint target (rad), as in the paper.
     Absolute,
     /// The action is the change of the joint target over this step (rad).
     Delta,
     /// The action is the joint target measured from the pad (rad): the target is the angle
     /// where the finger last stopped against the pad plus the action, so a policy's stroke
     /// keeps its timing when the pad moves. The observation's angles are measured from the
-    /// pad too.
+    /// pad too. The default.
+    #[default]
     PadRelative,
 }
 
@@ -95,7 +95,7 @@ impl Default for ControlSettings {
             angle_max_rad: SAFE_ANGLE_MAX_RAD,
             velocity_limit_rad_s: SAFE_VELOCITY_LIMIT_RAD_S,
             rest_angle_rad: SAFE_ANGLE_MIN_RAD,
-            action_mode: ActionMode::Absolute,
+            action_mode: ActionMode::PadRelative,
             settle_time_s: 0.2,
             settle_quiet_dbfs: -45.0,
             settle_still_rad_s: 0.05,

@@ -42,7 +42,7 @@ pub use control::{
 };
 pub use ipc::IpcSettings;
 pub use observation::{AngleSource, LOOKAHEAD_STEPS_MAX, ObservationMode, ObservationSettings};
-pub use reward::{PAPER_HIT_THRESHOLD_DBFS, RewardMode, RewardSettings};
+pub use reward::{EndTermsAt, PAPER_HIT_THRESHOLD_DBFS, RewardMode, RewardSettings};
 pub use success::SuccessSettings;
 pub use warm_start::WarmStartSettings;
 
@@ -141,8 +141,12 @@ impl Settings {
     /// code's reward (weights 1/100/100/100), in the nominal, fault-free simulated world.
     pub fn paper() -> Self {
         Self {
-            // The control defaults already are the paper's values.
-            control: ControlSettings::default(),
+            // The control defaults are the paper's values, but for the action: the paper's is
+            // the absolute joint target.
+            control: ControlSettings {
+                action_mode: ActionMode::Absolute,
+                ..ControlSettings::default()
+            },
             observation: ObservationSettings::paper(),
             reward: RewardSettings::paper(),
             ipc: IpcSettings::default(),
@@ -150,6 +154,19 @@ impl Settings {
             sim: sim::SimSettings::paper(),
             warm_start: WarmStartSettings::paper(),
             success: SuccessSettings::paper(),
+        }
+    }
+
+    /// PPO from random weights: the default preset with the warm start off and PPO's settings
+    /// for a start from random weights ([`ppo::PpoSettings::from_scratch`]).
+    pub fn from_scratch() -> Self {
+        Self {
+            ppo: ppo::PpoSettings::from_scratch(),
+            warm_start: WarmStartSettings {
+                enabled: false,
+                ..WarmStartSettings::default()
+            },
+            ..Self::default()
         }
     }
 
@@ -209,6 +226,7 @@ mod tests {
     use super::*;
 
     const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
+    const FROM_SCRATCH_TOML: &str = include_str!("../../config/from-scratch.toml");
     const PAPER_TOML: &str = include_str!("../../config/paper.toml");
 
     fn parse_error(text: &str) -> String {
@@ -239,6 +257,12 @@ mod tests {
     }
 
     #[test]
+    fn from_scratch_toml_file_parses_to_exactly_the_from_scratch_settings() {
+        let sut = Settings::from_toml_str(FROM_SCRATCH_TOML).unwrap();
+        assert_eq!(sut, Settings::from_scratch());
+    }
+
+    #[test]
     fn paper_toml_file_parses_to_exactly_the_paper_settings() {
         let sut = Settings::from_toml_str(PAPER_TOML).unwrap();
         assert_eq!(sut, Settings::paper());
@@ -247,6 +271,7 @@ mod tests {
     #[test]
     fn both_presets_validate() {
         assert_eq!(Settings::default().validate(), Ok(()));
+        assert_eq!(Settings::from_scratch().validate(), Ok(()));
         assert_eq!(Settings::paper().validate(), Ok(()));
     }
 
@@ -272,6 +297,7 @@ mod tests {
         }
         let full = keys(&Settings::default().to_toml_string().unwrap());
         assert_eq!(keys(DEFAULT_TOML), full);
+        assert_eq!(keys(FROM_SCRATCH_TOML), full);
         assert_eq!(keys(PAPER_TOML), full);
     }
 
@@ -309,7 +335,11 @@ mod tests {
 
     #[test]
     fn settings_survive_a_round_trip_through_toml() {
-        for sut in [Settings::default(), Settings::paper()] {
+        for sut in [
+            Settings::default(),
+            Settings::from_scratch(),
+            Settings::paper(),
+        ] {
             let text = sut.to_toml_string().unwrap();
             assert_eq!(Settings::from_toml_str(&text).unwrap(), sut);
         }

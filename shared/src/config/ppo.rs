@@ -99,22 +99,24 @@ pub struct PpoSettings {
 }
 
 impl Default for PpoSettings {
+    /// The default preset's PPO: it refines the warm start's clone (its step size after the
+    /// clone is `warm_start.ppo_learning_rate`), keeping each update near a small KL.
     fn default() -> Self {
         Self {
             seed: 1,
-            learning_rate: 3e-5,
-            lr_schedule: LrSchedule::Constant,
-            kl_adaptive_target: 0.01,
+            learning_rate: 3e-4,
+            lr_schedule: LrSchedule::KlAdaptive,
+            kl_adaptive_target: 0.005,
             adam_eps: 1e-5,
             hidden: [128, 128],
             activation: Activation::Tanh,
             orthogonal_init: true,
-            log_std_init: 0.0,
-            log_std_min: -20.0,
-            log_std_anneal_to: 0.0,
-            log_std_anneal_transitions: 0,
-            n_steps: 2048,
-            minibatch_size: 64,
+            log_std_init: -1.9,
+            log_std_min: -6.0,
+            log_std_anneal_to: -4.0,
+            log_std_anneal_transitions: 10_000,
+            n_steps: 1000,
+            minibatch_size: 100,
             update_epochs: 10,
             gamma: 0.99,
             gae_lambda: 0.95,
@@ -124,7 +126,7 @@ impl Default for PpoSettings {
             max_grad_norm: 0.5,
             norm_adv: true,
             clip_vloss: false,
-            target_kl: 0.01,
+            target_kl: 0.0,
             bootstrap_last_value: false,
             normalize_obs: true,
             max_policy_lag: 1,
@@ -134,6 +136,17 @@ impl Default for PpoSettings {
 }
 
 impl PpoSettings {
+    /// PPO from random weights (the `from-scratch` preset): a constant step size, many small
+    /// rollouts, and exploration that narrows from 0.15 rad to 18 mrad over 200 episodes.
+    pub fn from_scratch() -> Self {
+        Self {
+            lr_schedule: LrSchedule::Constant,
+            n_steps: 250,
+            minibatch_size: 50,
+            ..Self::default()
+        }
+    }
+
     /// The ceiling of the log standard deviation after `transitions` trained on, if the
     /// exploration anneals (`log_std_anneal_transitions` > 0).
     pub fn log_std_ceiling(&self, transitions: u64) -> Option<f64> {
@@ -255,7 +268,11 @@ mod tests {
         assert_eq!(sut.log_std_ceiling(0), Some(-2.0));
         assert_eq!(sut.log_std_ceiling(500), Some(-3.0));
         assert_eq!(sut.log_std_ceiling(5000), Some(-4.0));
-        assert_eq!(PpoSettings::default().log_std_ceiling(500), None);
+        let off = PpoSettings {
+            log_std_anneal_transitions: 0,
+            ..PpoSettings::default()
+        };
+        assert_eq!(off.log_std_ceiling(500), None);
     }
 
     #[test]

@@ -13,6 +13,7 @@
 //! | `onset_miss_penalty_s` | eq. 3 and the onset-error metric | only the onset-error metric |
 //! | `hit_threshold_dbfs` | eq. 4's epsilon | "did not touch" gate of all end terms (0.0155 peak) |
 //! | `hit_level_scale_db` | eq. 4's loudness grading (0: binary) | not read |
+//! | `end_terms_at` | where eq. 3 and 4 are paid: the last step or the beats' steps | the same |
 //! | `paper_reference_gain` | not read | factor on the reference before its step levels (the code's 1/20; 1 here, see the field) |
 
 use serde::{Deserialize, Serialize};
@@ -37,6 +38,20 @@ pub enum RewardMode {
     /// onset-time vectors (0 when the counts differ, where the code crashed), hit worth the beat
     /// count.
     Paper,
+}
+
+/// Where the episode-end terms of eq. 3 and 4 are paid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EndTermsAt {
+    /// At the episode's last step, as the paper has them.
+    LastStep,
+    /// Shared out over the steps whose windows hold the reference's attacks, one share per
+    /// beat: the return is the same, but the reward for a stroke arrives a few steps after it,
+    /// not forty, so the advantage of the stroke's actions carries it (eq. 2 stays at the end).
+    /// The default.
+    #[default]
+    Beats,
 }
 
 /// `[reward]`: eq. 5's weights, the scales of eq. 1 and 3, and eq. 4's threshold.
@@ -66,6 +81,8 @@ pub struct RewardSettings {
     /// Soundtap mode: peak level error that shrinks the hit by a factor e (dB), so the hit also
     /// says how close the loudness is; 0 keeps the hit binary.
     pub hit_level_scale_db: f64,
+    /// Where eq. 3 and 4 are paid.
+    pub end_terms_at: EndTermsAt,
     /// Paper mode: the factor on the reference's samples before its step levels are measured.
     /// The paper's code used 1/20, which compensated its own recording gain; where the reference
     /// is already at the rig's level (`sim.reference_through_rig`, `sim.reference_gain_db`) the
@@ -79,13 +96,14 @@ impl Default for RewardSettings {
             mode: RewardMode::Soundtap,
             w_amp: 1.0,
             w_onset: 1.0,
-            w_timing: 1.0,
-            w_hit: 1.0,
+            w_timing: 10.0,
+            w_hit: 10.0,
             amp_scale_db: 6.0,
-            timing_scale_s: 0.02,
+            timing_scale_s: 0.005,
             onset_miss_penalty_s: 0.1,
             hit_threshold_dbfs: -30.0,
-            hit_level_scale_db: 0.0,
+            hit_level_scale_db: 2.0,
+            end_terms_at: EndTermsAt::Beats,
             paper_reference_gain: 1.0,
         }
     }
@@ -103,6 +121,8 @@ impl RewardSettings {
             amp_scale_db: 1.0,
             timing_scale_s: 1.0,
             hit_threshold_dbfs: PAPER_HIT_THRESHOLD_DBFS,
+            hit_level_scale_db: 0.0,
+            end_terms_at: EndTermsAt::LastStep,
             ..Self::default()
         }
     }

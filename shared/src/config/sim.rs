@@ -82,7 +82,8 @@ pub struct FingerSim {
     pub tau_m_ms: Span,
     /// Controller deadband on the position error (deg).
     pub deadband_deg: Span,
-    /// Top joint speed (rad/s); never above the URDF's 8.07.
+    /// Top joint speed (rad/s); never above the URDF's 8.07. Drawn within 6 % of it: the data
+    /// sheet's speed is a specification, and a hand 20 % slower is out of it.
     pub max_speed_rad_s: Span,
     /// Relative spread of `tau_p`, `tau_m`, deadband and top speed per episode (fraction).
     pub dynamics_episode_frac: f64,
@@ -113,7 +114,7 @@ impl Default for FingerSim {
             tau_p_ms: Span::new(30.0, 15.0, 60.0),
             tau_m_ms: Span::new(8.0, 3.0, 15.0),
             deadband_deg: Span::new(0.3, 0.0, 1.0),
-            max_speed_rad_s: Span::new(8.07, 6.5, 8.07),
+            max_speed_rad_s: Span::new(8.07, 7.6, 8.07),
             dynamics_episode_frac: 0.05,
             command_latency_ms: Span::new(2.0, 1.0, 5.0),
             feedback_latency_ms: Span::new(3.0, 1.0, 16.0),
@@ -131,7 +132,9 @@ impl Default for FingerSim {
 #[serde(deny_unknown_fields, default)]
 pub struct ContactSim {
     /// Contact time at a 0.5 m/s normal tip speed (ms); it scales as `v^-1/5`. It also stands
-    /// for the effective mass (Hertz: `T_c ∝ m^2/5`).
+    /// for the effective mass (Hertz: `T_c ∝ m^2/5`). Drawn up to 4 ms: 6 ms is the half-space
+    /// bound, which thin silicone and rubber layers shorten, and the real taps' spectra imply
+    /// pulses of 3 ms or less.
     pub contact_time_ms: Span,
     /// Share of the force pulse spent rising (fraction).
     pub rise_fraction: Span,
@@ -154,7 +157,7 @@ pub struct ContactSim {
 impl Default for ContactSim {
     fn default() -> Self {
         Self {
-            contact_time_ms: Span::new(2.5, 1.5, 6.0),
+            contact_time_ms: Span::new(2.5, 1.5, 4.0),
             rise_fraction: Span::new(0.35, 0.3, 0.5),
             loudness_exponent: Span::new(1.2, 1.0, 1.5),
             restitution: Span::new(0.1, 0.0, 0.3),

@@ -269,8 +269,20 @@ mod tests {
         assert!((actual - expected).abs() < 1e-9, "{actual} != {expected}");
     }
 
+    /// Soundtap's reading with unit weights, a 20 ms timing scale and a binary hit: the values
+    /// the hand-computed terms below are worked out for.
+    fn soundtap_settings() -> RewardSettings {
+        RewardSettings {
+            w_timing: 1.0,
+            w_hit: 1.0,
+            timing_scale_s: 0.02,
+            hit_level_scale_db: 0.0,
+            ..RewardSettings::default()
+        }
+    }
+
     fn soundtap() -> RewardFunction {
-        RewardFunction::new(&RewardSettings::default())
+        RewardFunction::new(&soundtap_settings())
     }
 
     fn paper() -> RewardFunction {
@@ -290,7 +302,7 @@ mod tests {
         assert_eq!(soundtap().score_episode(&inputs).hit, 1.0);
         let mut graded = RewardFunction::new(&RewardSettings {
             hit_level_scale_db: 3.0,
-            ..RewardSettings::default()
+            ..soundtap_settings()
         });
         assert_close(graded.score_episode(&inputs).hit, (-1.0f64).exp());
     }
