@@ -7,6 +7,7 @@ mod hand_faults;
 mod no_alloc;
 mod train_e2e;
 mod train_free;
+mod train_from_scratch;
 mod train_ipc;
 mod train_offline;
 mod train_serial;
