@@ -150,8 +150,15 @@ impl LearningCurve<'_> {
     ) -> Result<(), PlotError> {
         let [_, _, match_colour, ..] = PALETTE;
         let n = self.episodes.max(1) as f64;
+        // A caption, not a legend: a legend inside the panel would hide the curve wherever it
+        // runs, near 100 % or near 0.
+        let caption = format!(
+            "share of the last {} policy episodes that matched the reference",
+            self.window
+        );
         let mut chart = ChartBuilder::on(area)
             .margin(16)
+            .caption(caption, LEGEND_FONT)
             .x_label_area_size(52)
             .y_label_area_size(80)
             .build_cartesian_2d(0.5..n + 0.5, 0.0..1.05)?;
@@ -167,21 +174,8 @@ impl LearningCurve<'_> {
             .axis_desc_style(AXIS_DESC_FONT)
             .draw()?;
         let style = match_colour.stroke_width(3);
-        chart
-            .draw_series(LineSeries::new(share.iter().copied(), style))?
-            .label(format!(
-                "share of the last {} policy episodes that matched the reference",
-                self.window
-            ))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], style));
+        chart.draw_series(LineSeries::new(share.iter().copied(), style))?;
         self.draw_update_markers(&mut chart, (0.0, 1.05), false)?;
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.5))
-            .label_font(LEGEND_FONT)
-            .draw()?;
         Ok(())
     }
 
