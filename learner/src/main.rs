@@ -145,13 +145,7 @@ struct ReportArgs {
 }
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    shared::logging::init_stderr_logging();
     // iceoryx2 warns on every start that no config file was found; its defaults are what the
     // learner wants (including the cleanup of dead nodes), so only errors are worth printing.
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);

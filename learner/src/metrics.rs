@@ -6,7 +6,6 @@
 //! update is also logged through `tracing`.
 
 use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Write};
 use std::path::Path;
 
 use shared::msg::{EpisodeFlags, EpisodeSummary, SuccessCriterion};
@@ -92,23 +91,82 @@ pub struct UpdateRow {
     pub wall_s: f64,
 }
 
-/// Opens `path` for appending; writes `header` first when the file is new or empty.
-fn open_with_header(path: &Path, header: &[&str]) -> std::io::Result<BufWriter<File>> {
+/// A CSV writer appending to `path`; writes `header` first when the file is new or empty.
+fn open_with_header(path: &Path, header: &[&str]) -> std::io::Result<csv::Writer<File>> {
     let is_new = std::fs::metadata(path)
         .map(|m| m.len() == 0)
         .unwrap_or(true);
     let file = OpenOptions::new().create(true).append(true).open(path)?;
-    let mut writer = BufWriter::new(file);
+    let mut writer = csv::WriterBuilder::new()
+        .has_headers(false)
+        .from_writer(file);
     if is_new {
-        writeln!(writer, "{}", header.join(","))?;
+        writer.write_record(header)?;
         writer.flush()?;
     }
     Ok(writer)
 }
 
+/// The cells of one `updates.csv` row, in [`UPDATE_COLUMNS`] order.
+#[derive(serde::Serialize)]
+struct UpdateCells {
+    update: u64,
+    policy_version: u64,
+    global_step: u64,
+    policy_loss: f32,
+    value_loss: f32,
+    entropy: f32,
+    old_approx_kl: f32,
+    approx_kl: f32,
+    clipfrac: f32,
+    explained_variance: f32,
+    grad_norm: f32,
+    learning_rate: f32,
+    episodic_return: f32,
+    episodes: usize,
+    transitions: usize,
+    epochs: usize,
+    dropped_stale: u64,
+    dropped_flagged: u64,
+    dropped_incomplete: u64,
+    dropped_malformed: u64,
+    wall_s: f64,
+}
+
+impl From<&UpdateRow> for UpdateCells {
+    fn from(row: &UpdateRow) -> Self {
+        let s = &row.stats;
+        let d = &row.dropped;
+        Self {
+            update: row.update,
+            policy_version: row.policy_version,
+            global_step: row.global_step,
+            policy_loss: s.policy_loss,
+            value_loss: s.value_loss,
+            entropy: s.entropy,
+            old_approx_kl: s.old_approx_kl,
+            approx_kl: s.approx_kl,
+            clipfrac: s.clipfrac,
+            explained_variance: s.explained_variance,
+            grad_norm: s.grad_norm,
+            learning_rate: s.learning_rate,
+            episodic_return: s.mean_episode_return,
+            episodes: s.n_episodes,
+            transitions: s.n_transitions,
+            epochs: s.epochs,
+            dropped_stale: d.stale,
+            dropped_flagged: d.flagged,
+            dropped_incomplete: d.incomplete,
+            dropped_malformed: d.malformed,
+            // Milliseconds are plenty for a wall time.
+            wall_s: (row.wall_s * 1000.0).round() / 1000.0,
+        }
+    }
+}
+
 /// Appends rows to `updates.csv`.
 pub struct UpdateLog {
-    writer: BufWriter<File>,
+    writer: csv::Writer<File>,
 }
 
 impl UpdateLog {
@@ -138,38 +196,40 @@ impl UpdateLog {
             dropped_flagged = d.flagged,
             "ppo update"
         );
-        writeln!(
-            self.writer,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
-            row.update,
-            row.policy_version,
-            row.global_step,
-            s.policy_loss,
-            s.value_loss,
-            s.entropy,
-            s.old_approx_kl,
-            s.approx_kl,
-            s.clipfrac,
-            s.explained_variance,
-            s.grad_norm,
-            s.learning_rate,
-            s.mean_episode_return,
-            s.n_episodes,
-            s.n_transitions,
-            s.epochs,
-            d.stale,
-            d.flagged,
-            d.incomplete,
-            d.malformed,
-            row.wall_s,
-        )?;
+        self.writer.serialize(UpdateCells::from(row))?;
         self.writer.flush()
     }
 }
 
+/// The cells of one `episodes.csv` row, in [`EPISODE_COLUMNS`] order.
+#[derive(serde::Serialize)]
+struct EpisodeCells {
+    run_id: u64,
+    episode: u32,
+    policy_version: u64,
+    t_start_ns: u64,
+    n_steps: u32,
+    episode_return: f32,
+    reward_amp: f32,
+    reward_onset: f32,
+    reward_timing: f32,
+    reward_hit: f32,
+    beat_count: u32,
+    reference_beat_count: u32,
+    onset_error_ms: f32,
+    peak_error_db: f32,
+    dtw_norm: f32,
+    flags: u32,
+    attack_error_ms: f32,
+    /// Empty when the rig was not simulated.
+    rig_seed: Option<u64>,
+    played_by: &'static str,
+    success: u8,
+}
+
 /// Appends rows to `episodes.csv`.
 pub struct EpisodeLog {
-    writer: BufWriter<File>,
+    writer: csv::Writer<File>,
     criterion: SuccessCriterion,
 }
 
@@ -184,33 +244,28 @@ impl EpisodeLog {
 
     /// Appends the row of one episode summary.
     pub fn append(&mut self, e: &EpisodeSummary) -> std::io::Result<()> {
-        let rig_seed = e
-            .simulated_rig_seed()
-            .map_or_else(String::new, |seed| seed.to_string());
-        writeln!(
-            self.writer,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            e.run_id,
-            e.episode,
-            e.policy_version,
-            e.t_start_ns,
-            e.n_steps,
-            e.episode_return,
-            e.reward_amp,
-            e.reward_onset,
-            e.reward_timing,
-            e.reward_hit,
-            e.beat_count,
-            e.reference_beat_count,
-            e.onset_error_ms,
-            e.peak_error_db,
-            e.dtw_norm,
-            e.flags,
-            e.attack_error_ms,
-            rig_seed,
-            played_by(EpisodeFlags(e.flags)),
-            u8::from(e.judge(&self.criterion).success),
-        )?;
+        self.writer.serialize(EpisodeCells {
+            run_id: e.run_id,
+            episode: e.episode,
+            policy_version: e.policy_version,
+            t_start_ns: e.t_start_ns,
+            n_steps: e.n_steps,
+            episode_return: e.episode_return,
+            reward_amp: e.reward_amp,
+            reward_onset: e.reward_onset,
+            reward_timing: e.reward_timing,
+            reward_hit: e.reward_hit,
+            beat_count: e.beat_count,
+            reference_beat_count: e.reference_beat_count,
+            onset_error_ms: e.onset_error_ms,
+            peak_error_db: e.peak_error_db,
+            dtw_norm: e.dtw_norm,
+            flags: e.flags,
+            attack_error_ms: e.attack_error_ms,
+            rig_seed: e.simulated_rig_seed(),
+            played_by: played_by(EpisodeFlags(e.flags)),
+            success: u8::from(e.judge(&self.criterion).success),
+        })?;
         self.writer.flush()
     }
 }

@@ -14,6 +14,7 @@
 //! ignores the policy and walks the finger to the rest angle, still velocity-limited, until
 //! the next episode begins.
 
+use shared::config::{SAFE_ANGLE_MAX_RAD, SAFE_ANGLE_MIN_RAD, SAFE_VELOCITY_LIMIT_RAD_S};
 use shared::msg::EpisodeFlags;
 use thiserror::Error;
 
@@ -53,11 +54,11 @@ impl SafetyLimits {
     /// The paper's limits: [0.087, 1.047] rad, 8 rad/s, at `period_s`, resting at the minimum.
     pub fn paper(period_s: f32) -> Self {
         Self {
-            angle_min_rad: 0.087,
-            angle_max_rad: 1.047,
-            velocity_limit_rad_s: 8.0,
+            angle_min_rad: SAFE_ANGLE_MIN_RAD as f32,
+            angle_max_rad: SAFE_ANGLE_MAX_RAD as f32,
+            velocity_limit_rad_s: SAFE_VELOCITY_LIMIT_RAD_S as f32,
             period_s,
-            rest_angle_rad: 0.087,
+            rest_angle_rad: SAFE_ANGLE_MIN_RAD as f32,
         }
     }
 

@@ -10,7 +10,7 @@
 //! chosen so the first tap sounds near 0.25 s and a double's second one about 0.35 s later,
 //! like the human references.
 
-use shared::config::ControlSettings;
+use shared::config::{ControlSettings, SAFE_ANGLE_MAX_RAD, SAFE_ANGLE_MIN_RAD};
 
 /// Something that maps episode time to a joint target: the open-loop shape of a policy.
 pub trait OpenLoopPolicy {
@@ -89,8 +89,8 @@ impl ScriptedTap {
                 TapKind::Single => 1,
                 TapKind::Double => 2,
             },
-            rest_rad: crate::sim::ANGLE_MIN_RAD,
-            reach_rad: crate::sim::ANGLE_MAX_RAD,
+            rest_rad: SAFE_ANGLE_MIN_RAD,
+            reach_rad: SAFE_ANGLE_MAX_RAD,
             dwell_s: Self::DEFAULT_DWELL_S,
         }
     }

@@ -10,8 +10,10 @@
 //! - [`policy`]: the actor's flat weights (`PolicyWeights`), its allocation-free forward pass,
 //!   Gaussian sampling, the policy file and the checks on a weights message.
 //! - [`reference`]: a reference tap loaded from a WAV and precomputed for the rewards.
+//! - [`wav`]: WAV files read (validated, mono, 44.1 kHz) and written, for every command.
 //! - [`reward`]: the paper's reward, eq. 1-5, as pure functions (`RewardFunction`), in soundtap's and the
 //!   paper code's reading.
+//! - [`logging`]: the `tracing` subscriber of both binaries (stderr, `RUST_LOG`).
 //! - [`alloc_count`]: the counting global allocator of the tests that prove code allocates nothing.
 //! - `plot` (cargo feature `plot`): PNG figures of clips, waveforms and onset-strength envelopes.
 
@@ -19,6 +21,7 @@ pub mod alloc_count;
 pub mod config;
 pub mod episode_log;
 pub mod features;
+pub mod logging;
 pub mod msg;
 pub mod obs;
 #[cfg(feature = "plot")]
@@ -26,3 +29,4 @@ pub mod plot;
 pub mod policy;
 pub mod reference;
 pub mod reward;
+pub mod wav;

@@ -2,83 +2,29 @@
 //!
 //! Two separate steps:
 //!
-//! - **Loading** (file I/O): [`load_wav`] reads a WAV with hound (16, 24 or 32-bit integer PCM,
-//!   or 32-bit float; any channel count) into a [`LoadedClip`] of mono samples at 44.1 kHz.
-//!   Several channels are averaged and another sample rate is resampled with rubato; each is
-//!   reported as a [`LoadNote`] so the user is told. Failures are [`ReferenceError`]s naming the
-//!   file.
+//! - **Loading** (file I/O): [`crate::wav::load_wav`] reads the WAV as mono 44.1 kHz samples.
 //! - **Precompute** (pure): [`ReferenceTap::from_samples`] fits the clip to the episode length
 //!   and computes what the rewards need: per-step target levels, the onset envelope (per frame
-//!   and per step), onsets, beats and peak level. Failures are [`TapError`]s.
+//!   and per step), onsets, beats and peak level. A longer clip is trimmed only where the cut
+//!   holds no beat; [`ReferenceTap::fit`] says what was cut. Failures are [`TapError`]s.
 //!
-//! [`ReferenceTap::load`] chains both.
-//!
-//! Minimum length: a clip needs at least [`MIN_CLIP_SAMPLES`] = 2048 samples (46 ms, one full
-//! STFT frame) and at least one control step.
+//! [`ReferenceTap::load`] chains both; its failures are [`ReferenceError`]s naming the file.
 
-use std::fmt;
 use std::path::{Path, PathBuf};
 
-use rubato::{
-    Resampler, SincFixedIn, SincInterpolationParameters, SincInterpolationType, WindowFunction,
-};
 use thiserror::Error;
 
 use crate::features::{
-    ClipAnalyzer, ClipFeatures, FeatureError, HOP_LENGTH, MAX_SAMPLE_RATE_HZ, MIN_SAMPLE_RATE_HZ,
-    N_FFT, SAMPLE_RATE_HZ, first_non_finite, window_rms_dbfs,
+    ClipAnalyzer, ClipFeatures, FeatureError, HOP_LENGTH, SAMPLE_RATE_HZ, window_rms_dbfs,
 };
-
-/// Shortest clip accepted (samples at 44.1 kHz): one full STFT frame.
-pub const MIN_CLIP_SAMPLES: usize = N_FFT;
+use crate::wav::{LoadNote, MIN_CLIP_SAMPLES, WavError, load_wav};
 
 /// A WAV file that cannot serve as a reference. Each message names the file.
 #[derive(Debug, Error)]
 pub enum ReferenceError {
-    /// The file is missing, unreadable, or not a valid WAV file.
-    #[error("cannot read `{path}` as a WAV file", path = path.display())]
-    Read {
-        /// The file.
-        path: PathBuf,
-        /// hound's reason.
-        #[source]
-        source: hound::Error,
-    },
-    /// The WAV holds a sample format or rate soundtap does not read.
-    #[error("`{path}` has an unsupported WAV format: {detail}", path = path.display())]
-    Unsupported {
-        /// The file.
-        path: PathBuf,
-        /// What is unsupported.
-        detail: String,
-    },
-    /// The WAV holds no samples.
-    #[error("`{path}` holds no samples", path = path.display())]
-    Empty {
-        /// The file.
-        path: PathBuf,
-    },
-    /// The clip is shorter than [`MIN_CLIP_SAMPLES`].
-    #[error(
-        "`{path}` is too short: {len_samples} samples at 44100 Hz, at least {min_samples} needed",
-        path = path.display()
-    )]
-    TooShort {
-        /// The file.
-        path: PathBuf,
-        /// Its length after downmixing and resampling (samples at 44.1 kHz).
-        len_samples: usize,
-        /// The minimum.
-        min_samples: usize,
-    },
-    /// A sample is NaN or infinite.
-    #[error("`{path}` has a sample that is not finite at frame {index}", path = path.display())]
-    NonFinite {
-        /// The file.
-        path: PathBuf,
-        /// First bad sample frame (index per channel).
-        index: usize,
-    },
+    /// The file cannot be read as a clip.
+    #[error(transparent)]
+    Wav(#[from] WavError),
     /// The clip loaded but cannot be precomputed for the given episode.
     #[error("`{path}` cannot serve as the reference tap", path = path.display())]
     Tap {
@@ -113,214 +59,20 @@ pub enum TapError {
         /// The minimum: the larger of one control step and [`MIN_CLIP_SAMPLES`].
         min_samples: usize,
     },
+    /// The clip is longer than the episode and a beat lies in the part that would be cut.
+    #[error(
+        "a beat at {beat_s:.3} s lies past the {episode_s:.3} s episode: cut the clip so that \
+         its taps fall inside the episode"
+    )]
+    BeatPastEpisode {
+        /// Time of the first beat past the episode's end (s from the clip's start).
+        beat_s: f64,
+        /// The episode's duration (s).
+        episode_s: f64,
+    },
     /// The feature analysis rejected the samples (a sample is not finite).
     #[error("feature analysis failed")]
     Features(#[from] FeatureError),
-}
-
-/// Something the loader changed, for the user to be told.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LoadNote {
-    /// Several channels were averaged into one.
-    Downmixed {
-        /// Channel count of the file.
-        channels: u16,
-    },
-    /// The file was resampled to 44.1 kHz.
-    Resampled {
-        /// Sample rate of the file (Hz).
-        from_hz: u32,
-        /// Sample rate after resampling (Hz).
-        to_hz: u32,
-    },
-}
-
-impl fmt::Display for LoadNote {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Self::Downmixed { channels } => {
-                write!(f, "downmixed {channels} channels to mono (mean)")
-            }
-            Self::Resampled { from_hz, to_hz } => write!(f, "resampled {from_hz} Hz to {to_hz} Hz"),
-        }
-    }
-}
-
-/// The format of a WAV file as stored.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct SourceFormat {
-    /// Sample rate of the file (Hz).
-    pub sample_rate_hz: u32,
-    /// Channel count.
-    pub channels: u16,
-    /// Bits per sample.
-    pub bits_per_sample: u16,
-    /// Whether samples are IEEE floats (otherwise integer PCM).
-    pub float: bool,
-    /// Length of the file (sample frames, per channel).
-    pub len_frames: usize,
-}
-
-/// A WAV file read as mono samples at 44.1 kHz.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LoadedClip {
-    /// Mono samples at [`SAMPLE_RATE_HZ`], full scale 1.
-    pub samples: Vec<f32>,
-    /// The file's own format.
-    pub source: SourceFormat,
-    /// What the loader changed (downmix, resampling), in the order applied.
-    pub notes: Vec<LoadNote>,
-}
-
-/// Reads `path` as mono 44.1 kHz samples. Integer PCM is scaled by `2^(bits-1)` (16-bit reads
-/// exactly as libsndfile's `int16 / 32768`).
-pub fn load_wav(path: &Path) -> Result<LoadedClip, ReferenceError> {
-    let read_err = |source| ReferenceError::Read {
-        path: path.to_owned(),
-        source,
-    };
-    let unsupported = |detail: String| ReferenceError::Unsupported {
-        path: path.to_owned(),
-        detail,
-    };
-    let mut reader = hound::WavReader::open(path).map_err(|e| match e {
-        hound::Error::Unsupported => unsupported("hound cannot decode this encoding".into()),
-        other => read_err(other),
-    })?;
-    let spec = reader.spec();
-    if !(MIN_SAMPLE_RATE_HZ..=MAX_SAMPLE_RATE_HZ).contains(&spec.sample_rate) {
-        return Err(unsupported(format!(
-            "sample rate {} Hz (8000 to 192000 Hz expected)",
-            spec.sample_rate
-        )));
-    }
-    let float = spec.sample_format == hound::SampleFormat::Float;
-    let interleaved: Vec<f32> = match (spec.sample_format, spec.bits_per_sample) {
-        (hound::SampleFormat::Int, bits @ (16 | 24 | 32)) => {
-            let scale = 1.0 / f64::from(1_u32 << (bits - 1));
-            reader
-                .samples::<i32>()
-                .map(|s| s.map(|v| (f64::from(v) * scale) as f32))
-                .collect::<Result<_, _>>()
-                .map_err(read_err)?
-        }
-        (hound::SampleFormat::Float, 32) => reader
-            .samples::<f32>()
-            .collect::<Result<_, _>>()
-            .map_err(read_err)?,
-        (format, bits) => {
-            let kind = if format == hound::SampleFormat::Float {
-                "float"
-            } else {
-                "integer"
-            };
-            return Err(unsupported(format!(
-                "{bits}-bit {kind} samples (16, 24 or 32-bit integer or 32-bit float expected)"
-            )));
-        }
-    };
-    let channels = usize::from(spec.channels.max(1));
-    let source = SourceFormat {
-        sample_rate_hz: spec.sample_rate,
-        channels: spec.channels,
-        bits_per_sample: spec.bits_per_sample,
-        float,
-        len_frames: interleaved.len() / channels,
-    };
-    if source.len_frames == 0 {
-        return Err(ReferenceError::Empty {
-            path: path.to_owned(),
-        });
-    }
-    if let Some(index) = first_non_finite(&interleaved) {
-        return Err(ReferenceError::NonFinite {
-            path: path.to_owned(),
-            index: index / channels,
-        });
-    }
-    let mut notes = Vec::new();
-    let mut samples = if channels > 1 {
-        notes.push(LoadNote::Downmixed {
-            channels: spec.channels,
-        });
-        downmix(&interleaved, channels)
-    } else {
-        interleaved
-    };
-    if spec.sample_rate != SAMPLE_RATE_HZ {
-        samples = resample(&samples, spec.sample_rate, SAMPLE_RATE_HZ).map_err(|e| {
-            unsupported(format!(
-                "resampling from {} Hz failed: {e}",
-                spec.sample_rate
-            ))
-        })?;
-        notes.push(LoadNote::Resampled {
-            from_hz: spec.sample_rate,
-            to_hz: SAMPLE_RATE_HZ,
-        });
-    }
-    if samples.len() < MIN_CLIP_SAMPLES {
-        return Err(ReferenceError::TooShort {
-            path: path.to_owned(),
-            len_samples: samples.len(),
-            min_samples: MIN_CLIP_SAMPLES,
-        });
-    }
-    Ok(LoadedClip {
-        samples,
-        source,
-        notes,
-    })
-}
-
-/// Mean of the channels of each interleaved frame.
-fn downmix(interleaved: &[f32], channels: usize) -> Vec<f32> {
-    interleaved
-        .chunks_exact(channels)
-        .map(|frame| (frame.iter().map(|&s| f64::from(s)).sum::<f64>() / channels as f64) as f32)
-        .collect()
-}
-
-/// Band-limited sinc resampling of a whole mono signal to `round(len * to / from)` samples.
-///
-/// rubato 0.16's `SincFixedIn` starts its first chunk half a filter early, so its output is
-/// already aligned with the input to within one output sample (23 us; 0.08 sample from 48 kHz, a
-/// test checks it) and no delay is dropped. The tail is flushed with zero input.
-fn resample(samples: &[f32], from_hz: u32, to_hz: u32) -> Result<Vec<f32>, String> {
-    const CHUNK: usize = 1024;
-    let ratio = f64::from(to_hz) / f64::from(from_hz);
-    let params = SincInterpolationParameters {
-        sinc_len: 256,
-        f_cutoff: 0.95,
-        interpolation: SincInterpolationType::Cubic,
-        oversampling_factor: 256,
-        window: WindowFunction::BlackmanHarris2,
-    };
-    let mut resampler =
-        SincFixedIn::<f64>::new(ratio, 1.0, params, CHUNK, 1).map_err(|e| e.to_string())?;
-    let failed = |e: rubato::ResampleError| e.to_string();
-    let input: Vec<f64> = samples.iter().map(|&s| f64::from(s)).collect();
-    let wanted = (samples.len() as f64 * ratio).round() as usize;
-    let mut output: Vec<f64> = Vec::with_capacity(wanted + 2 * CHUNK);
-    let mut chunks = input.chunks_exact(CHUNK);
-    for chunk in chunks.by_ref() {
-        output.extend(resampler.process(&[chunk], None).map_err(failed)?.concat());
-    }
-    output.extend(
-        resampler
-            .process_partial(Some(&[chunks.remainder()]), None)
-            .map_err(failed)?
-            .concat(),
-    );
-    while output.len() < wanted {
-        output.extend(
-            resampler
-                .process_partial::<&[f64]>(None, None)
-                .map_err(failed)?
-                .concat(),
-        );
-    }
-    Ok(output.iter().take(wanted).map(|&s| s as f32).collect())
 }
 
 /// How the reference clip was fitted to the episode length.
@@ -357,6 +109,8 @@ pub struct ReferenceTap {
 impl ReferenceTap {
     /// Fits `samples` (mono, 44.1 kHz) to `duration_s * control_hz` steps, trimming the tail or
     /// padding with zeros at the end ([`Self::fit`] says which), and precomputes the features.
+    /// A tail is trimmed only if it holds no beat of the whole clip (else
+    /// [`TapError::BeatPastEpisode`]): the episode would imitate silence where the tap was.
     pub fn from_samples(
         samples: &[f32],
         control_hz: u32,
@@ -388,6 +142,9 @@ impl ReferenceTap {
                 added_samples: episode_len - samples.len(),
             },
         };
+        if let LengthFit::Trimmed { .. } = fit {
+            check_no_beat_past(samples, episode_len)?;
+        }
         let mut fitted = samples[..samples.len().min(episode_len)].to_vec();
         fitted.resize(episode_len, 0.0);
         let features = ClipAnalyzer::new(SAMPLE_RATE_HZ, episode_len)?.analyze(&fitted)?;
@@ -498,6 +255,17 @@ impl ReferenceTap {
     }
 }
 
+/// Refuses a clip longer than `episode_len` samples whose beats (counted over the whole clip)
+/// include one at or past the episode's end.
+fn check_no_beat_past(samples: &[f32], episode_len: usize) -> Result<(), TapError> {
+    let episode_s = episode_len as f64 / f64::from(SAMPLE_RATE_HZ);
+    let whole = ClipAnalyzer::new(SAMPLE_RATE_HZ, samples.len())?.analyze(samples)?;
+    match whole.beat_times_s.iter().find(|&&t| t >= episode_s) {
+        Some(&beat_s) => Err(TapError::BeatPastEpisode { beat_s, episode_s }),
+        None => Ok(()),
+    }
+}
+
 /// One envelope value per step: max over frames centred in the step, else the nearest frame.
 fn per_step_envelope(env: &[f64], samples_per_step: usize, n_steps: usize) -> Vec<f64> {
     let n_frames = env.len();
@@ -523,45 +291,6 @@ fn per_step_envelope(env: &[f64], samples_per_step: usize, n_steps: usize) -> Ve
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::f64::consts::PI;
-
-    fn spec(
-        channels: u16,
-        sample_rate: u32,
-        bits: u16,
-        format: hound::SampleFormat,
-    ) -> hound::WavSpec {
-        hound::WavSpec {
-            channels,
-            sample_rate,
-            bits_per_sample: bits,
-            sample_format: format,
-        }
-    }
-
-    fn int16(channels: u16, sample_rate: u32) -> hound::WavSpec {
-        spec(channels, sample_rate, 16, hound::SampleFormat::Int)
-    }
-
-    /// Writes a WAV into `dir` with `write` filling it, returns its path.
-    fn write_wav(
-        dir: &tempfile::TempDir,
-        name: &str,
-        spec: hound::WavSpec,
-        write: impl FnOnce(&mut hound::WavWriter<std::io::BufWriter<std::fs::File>>),
-    ) -> PathBuf {
-        let path = dir.path().join(name);
-        let mut writer = hound::WavWriter::create(&path, spec).unwrap();
-        write(&mut writer);
-        writer.finalize().unwrap();
-        path
-    }
-
-    fn sine(len: usize, sample_rate_hz: f64, frequency_hz: f64, amplitude: f64) -> Vec<f64> {
-        (0..len)
-            .map(|n| amplitude * (2.0 * PI * frequency_hz * n as f64 / sample_rate_hz).sin())
-            .collect()
-    }
 
     fn tap_clip(len: usize) -> Vec<f32> {
         let mut clip = vec![0.0_f32; len];
@@ -573,221 +302,6 @@ mod tests {
             *s += 0.6 * (-t / 0.01).exp() * (2.0 * std::f32::consts::PI * 400.0 * t).sin();
         }
         clip
-    }
-
-    #[test]
-    fn mono_16_bit_at_44k1_reads_exactly_with_no_notes() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = write_wav(&dir, "a.wav", int16(1, 44_100), |w| {
-            for v in [-32_768_i16, -1, 0, 1, 16_384, 32_767]
-                .iter()
-                .cycle()
-                .take(3_000)
-            {
-                w.write_sample(*v).unwrap();
-            }
-        });
-        let sut = load_wav(&path).unwrap();
-        assert!(sut.notes.is_empty());
-        assert_eq!(sut.samples.len(), 3_000);
-        assert_eq!(
-            &sut.samples[..6],
-            &[
-                -1.0,
-                -1.0 / 32_768.0,
-                0.0,
-                1.0 / 32_768.0,
-                0.5,
-                32_767.0 / 32_768.0
-            ]
-        );
-        assert_eq!(
-            sut.source,
-            SourceFormat {
-                sample_rate_hz: 44_100,
-                channels: 1,
-                bits_per_sample: 16,
-                float: false,
-                len_frames: 3_000
-            }
-        );
-    }
-
-    #[test]
-    fn int_24_and_32_bit_and_float_files_scale_to_full_scale_one() {
-        let dir = tempfile::tempdir().unwrap();
-        let p24 = write_wav(
-            &dir,
-            "24.wav",
-            spec(1, 44_100, 24, hound::SampleFormat::Int),
-            |w| {
-                (0..3_000).for_each(|_| w.write_sample(-4_194_304_i32).unwrap());
-            },
-        );
-        let p32 = write_wav(
-            &dir,
-            "32.wav",
-            spec(1, 44_100, 32, hound::SampleFormat::Int),
-            |w| {
-                (0..3_000).for_each(|_| w.write_sample(1_073_741_824_i32).unwrap());
-            },
-        );
-        let pf = write_wav(
-            &dir,
-            "f.wav",
-            spec(1, 44_100, 32, hound::SampleFormat::Float),
-            |w| {
-                (0..3_000).for_each(|_| w.write_sample(0.25_f32).unwrap());
-            },
-        );
-        assert!(load_wav(&p24).unwrap().samples.iter().all(|&s| s == -0.5));
-        assert!(load_wav(&p32).unwrap().samples.iter().all(|&s| s == 0.5));
-        let float = load_wav(&pf).unwrap();
-        assert!(float.source.float);
-        assert!(float.samples.iter().all(|&s| s == 0.25));
-    }
-
-    #[test]
-    fn stereo_is_downmixed_by_the_mean_and_noted() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = write_wav(&dir, "st.wav", int16(2, 44_100), |w| {
-            for _ in 0..3_000 {
-                w.write_sample(16_384_i16).unwrap();
-                w.write_sample(0_i16).unwrap();
-            }
-        });
-        let sut = load_wav(&path).unwrap();
-        assert_eq!(sut.notes, vec![LoadNote::Downmixed { channels: 2 }]);
-        assert_eq!(sut.samples.len(), 3_000);
-        assert!(sut.samples.iter().all(|&s| s == 0.25));
-        assert_eq!(
-            sut.notes[0].to_string(),
-            "downmixed 2 channels to mono (mean)"
-        );
-    }
-
-    #[test]
-    fn another_rate_is_resampled_to_44k1_in_time_and_level_and_noted() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = write_wav(
-            &dir,
-            "48k.wav",
-            spec(1, 48_000, 32, hound::SampleFormat::Float),
-            |w| {
-                for v in sine(48_000, 48_000.0, 1_000.0, 0.5) {
-                    w.write_sample(v as f32).unwrap();
-                }
-            },
-        );
-        let sut = load_wav(&path).unwrap();
-        assert_eq!(
-            sut.notes,
-            vec![LoadNote::Resampled {
-                from_hz: 48_000,
-                to_hz: 44_100
-            }]
-        );
-        assert_eq!(sut.notes[0].to_string(), "resampled 48000 Hz to 44100 Hz");
-        assert_eq!(sut.samples.len(), 44_100);
-        // Away from the edges the output is the same sine sampled at 44.1 kHz, aligned within
-        // 0.08 sample (a 1 kHz sine of amplitude 0.5 moves 0.0057 in that time).
-        let want = sine(44_100, 44_100.0, 1_000.0, 0.5);
-        let worst = sut.samples[2_000..42_000]
-            .iter()
-            .zip(&want[2_000..42_000])
-            .map(|(&g, w)| (f64::from(g) - w).abs())
-            .fold(0.0, f64::max);
-        assert!(worst < 0.007, "worst difference {worst}");
-    }
-
-    #[test]
-    fn missing_and_non_wav_files_are_read_errors_naming_the_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let missing = dir.path().join("missing.wav");
-        let err = load_wav(&missing).unwrap_err();
-        assert!(matches!(err, ReferenceError::Read { .. }));
-        assert!(err.to_string().contains("missing.wav"), "{err}");
-        let text = dir.path().join("notes.wav");
-        std::fs::write(&text, "not a wav file at all").unwrap();
-        let err = load_wav(&text).unwrap_err();
-        assert!(matches!(err, ReferenceError::Read { .. }));
-        assert!(err.to_string().contains("notes.wav"), "{err}");
-    }
-
-    #[test]
-    fn eight_bit_and_very_low_rate_files_are_unsupported() {
-        let dir = tempfile::tempdir().unwrap();
-        let p8 = write_wav(
-            &dir,
-            "8bit.wav",
-            spec(1, 44_100, 8, hound::SampleFormat::Int),
-            |w| {
-                (0..3_000).for_each(|_| w.write_sample(5_i8).unwrap());
-            },
-        );
-        let err = load_wav(&p8).unwrap_err();
-        assert!(matches!(err, ReferenceError::Unsupported { .. }));
-        assert!(
-            err.to_string().contains("8bit.wav") && err.to_string().contains("8-bit"),
-            "{err}"
-        );
-        let low = write_wav(&dir, "4k.wav", int16(1, 4_000), |w| {
-            (0..3_000).for_each(|_| w.write_sample(5_i16).unwrap());
-        });
-        let err = load_wav(&low).unwrap_err();
-        assert!(err.to_string().contains("4000 Hz"), "{err}");
-    }
-
-    #[test]
-    fn empty_file_is_an_error() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = write_wav(&dir, "empty.wav", int16(1, 44_100), |_| {});
-        let err = load_wav(&path).unwrap_err();
-        assert!(matches!(err, ReferenceError::Empty { .. }));
-        assert_eq!(
-            err.to_string(),
-            format!("`{}` holds no samples", path.display())
-        );
-    }
-
-    #[test]
-    fn file_shorter_than_one_stft_frame_is_too_short() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = write_wav(&dir, "short.wav", int16(1, 44_100), |w| {
-            (0..2_047).for_each(|_| w.write_sample(5_i16).unwrap());
-        });
-        let err = load_wav(&path).unwrap_err();
-        assert!(matches!(
-            err,
-            ReferenceError::TooShort {
-                len_samples: 2_047,
-                min_samples: 2_048,
-                ..
-            }
-        ));
-        assert!(err.to_string().contains("short.wav"), "{err}");
-    }
-
-    #[test]
-    fn nan_sample_is_a_non_finite_error_with_its_frame() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = write_wav(
-            &dir,
-            "nan.wav",
-            spec(2, 44_100, 32, hound::SampleFormat::Float),
-            |w| {
-                for n in 0..6_000 {
-                    w.write_sample(if n == 2_001 { f32::NAN } else { 0.0 })
-                        .unwrap();
-                }
-            },
-        );
-        let err = load_wav(&path).unwrap_err();
-        assert!(
-            matches!(err, ReferenceError::NonFinite { index: 1_000, .. }),
-            "{err:?}"
-        );
-        assert!(err.to_string().contains("nan.wav"), "{err}");
     }
 
     #[test]
@@ -837,6 +351,27 @@ mod tests {
         assert_eq!(padded.samples().len(), 44_100);
         assert!(padded.samples()[40_000..].iter().all(|&s| s == 0.0));
         assert_eq!(padded.step_level_dbfs()[49], -100.0);
+    }
+
+    #[test]
+    fn a_long_clip_whose_tap_comes_after_the_episode_is_refused() {
+        let mut clip = vec![0.0_f32; 10 * 44_100];
+        let tap = tap_clip(44_100);
+        clip[..44_100].copy_from_slice(&tap);
+        assert!(ReferenceTap::from_samples(&clip, 50, 1.0).is_ok());
+        // The same tap 5 s in: the episode's second would hold only silence.
+        let mut late = vec![0.0_f32; 10 * 44_100];
+        late[5 * 44_100..6 * 44_100].copy_from_slice(&tap);
+        let err = ReferenceTap::from_samples(&late, 50, 1.0).unwrap_err();
+        let TapError::BeatPastEpisode { beat_s, episode_s } = err else {
+            panic!("{err:?}");
+        };
+        assert_eq!(episode_s, 1.0);
+        assert!((beat_s - 5.3).abs() < 0.03, "{beat_s}");
+        assert!(
+            err.to_string().contains("past the 1.000 s episode"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -896,9 +431,8 @@ mod tests {
     #[test]
     fn load_wraps_a_tap_error_naming_the_file() {
         let dir = tempfile::tempdir().unwrap();
-        let path = write_wav(&dir, "ref.wav", int16(1, 44_100), |w| {
-            (0..44_100).for_each(|_| w.write_sample(0_i16).unwrap());
-        });
+        let path = dir.path().join("ref.wav");
+        crate::wav::write_mono_i16(&path, &[0.0; 44_100], 44_100).unwrap();
         let Err(err) = ReferenceTap::load(&path, 13, 1.0) else {
             panic!("13 Hz accepted");
         };

@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 use shared::features::{ClipAnalyzer, ClipFeatures, Dtw};
-use shared::reference::{LengthFit, ReferenceTap, load_wav};
+use shared::reference::{LengthFit, ReferenceTap};
+use shared::wav::load_wav;
 
 const ENV_TOL: f64 = 1e-4;
 const ENV_F64_TOL: f64 = 1e-6;

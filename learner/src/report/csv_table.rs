@@ -1,8 +1,8 @@
 //! [`CsvTable`]: the comma-separated files of a run (`episodes.csv`, `updates.csv`, `eval.csv`)
 //! read as a header and rows of cells, with typed columns looked up by name.
 //!
-//! The files hold numbers and plain names only, so there is no quoting: a cell is what lies
-//! between two commas. Blank lines are skipped; every other row must have the header's width.
+//! Read with the `csv` crate, so a quoted cell may hold commas or quotes. Blank lines are
+//! skipped; every other row must have the header's width.
 
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -25,32 +25,55 @@ impl CsvTable {
         Self::parse(path, &text)
     }
 
-    /// Parses `text`; `path` names the file in errors.
+    /// Parses `text`; `path` names the file in errors. Cells are trimmed; quoted cells (RFC 4180)
+    /// may hold commas; blank lines are skipped.
     pub fn parse(path: &Path, text: &str) -> Result<Self, ReportError> {
         let error = |line: usize, reason: String| ReportError::Csv {
             path: path.to_path_buf(),
             line,
             reason,
         };
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim_end_matches('\r')))
-            .filter(|(_, l)| !l.trim().is_empty());
-        let Some((_, header)) = lines.next() else {
-            return Err(error(1, "the file is empty (no header)".to_owned()));
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let mut records = reader.records().filter(|record| {
+            record
+                .as_ref()
+                .map_or(true, |r| r.iter().any(|cell| !cell.is_empty()))
+        });
+        // The line a record's first cell is on, counted from the record's byte offset past any
+        // blank lines the reader skipped before it.
+        let bytes = text.as_bytes();
+        let line_at = |position: Option<&csv::Position>| {
+            position.map_or(0, |p| {
+                let mut byte =
+                    usize::try_from(p.byte()).map_or(bytes.len(), |b| b.min(bytes.len()));
+                while bytes.get(byte).is_some_and(u8::is_ascii_whitespace) {
+                    byte += 1;
+                }
+                bytes[..byte].iter().filter(|&&b| b == b'\n').count() + 1
+            })
         };
-        let header: Vec<String> = header.split(',').map(|c| c.trim().to_owned()).collect();
+        let line_of = |record: &csv::StringRecord| line_at(record.position());
+        let parse_error = |e: csv::Error| error(line_at(e.position()), e.to_string());
+        let header = match records.next() {
+            None => return Err(error(1, "the file is empty (no header)".to_owned())),
+            Some(record) => record.map_err(parse_error)?,
+        };
+        let header: Vec<String> = header.iter().map(str::to_owned).collect();
         let mut rows = Vec::new();
-        for (line, text) in lines {
-            let cells: Vec<String> = text.split(',').map(|c| c.trim().to_owned()).collect();
-            if cells.len() != header.len() {
+        for record in records {
+            let record = record.map_err(parse_error)?;
+            let line = line_of(&record);
+            if record.len() != header.len() {
                 return Err(error(
                     line,
-                    format!("{} cells, the header has {}", cells.len(), header.len()),
+                    format!("{} cells, the header has {}", record.len(), header.len()),
                 ));
             }
-            rows.push((line, cells));
+            rows.push((line, record.iter().map(str::to_owned).collect()));
         }
         Ok(Self {
             path: path.to_path_buf(),
@@ -121,6 +144,13 @@ mod tests {
         assert!(returns[1].is_nan());
         assert_eq!(sut.column::<f64>("missing").unwrap(), None);
         assert_eq!(sut.rows().nth(1).unwrap()[2], "y");
+    }
+
+    #[test]
+    fn a_quoted_cell_keeps_its_commas() {
+        let sut = parse("name,n\n\"a, b\",2\n").unwrap();
+        assert_eq!(sut.rows().next().unwrap()[0], "a, b");
+        assert_eq!(sut.column::<u64>("n").unwrap(), Some(vec![2]));
     }
 
     #[test]

@@ -47,7 +47,7 @@ use std::path::{Path, PathBuf};
 
 use shared::features::FeatureError;
 use shared::plot::PlotError;
-use shared::reference::ReferenceError;
+use shared::wav::WavError;
 use thiserror::Error;
 
 use self::evaluation::Evaluation;
@@ -147,7 +147,7 @@ pub enum ReportError {
     },
     /// A WAV could not be read.
     #[error(transparent)]
-    Wav(#[from] ReferenceError),
+    Wav(#[from] WavError),
     /// A WAV could not be analysed.
     #[error("cannot analyse `{path}`: {source}", path = path.display())]
     Analysis {

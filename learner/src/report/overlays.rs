@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use shared::features::{ClipAnalyzer, SAMPLE_RATE_HZ};
 use shared::plot::{ClipTrace, Panel, draw_figure};
-use shared::reference::load_wav;
+use shared::wav::load_wav;
 
 use super::{FigureSpec, ONSET_OVERLAY, ReportError, WAVEFORM_OVERLAY};
 

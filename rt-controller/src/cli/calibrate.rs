@@ -5,9 +5,9 @@
 
 use std::path::PathBuf;
 
+use crate::sim::SAMPLE_RATE_HZ;
 use crate::sim::calibration::{CalibrationReport, FIGURE_NAMES, TOLERANCE, analyse};
 use crate::sim::episode::{CALIBRATION_SPEED_RAD_S, calibration_clips, calibration_world};
-use crate::sim::{SAMPLE_RATE_HZ, wav};
 use anyhow::Context;
 use clap::Args;
 use shared::config::sim::SimSettings;
@@ -33,9 +33,9 @@ pub struct CalibrateArgs {
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let mut report = CalibrationReport::default();
     for path in &args.real {
-        let (samples, rate) = wav::read_mono(path)?;
-        let figures =
-            analyse(&samples, rate).with_context(|| format!("analysing {}", path.display()))?;
+        let clip = shared::wav::load_wav(path)?;
+        let figures = analyse(&clip.samples, SAMPLE_RATE_HZ)
+            .with_context(|| format!("analysing {}", path.display()))?;
         let label = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
@@ -73,4 +73,38 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_recording_with_a_nan_sample_is_refused_as_every_command_refuses_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("nan.wav");
+        let spec = hound::WavSpec {
+            channels: 1,
+            sample_rate: 44_100,
+            bits_per_sample: 32,
+            sample_format: hound::SampleFormat::Float,
+        };
+        let mut writer = hound::WavWriter::create(&path, spec).unwrap();
+        for n in 0..44_100 {
+            writer
+                .write_sample(if n == 100 { f32::NAN } else { 0.0 })
+                .unwrap();
+        }
+        writer.finalize().unwrap();
+        let args = CalibrateArgs {
+            real: vec![path.clone()],
+            sim_speed: CALIBRATION_SPEED_RAD_S,
+            seed: 1,
+            sim_settings: None,
+        };
+        let err = run(&args).unwrap_err();
+        let loader = shared::wav::load_wav(&path).unwrap_err();
+        assert_eq!(err.to_string(), loader.to_string());
+        assert!(err.to_string().contains("not finite at frame 100"), "{err}");
+    }
 }

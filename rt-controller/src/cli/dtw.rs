@@ -52,7 +52,8 @@ pub fn run_to(args: &Args, out: &mut dyn Write, err: &mut dyn Write) -> anyhow::
         }
     }
     let (env_a, env_b) = (&a.features.onset_env, &b.features.onset_env);
-    let alignment = Dtw::new(env_a.len(), env_b.len())
+    let alignment = Dtw::checked_new(env_a.len(), env_b.len())
+        .with_context(|| format!("comparing {} with {}", args.a.display(), args.b.display()))?
         .align(env_a, env_b)
         .context("DTW of the onset envelopes failed")?;
     let json = DtwJson {
@@ -129,5 +130,26 @@ mod tests {
         })
         .unwrap_err();
         assert!(format!("{err:#}").contains("gone.wav"), "{err:#}");
+    }
+
+    #[test]
+    fn two_minute_long_files_are_refused_with_the_size_named_instead_of_aborting() {
+        let dir = tempfile::tempdir().unwrap();
+        let minute: Vec<f32> = (0..60)
+            .flat_map(|_| test_wav::taps(44_100, &[0.3]))
+            .collect();
+        let a = test_wav::write(dir.path(), "a.wav", 44_100, 1, &minute);
+        let b = test_wav::write(dir.path(), "b.wav", 44_100, 1, &minute);
+        let err = run_json(&Args { a, b }).unwrap_err();
+        let message = format!("{err:#}");
+        assert!(
+            message.contains("DTW of 5168 x 5168 frames needs 26708224 cells")
+                && message.contains("over the limit of 16777216 cells"),
+            "{message}"
+        );
+        assert!(
+            message.contains("a.wav") && message.contains("b.wav"),
+            "{message}"
+        );
     }
 }

@@ -29,7 +29,7 @@ use std::path::Path;
 
 use anyhow::Context;
 use shared::features::{ClipAnalyzer, ClipFeatures, SAMPLE_RATE_HZ};
-use shared::reference::{LoadedClip, load_wav};
+use shared::wav::{LoadedClip, load_wav};
 
 /// A WAV file loaded and analysed whole.
 #[derive(Debug, Clone)]

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use shared::config::Settings;
 use shared::msg::{EpisodeFlags, SuccessCriterion};
-use shared::reference::ReferenceTap;
+use shared::reference::{LengthFit, ReferenceTap};
 
 use crate::control::EpisodeReport;
 use crate::rig::{AudioSpec, HandSpec, Pace};
@@ -92,6 +92,22 @@ pub fn load_reference(path: &Path, settings: &Settings) -> anyhow::Result<Refere
         .with_context(|| format!("loading the reference {}", path.display()))?;
     for note in notes {
         eprintln!("reference {}: {note}", path.display());
+    }
+    let samples_s = |n: usize| n as f64 / f64::from(shared::features::SAMPLE_RATE_HZ);
+    match tap.fit() {
+        LengthFit::Exact => {}
+        LengthFit::Trimmed { dropped_samples } => eprintln!(
+            "reference {}: cut to the {:.3} s episode: the last {:.3} s (no beat in them) are dropped",
+            path.display(),
+            control.episode_duration_s,
+            samples_s(dropped_samples)
+        ),
+        LengthFit::Padded { added_samples } => eprintln!(
+            "reference {}: {:.3} s of silence appended to fill the {:.3} s episode",
+            path.display(),
+            samples_s(added_samples),
+            control.episode_duration_s
+        ),
     }
     Ok(tap)
 }

@@ -17,7 +17,7 @@
 //! 4. The clip is written as 16-bit 44.1 kHz mono WAV, and the peak level, length and any
 //!    clipped samples or lost audio are printed.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, bail, ensure};
 
@@ -140,12 +140,6 @@ pub fn select_clip(
     }
 }
 
-/// Float samples to 16-bit with rounding and saturation; the exact inverse of the `x / 32768`
-/// scaling of 16-bit input, so a 16-bit microphone's samples are written unchanged.
-pub fn to_i16(sample: f32) -> i16 {
-    (sample * 32768.0).round().clamp(-32768.0, 32767.0) as i16
-}
-
 /// A one-line level meter: a bar over -60..0 dBFS, the level, and `CLIP` when clipped.
 pub fn meter_line(level_dbfs: f32, clipped: bool) -> String {
     let fraction = ((level_dbfs + 60.0) / 60.0).clamp(0.0, 1.0);
@@ -235,25 +229,6 @@ fn drain_tick(
     Ok(())
 }
 
-fn write_wav(path: &Path, samples: &[f32]) -> anyhow::Result<()> {
-    let spec = hound::WavSpec {
-        channels: 1,
-        sample_rate: SAMPLE_RATE_HZ,
-        bits_per_sample: 16,
-        sample_format: hound::SampleFormat::Int,
-    };
-    let mut writer = hound::WavWriter::create(path, spec)
-        .with_context(|| format!("creating {}", path.display()))?;
-    for &s in samples {
-        writer
-            .write_sample(to_i16(s))
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
-    writer
-        .finalize()
-        .with_context(|| format!("finishing {}", path.display()))
-}
-
 /// Records, trims and writes the clip; prints progress on stderr and the summary on stdout.
 pub fn run(args: &RecordArgs) -> anyhow::Result<RecordSummary> {
     args.validate()?;
@@ -315,7 +290,7 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<RecordSummary> {
     let clip = captured
         .get(start..start + clip_len)
         .context("clip lies outside the capture")?;
-    write_wav(&args.out, clip)?;
+    shared::wav::write_mono_i16(&args.out, clip, SAMPLE_RATE_HZ)?;
 
     let summary = RecordSummary {
         out: args.out.clone(),
@@ -432,16 +407,6 @@ mod tests {
         assert!(err.to_string().contains("only 10 samples"), "{err}");
         let err = select_clip(&[0.0; 30], Trim::Tap, 20, 0).unwrap_err();
         assert!(err.to_string().contains("silent"), "{err}");
-    }
-
-    #[test]
-    fn samples_convert_to_i16_with_rounding_and_saturation() {
-        assert_eq!(to_i16(0.5), 16384);
-        assert_eq!(to_i16(-1.0), -32768);
-        assert_eq!(to_i16(1.0), 32767);
-        assert_eq!(to_i16(-12345.0 / 32768.0), -12345);
-        assert_eq!(to_i16(1.5), 32767);
-        assert_eq!(to_i16(-1.5), -32768);
     }
 
     #[test]

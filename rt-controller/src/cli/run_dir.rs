@@ -17,9 +17,6 @@ use anyhow::Context;
 use shared::config::Settings;
 use shared::features::SAMPLE_RATE_HZ;
 
-use crate::sim::episode::to_i16;
-use crate::sim::wav::write_mono_i16;
-
 /// File of the resolved settings.
 pub const SETTINGS_FILE: &str = "controller.toml";
 /// File of the reference tap.
@@ -69,8 +66,7 @@ impl RunDir {
     /// Writes `samples` (mono, 44.1 kHz) as a 16-bit WAV to [`REFERENCE_FILE`].
     pub fn write_reference_samples(&self, samples: &[f32]) -> anyhow::Result<PathBuf> {
         let path = self.path.join(REFERENCE_FILE);
-        write_mono_i16(&path, &to_i16(samples), SAMPLE_RATE_HZ)
-            .with_context(|| format!("writing {}", path.display()))?;
+        shared::wav::write_mono_i16(&path, samples, SAMPLE_RATE_HZ)?;
         Ok(path)
     }
 
@@ -83,26 +79,15 @@ impl RunDir {
     }
 }
 
-/// `yyyymmdd-hhmmss` (UTC) of `unix_s` seconds since the epoch, in the proleptic Gregorian
-/// calendar (Howard Hinnant's `civil_from_days`).
+/// `yyyymmdd-hhmmss` (UTC) of `unix_s` seconds since the epoch; instants past jiff's range
+/// (year 9999) read as its last instant.
 pub fn utc_stamp(unix_s: u64) -> String {
-    let days = (unix_s / 86_400) as i64;
-    let secs = unix_s % 86_400;
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
-        secs / 3_600,
-        secs % 3_600 / 60,
-        secs % 60
-    )
+    i64::try_from(unix_s)
+        .ok()
+        .and_then(|s| jiff::Timestamp::from_second(s).ok())
+        .unwrap_or(jiff::Timestamp::MAX)
+        .strftime("%Y%m%d-%H%M%S")
+        .to_string()
 }
 
 #[cfg(test)]

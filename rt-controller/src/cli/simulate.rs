@@ -5,8 +5,8 @@
 use std::path::PathBuf;
 
 use crate::script::{ScriptedTap, TapKind};
-use crate::sim::episode::{record_scripted, to_i16};
-use crate::sim::{SAMPLE_RATE_HZ, wav};
+use crate::sim::SAMPLE_RATE_HZ;
+use crate::sim::episode::record_scripted;
 use anyhow::Context;
 use clap::Args;
 use shared::config::sim::SimSettings;
@@ -45,13 +45,12 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     };
     let (recording, rig) = record_scripted(&settings, args.seed, args.script, args.speed)
         .context("simulated episode failed")?;
-    let samples = to_i16(&recording.samples);
-    wav::write_mono_i16(&args.out, &samples, SAMPLE_RATE_HZ).context("writing the clip")?;
+    shared::wav::write_mono_i16(&args.out, &recording.samples, SAMPLE_RATE_HZ)?;
     let peak = recording.samples.iter().fold(0.0f32, |m, v| m.max(v.abs()));
     println!(
         "wrote {} ({} samples, peak {:.1} dBFS)",
         args.out.display(),
-        samples.len(),
+        recording.samples.len(),
         20.0 * peak.log10()
     );
     println!(

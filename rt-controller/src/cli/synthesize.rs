@@ -5,8 +5,7 @@
 use std::path::PathBuf;
 
 use crate::script::TapKind;
-use crate::sim::{SAMPLE_RATE_HZ, reference, wav};
-use anyhow::Context;
+use crate::sim::{SAMPLE_RATE_HZ, reference};
 use clap::Args;
 
 /// Arguments of `synthesize-reference`.
@@ -25,8 +24,11 @@ pub struct SynthesizeArgs {
 
 /// Runs `synthesize-reference`.
 pub fn run(args: &SynthesizeArgs) -> anyhow::Result<()> {
-    let samples = reference::synthesize(args.kind, args.seed);
-    wav::write_mono_i16(&args.out, &samples, SAMPLE_RATE_HZ).context("writing the reference")?;
+    let samples: Vec<f32> = reference::synthesize(args.kind, args.seed)
+        .iter()
+        .map(|&s| f32::from(s) / 32_768.0)
+        .collect();
+    shared::wav::write_mono_i16(&args.out, &samples, SAMPLE_RATE_HZ)?;
     println!("wrote {}", args.out.display());
     Ok(())
 }

@@ -33,8 +33,6 @@ use super::options::{DeviceArgs, SettingsArgs, describe, load_reference};
 use crate::evaluation::{EpisodeRow, Evaluation, RigSession, TapSummary, held_out_seeds};
 use crate::evaluation::{HELD_OUT_MAX_TRIES, play_one};
 use crate::shutdown::{StopFlag, install_signal_handler};
-use crate::sim::episode::to_i16;
-use crate::sim::wav::write_mono_i16;
 use crate::training::session::heard_offset_note;
 
 /// Options of `tap`.
@@ -335,12 +333,11 @@ fn write_jsonl(path: &Path, rows: &[EpisodeRow]) -> anyhow::Result<()> {
 fn save_clip(dir: &Path, episode: u32, rig: &RigSession) -> anyhow::Result<()> {
     let path = dir.join(format!("episode-{episode:03}.wav"));
     let clip = rig.session.control.clip();
-    write_mono_i16(
+    Ok(shared::wav::write_mono_i16(
         &path,
-        &to_i16(clip.episode_samples()),
+        clip.episode_samples(),
         clip.spec().sample_rate_hz,
-    )
-    .with_context(|| format!("writing {}", path.display()))
+    )?)
 }
 
 /// One rig's means in a line.

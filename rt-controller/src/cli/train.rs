@@ -470,7 +470,7 @@ mod tests {
         for file in ["controller.toml", "reference.wav", "episodes.log"] {
             assert!(dir.path().join(file).exists(), "{file}");
         }
-        let heard = shared::reference::load_wav(&dir.path().join("reference.wav")).unwrap();
+        let heard = shared::wav::load_wav(&dir.path().join("reference.wav")).unwrap();
         assert_eq!(
             heard.samples.len(),
             44_100,

@@ -15,7 +15,7 @@ use shared::config::EndTermsAt;
 use shared::msg::{EpisodeFlags, EpisodeSummary, NO_RIG_SEED, Phase};
 
 use super::ControlLoop;
-use super::scoring::{EpisodeScorer, RewardParts, StepScorer, WeightsSource};
+use super::scoring::{EpisodeScore, EpisodeScorer, RewardParts, StepScorer, WeightsSource};
 use crate::audio::AudioSource;
 use crate::clock::Clock;
 use crate::hand::{Hand, HandError};
@@ -222,14 +222,36 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         stopped: bool,
     ) -> EpisodeReport {
         self.outbox.status().set_phase(Phase::Collecting);
-        let n_steps = self.config.n_steps;
-        let end_ns = self.schedule.deadline_ns(u64::from(n_steps));
+        self.wait_for_tail();
+        let score = episode_scorer.score_episode(self.clip.episode_samples());
+        let flags = self.episode_flags(stopped).with(score.flags);
+        let mut summary = self.summary_of(&score);
+        if let Some(last) = self.recorded.checked_sub(1) {
+            self.fill_rewards(
+                last,
+                &score,
+                flags,
+                step_scorer,
+                episode_scorer,
+                &mut summary,
+            );
+        }
+        self.publish(summary, flags, stopped)
+    }
+
+    /// Holds the last target until the clip's tail has arrived or the tail timeout has passed.
+    fn wait_for_tail(&mut self) {
+        let end_ns = self.schedule.deadline_ns(u64::from(self.config.n_steps));
         let give_up_ns = end_ns.saturating_add(self.config.tail_timeout_ns);
         while !self.clip.is_complete() && self.clock.now_ns() < give_up_ns {
             let hold_rad = self.guard.last_target_rad();
             self.idle_tick(hold_rad);
         }
+    }
 
+    /// The episode's flags before scoring: the loop's own, the clip's and the safety guard's,
+    /// an audio gap, a truncated or late episode, and the script's.
+    fn episode_flags(&self, stopped: bool) -> EpisodeFlags {
         let mut flags = self
             .flags
             .with(self.clip.flags())
@@ -237,7 +259,7 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         if !self.clip.is_complete() || self.audio.stats().overruns > self.audio_overruns_at_start {
             flags = flags.with(EpisodeFlags::AUDIO_GAP);
         }
-        if self.recorded < n_steps as usize {
+        if self.recorded < self.config.n_steps as usize {
             flags = flags.with(if stopped {
                 EpisodeFlags::TRUNCATED
             } else {
@@ -247,13 +269,15 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         if stopped {
             flags = flags.with(EpisodeFlags::TRUNCATED);
         }
-        let score = episode_scorer.score_episode(self.clip.episode_samples());
-        flags = flags.with(score.flags);
         if let Some(script) = &self.script {
             flags = flags.with(script.flags());
         }
+        flags
+    }
 
-        let mut summary = EpisodeSummary {
+    /// The summary's identity and sound figures; the rewards are added by [`Self::fill_rewards`].
+    fn summary_of(&self, score: &EpisodeScore) -> EpisodeSummary {
+        EpisodeSummary {
             run_id: self.config.run_id,
             policy_version: self.policy.version(),
             t_start_ns: self.schedule.t0_ns(),
@@ -267,10 +291,21 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             dtw_norm: score.dtw_norm,
             attack_error_ms: score.attack_error_ms,
             ..EpisodeSummary::default()
-        };
-        let Some(last) = self.recorded.checked_sub(1) else {
-            return self.publish(summary, flags, stopped);
-        };
+        }
+    }
+
+    /// Writes every recorded step's reward parts, total, flags and `done` into its transition
+    /// (eq. 1 per step, eq. 2 at the last step `last`, eq. 3 and 4 at their beats' steps) and
+    /// sums them into `summary`.
+    fn fill_rewards(
+        &mut self,
+        last: usize,
+        score: &EpisodeScore,
+        flags: EpisodeFlags,
+        step_scorer: &mut dyn StepScorer,
+        episode_scorer: &mut dyn EpisodeScorer,
+        summary: &mut EpisodeSummary,
+    ) {
         let beat_share = self.beat_shares(last);
         let clip = &self.clip;
         for (i, t) in self.transitions.iter_mut().take(self.recorded).enumerate() {
@@ -298,7 +333,6 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         summary.reward_onset = score.reward_onset;
         summary.reward_timing = score.reward_timing;
         summary.reward_hit = score.reward_hit;
-        self.publish(summary, flags, stopped)
     }
 
     /// The share of eq. 3 and 4 step `i` of an episode whose last recorded step is `last` is

@@ -340,6 +340,32 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             .filter(|&k| u64::from(k) < n_steps)?;
         let now_ns = self.clock.now_ns();
 
+        self.sense(now_ns);
+        let obs_len = self.observe(step, scorer);
+        let (action, log_prob, target_rad) = self.decide(step, obs_len);
+        let commanded_rad = self.guard.filter(target_rad);
+        self.guard.check_hand_link(now_ns);
+        self.command(now_ns, commanded_rad);
+        self.record(
+            tick.deadline_ns,
+            step,
+            obs_len,
+            action,
+            log_prob,
+            commanded_rad,
+        );
+        Some(StepReport {
+            step,
+            deadline_ns: tick.deadline_ns,
+            skipped: tick.skipped,
+            action,
+            commanded_rad,
+        })
+    }
+
+    /// Reads the hand's state, updates the contact estimate and takes in the audio due by
+    /// `now_ns`.
+    fn sense(&mut self, now_ns: u64) {
         self.read_state(now_ns);
         self.contact.observe(
             &self.state,
@@ -347,11 +373,15 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             self.config.safety.rest_angle_rad,
         );
         self.drain_audio(now_ns);
+    }
+
+    /// Builds step `step`'s observation into `self.obs` from the state, the newest complete
+    /// audio window's level and the reference; returns its length (0 if it cannot be built).
+    fn observe(&mut self, step: u32, scorer: &mut dyn StepScorer) -> usize {
         let level_dbfs = match self.clip.newest_complete_window() {
             Some((_, window)) => scorer.level_dbfs(window),
             None => scorer.level_dbfs(&[]),
         };
-        let origin_rad = self.action_origin_rad();
         let input = ObsInput {
             angle_rad: self.observed_angle_rad(),
             velocity_rad_s: self.state.velocity_rad_s,
@@ -364,44 +394,54 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             ref_attacks_s: &self.config.reference.attacks_s,
             ref_attack_levels_dbfs: &self.config.reference.attack_levels_dbfs,
         };
-        let obs_len = self.obs_builder.build(&input, &mut self.obs).unwrap_or(0);
-        let (action, log_prob, target_rad) = match &self.script {
-            Some(scripted) => {
-                let t_s = f64::from(step) * f64::from(self.period_s);
-                let clean_rad = scripted.script.target_rad(t_s) as f32;
-                let noise: f32 = self.rng.sample(StandardNormal);
-                let action = clean_rad - origin_rad;
-                (action, 0.0, clean_rad + scripted.noise_rad * noise)
-            }
-            None => {
-                let sample = self.obs.get(..obs_len).and_then(|obs| {
-                    self.policy
-                        .current()
-                        .act(
-                            obs,
-                            &mut self.scratch,
-                            self.config.action_mode,
-                            &mut self.rng,
-                        )
-                        .ok()
-                });
-                // A failed forward pass becomes a NaN action: the guard holds the last target
-                // and counts it, and the episode is flagged.
-                let (action, log_prob) = sample.map_or((f32::NAN, 0.0), |s| (s.action, s.log_prob));
-                let target_rad = match self.config.action_meaning {
-                    ActionMeaning::Absolute | ActionMeaning::PadRelative => origin_rad + action,
-                    ActionMeaning::Delta => self.guard.last_target_rad() + action,
-                };
-                (action, log_prob, target_rad)
-            }
-        };
-        let commanded_rad = self.guard.filter(target_rad);
-        self.guard.check_hand_link(now_ns);
-        self.command(now_ns, commanded_rad);
+        self.obs_builder.build(&input, &mut self.obs).unwrap_or(0)
+    }
 
+    /// The action, its log-probability and the joint target it means: the script's target
+    /// (with its exploration noise) in a scripted episode, else a sample of the policy.
+    fn decide(&mut self, step: u32, obs_len: usize) -> (f32, f32, f32) {
+        let origin_rad = self.action_origin_rad();
+        if let Some(scripted) = &self.script {
+            let t_s = f64::from(step) * f64::from(self.period_s);
+            let clean_rad = scripted.script.target_rad(t_s) as f32;
+            let noise: f32 = self.rng.sample(StandardNormal);
+            let action = clean_rad - origin_rad;
+            return (action, 0.0, clean_rad + scripted.noise_rad * noise);
+        }
+        let sample = self.obs.get(..obs_len).and_then(|obs| {
+            self.policy
+                .current()
+                .act(
+                    obs,
+                    &mut self.scratch,
+                    self.config.action_mode,
+                    &mut self.rng,
+                )
+                .ok()
+        });
+        // A failed forward pass becomes a NaN action: the guard holds the last target and
+        // counts it, and the episode is flagged.
+        let (action, log_prob) = sample.map_or((f32::NAN, 0.0), |s| (s.action, s.log_prob));
+        let target_rad = match self.config.action_meaning {
+            ActionMeaning::Absolute | ActionMeaning::PadRelative => origin_rad + action,
+            ActionMeaning::Delta => self.guard.last_target_rad() + action,
+        };
+        (action, log_prob, target_rad)
+    }
+
+    /// Stores the step's transition (rewards are filled in when the episode ends).
+    fn record(
+        &mut self,
+        t_step_ns: u64,
+        step: u32,
+        obs_len: usize,
+        action: f32,
+        log_prob: f32,
+        commanded_rad: f32,
+    ) {
         if let Some(t) = self.transitions.get_mut(self.recorded) {
             *t = Transition {
-                t_step_ns: tick.deadline_ns,
+                t_step_ns,
                 run_id: self.config.run_id,
                 policy_version: self.policy.version(),
                 episode: self.episode,
@@ -416,13 +456,6 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             };
             self.recorded += 1;
         }
-        Some(StepReport {
-            step,
-            deadline_ns: tick.deadline_ns,
-            skipped: tick.skipped,
-            action,
-            commanded_rad,
-        })
     }
 
     /// Where the action and the observed angles are measured from (rad): the pad's contact

@@ -20,6 +20,7 @@
 //! The suite drives time only through the [`Clock`] it is given: a [`crate::clock::SimClock`]
 //! for a simulated hand (time jumps), a [`crate::clock::MonotonicClock`] for a real link.
 
+use shared::config::{SAFE_ANGLE_MAX_RAD, SAFE_ANGLE_MIN_RAD};
 use thiserror::Error;
 
 use super::{FingerState, Hand, HandError};
@@ -44,8 +45,8 @@ impl Default for ConformanceSpec {
     /// The project's joint range and rest angle, a 10 ms period and 2 s to settle.
     fn default() -> Self {
         Self {
-            rest_angle_rad: 0.087,
-            limits_rad: [0.087, 1.047],
+            rest_angle_rad: SAFE_ANGLE_MIN_RAD as f32,
+            limits_rad: [SAFE_ANGLE_MIN_RAD as f32, SAFE_ANGLE_MAX_RAD as f32],
             tolerance_rad: 0.02,
             period_ns: 10_000_000,
             settle_timeout_ns: 2_000_000_000,

@@ -40,6 +40,7 @@ use std::io::{self, Read, Write};
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
+use shared::config::{SAFE_ANGLE_MAX_RAD, SAFE_ANGLE_MIN_RAD};
 use thiserror::Error;
 
 use super::protocol::{
@@ -115,8 +116,8 @@ impl Default for SerialHandSettings {
             keep_alive_period_ms: 50,
             idle_pose_rad: [idle_rad, idle_rad, idle_rad, idle_rad, -idle_rad],
             velocity_counts_per_rad_s: protocol::ICD_VELOCITY_COUNTS_PER_RAD_S,
-            target_range_rad: [0.087, 1.047],
-            rest_angle_rad: 0.087,
+            target_range_rad: [SAFE_ANGLE_MIN_RAD as f32, SAFE_ANGLE_MAX_RAD as f32],
+            rest_angle_rad: SAFE_ANGLE_MIN_RAD as f32,
             rest_tolerance_rad: 0.02,
             rest_timeout_ms: 1_000,
         }

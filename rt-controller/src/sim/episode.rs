@@ -132,14 +132,6 @@ pub fn play_scripted(
     )
 }
 
-/// The clip as int16 samples (they are exact: the simulator delivers int16 / 32768).
-pub fn to_i16(samples: &[f32]) -> Vec<i16> {
-    samples
-        .iter()
-        .map(|x| (x * 32_768.0).round().clamp(-32_768.0, 32_767.0) as i16)
-        .collect()
-}
-
 /// Speed of the simulated strokes that `calibrate` compares with the human references: a firm
 /// tap at top speed (rad/s).
 pub const CALIBRATION_SPEED_RAD_S: f64 = 8.0;

@@ -5,20 +5,17 @@
 //! |---|---|
 //! | Position controller | `ω_des = clamp(e/τ_p, ±ω_max)`, zero inside the deadband, zero towards a stalled direction |
 //! | Motor lag | `τ_m·dω/dt = ω_des − ω`, stepped exactly for constant `ω_des` (unconditionally stable) |
-//! | Limits | angle kept in [[`ANGLE_MIN_RAD`], [`ANGLE_MAX_RAD`]], speed never above [`SPEED_MAX_RAD_S`] |
+//! | Limits | angle kept in [[`SAFE_ANGLE_MIN_RAD`], [`SAFE_ANGLE_MAX_RAD`]], speed never above [`SPEED_MAX_RAD_S`] |
 //! | Pad contact | event at the sub-substep crossing; tip speed `ω·r_eff(θ_pad)·c_align`; rebound `−e_j·ω` inside the backlash |
 //! | Pressing | held at the pad plus an indentation; a stall (error > e_stall for t_stall) blocks flexion until commanded back |
 
 use shared::config::sim::FingerSim;
+use shared::config::{SAFE_ANGLE_MAX_RAD, SAFE_ANGLE_MIN_RAD};
 
 use super::stream::{Draw, uniform};
 use super::timebase::SUBSTEP_S;
 use rand_chacha::ChaCha8Rng;
 
-/// Lowest joint angle the finger can take (rad).
-pub const ANGLE_MIN_RAD: f64 = 0.087;
-/// Highest joint angle the finger can take (rad).
-pub const ANGLE_MAX_RAD: f64 = 1.047;
 /// The URDF's top joint speed (rad/s).
 pub const SPEED_MAX_RAD_S: f64 = 8.07;
 
@@ -148,7 +145,7 @@ pub(crate) struct Finger {
 impl Finger {
     /// A finger at rest at `angle_rad`, targeting it.
     pub(crate) fn at_rest(angle_rad: f64) -> Self {
-        let angle_rad = angle_rad.clamp(ANGLE_MIN_RAD, ANGLE_MAX_RAD);
+        let angle_rad = angle_rad.clamp(SAFE_ANGLE_MIN_RAD, SAFE_ANGLE_MAX_RAD);
         Self {
             angle_rad,
             velocity_rad_s: 0.0,
@@ -192,7 +189,7 @@ impl Finger {
         if !target_rad.is_finite() {
             return;
         }
-        self.target_rad = target_rad.clamp(ANGLE_MIN_RAD, ANGLE_MAX_RAD);
+        self.target_rad = target_rad.clamp(SAFE_ANGLE_MIN_RAD, SAFE_ANGLE_MAX_RAD);
         if self.target_rad < self.angle_rad {
             self.blocked = false;
         }
@@ -227,12 +224,12 @@ impl Finger {
                 + (self.velocity_rad_s - desired) * p.tau_m_s * (1.0 - a);
             impact = self.move_to(p, next_angle, next_v);
         }
-        if self.angle_rad <= ANGLE_MIN_RAD && self.velocity_rad_s < 0.0
-            || self.angle_rad >= ANGLE_MAX_RAD && self.velocity_rad_s > 0.0
+        if self.angle_rad <= SAFE_ANGLE_MIN_RAD && self.velocity_rad_s < 0.0
+            || self.angle_rad >= SAFE_ANGLE_MAX_RAD && self.velocity_rad_s > 0.0
         {
             self.velocity_rad_s = 0.0;
         }
-        self.angle_rad = self.angle_rad.clamp(ANGLE_MIN_RAD, ANGLE_MAX_RAD);
+        self.angle_rad = self.angle_rad.clamp(SAFE_ANGLE_MIN_RAD, SAFE_ANGLE_MAX_RAD);
         FingerStep {
             velocity_start_rad_s: start,
             velocity_end_rad_s: self.velocity_rad_s,
@@ -480,8 +477,8 @@ mod tests {
                 sut.set_target(t);
                 for _ in 0..hold {
                     sut.step(&p);
-                    prop_assert!(sut.angle_rad() >= ANGLE_MIN_RAD);
-                    prop_assert!(sut.angle_rad() <= ANGLE_MAX_RAD);
+                    prop_assert!(sut.angle_rad() >= SAFE_ANGLE_MIN_RAD);
+                    prop_assert!(sut.angle_rad() <= SAFE_ANGLE_MAX_RAD);
                     prop_assert!(sut.velocity_rad_s().abs() <= SPEED_MAX_RAD_S);
                     prop_assert!(sut.angle_rad() <= pad + p.indent_rad + 1e-9);
                 }

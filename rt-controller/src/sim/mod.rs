@@ -42,7 +42,6 @@ mod room;
 mod stream;
 mod timebase;
 mod transient;
-pub mod wav;
 mod world;
 
 use std::cell::RefCell;
@@ -57,7 +56,7 @@ use crate::clock::SimClock;
 use crate::hand::{FingerState, Hand, HandError, HandStatus};
 
 pub use fault::{FaultEvent, FaultKind};
-pub use finger::{ANGLE_MAX_RAD, ANGLE_MIN_RAD, SPEED_MAX_RAD_S};
+pub use finger::SPEED_MAX_RAD_S;
 pub use timebase::{SAMPLE_RATE_HZ, SUBSTEP_SAMPLES, sample_at_or_after_ns, sample_offset_ns};
 pub use transient::TransientKind;
 pub use world::ImpactEvent;
@@ -378,7 +377,7 @@ mod tests {
     use super::calibration::{CalibrationReport, TOLERANCE, analyse};
     use super::episode::{
         CALIBRATION_SPEED_RAD_S, calibration_clips, calibration_world, record_scripted,
-        run_open_loop, to_i16,
+        run_open_loop,
     };
     use super::*;
     use crate::clock::Clock;
@@ -414,9 +413,9 @@ mod tests {
     }
 
     fn crc(samples: &[f32]) -> u32 {
-        let bytes: Vec<u8> = to_i16(samples)
+        let bytes: Vec<u8> = samples
             .iter()
-            .flat_map(|s| s.to_le_bytes())
+            .flat_map(|&s| shared::wav::to_i16(s).to_le_bytes())
             .collect();
         crc32fast::hash(&bytes)
     }
@@ -436,8 +435,8 @@ mod tests {
             .unwrap()
             .0
             .samples;
-        assert_eq!(to_i16(&a), to_i16(&b));
-        assert_ne!(to_i16(&a), to_i16(&c));
+        assert_eq!(a, b);
+        assert_ne!(a, c);
     }
 
     #[test]
@@ -613,7 +612,7 @@ mod tests {
         };
         let a = second_episode(TapKind::Single);
         let b = second_episode(TapKind::Double);
-        assert_eq!(to_i16(&a), to_i16(&b));
+        assert_eq!(a, b);
     }
 
     fn rig_rest() -> f64 {
@@ -757,10 +756,11 @@ mod tests {
         }
         let mut report = CalibrationReport::default();
         for (name, path) in names.iter().zip(&paths) {
-            let (samples, rate) = wav::read_mono(path).unwrap();
-            report
-                .real
-                .push((name.to_string(), analyse(&samples, rate).unwrap()));
+            let clip = shared::wav::load_wav(path).unwrap();
+            report.real.push((
+                name.to_string(),
+                analyse(&clip.samples, SAMPLE_RATE_HZ).unwrap(),
+            ));
         }
         for (label, samples) in
             calibration_clips(&calibration_world(), CALIBRATION_SPEED_RAD_S, 1).unwrap()

@@ -15,7 +15,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{ConfigError, check_range};
+use super::{ConfigError, SAFE_ANGLE_MIN_RAD, check_range};
 
 /// A randomised quantity: its nominal value and the range a session draws it from.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -108,7 +108,7 @@ impl Default for FingerSim {
         Self {
             pad_angle_rad: Span::new(0.675, 0.40, 0.95),
             pad_drift_episode_rad: 0.005,
-            rest_angle_rad: 0.087,
+            rest_angle_rad: SAFE_ANGLE_MIN_RAD,
             lever_scale: Span::new(1.0, 0.9, 1.1),
             align: Span::new(0.85, 0.7, 1.0),
             tau_p_ms: Span::new(30.0, 15.0, 60.0),
@@ -499,7 +499,12 @@ impl SimSettings {
             0.0,
             0.05,
         )?;
-        check_range("sim.finger.rest_angle_rad", f.rest_angle_rad, 0.087, 0.4)?;
+        check_range(
+            "sim.finger.rest_angle_rad",
+            f.rest_angle_rad,
+            SAFE_ANGLE_MIN_RAD,
+            0.4,
+        )?;
         f.lever_scale.validate("sim.finger.lever_scale", 0.5, 1.5)?;
         f.align.validate("sim.finger.align", 0.1, 1.0)?;
         f.tau_p_ms.validate("sim.finger.tau_p_ms", 1.0, 500.0)?;

@@ -14,6 +14,10 @@ use super::FeatureError;
 /// Step moves `(di, dj)` in librosa's default order.
 const STEPS: [(usize, usize); 3] = [(1, 1), (0, 1), (1, 0)];
 
+/// Most cells [`Dtw::checked_new`] allocates: 16 Mi cells of 9 bytes (151 MB), two sequences
+/// of 4096 onset frames (46 s of audio at 44.1 kHz) each.
+pub const DTW_MAX_CELLS: usize = 1 << 24;
+
 /// Result of one DTW alignment.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DtwAlignment {
@@ -45,6 +49,22 @@ impl Dtw {
             steps: vec![0; max_n * max_m],
             path: Vec::with_capacity((max_n + max_m).saturating_sub(1)),
         }
+    }
+
+    /// [`Self::new`], refused when `max_n * max_m` exceeds [`DTW_MAX_CELLS`]: for sequences
+    /// whose length comes from the user, not from the episode.
+    pub fn checked_new(max_n: usize, max_m: usize) -> Result<Self, FeatureError> {
+        let cells = max_n as u128 * max_m as u128;
+        if cells > DTW_MAX_CELLS as u128 {
+            return Err(FeatureError::DtwTooLarge {
+                n: max_n,
+                m: max_m,
+                cells,
+                mib: cells * 9 / (1 << 20),
+                max_cells: DTW_MAX_CELLS,
+            });
+        }
+        Ok(Self::new(max_n, max_m))
     }
 
     /// Aligns `a` (rows) with `b` (columns). Allocates nothing.

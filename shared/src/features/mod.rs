@@ -28,7 +28,7 @@ pub mod stft;
 
 pub use analyzer::{ClipAnalyzer, ClipFeatures};
 pub use beat::{BeatCounter, BeatRule};
-pub use dtw::{Dtw, DtwAlignment};
+pub use dtw::{DTW_MAX_CELLS, Dtw, DtwAlignment};
 pub use rms::{FLOOR_DBFS, amplitude_dbfs, window_rms_dbfs};
 
 use thiserror::Error;
@@ -88,6 +88,23 @@ pub enum FeatureError {
         max_n: usize,
         /// Capacity for the second sequence.
         max_m: usize,
+    },
+    /// DTW scratch for these lengths would exceed [`DTW_MAX_CELLS`].
+    #[error(
+        "DTW of {n} x {m} frames needs {cells} cells ({mib} MiB), over the limit of {max_cells} \
+         cells (two clips of about 46 s each): cut the clips to their taps"
+    )]
+    DtwTooLarge {
+        /// Length of the first sequence.
+        n: usize,
+        /// Length of the second sequence.
+        m: usize,
+        /// Cells the matrices would need (`n * m`).
+        cells: u128,
+        /// Memory they would take (MiB).
+        mib: u128,
+        /// The limit.
+        max_cells: usize,
     },
     /// DTW was given a NaN or infinite value.
     #[error("DTW input holds a value that is not finite")]
