@@ -7,6 +7,7 @@ use thiserror::Error;
 
 pub mod cpal_source;
 pub mod ring;
+pub mod take;
 
 /// A run of consecutive samples and the controller-clock capture time of the first one.
 #[derive(Debug, Clone, Copy)]

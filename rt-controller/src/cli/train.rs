@@ -24,22 +24,21 @@
 //! rest) until the learner's first policy does. Its slot is sized by [`initial_layout`]: the
 //! observation the settings build and the learner's actor.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use anyhow::Context;
 use iceoryx2::prelude::{LogLevel, ipc, set_log_level};
-use indicatif::{ProgressBar, ProgressStyle};
 use shared::config::Settings;
-use shared::msg::{SuccessCriterion, WeightsOrigin};
+use shared::msg::WeightsOrigin;
 use shared::policy::{ActionMode, PolicyFile, PolicyLayout, PolicyWeights};
 use shared::reference::ReferenceTap;
 
-use super::options::{DeviceArgs, SettingsArgs, describe, load_reference};
+use super::options::{DeviceArgs, SettingsArgs, load_reference};
+use super::progress::Progress;
 use super::run_dir::RunDir;
 use crate::clock::{MonotonicClock, unix_time_s};
-use crate::control::{EpisodeReport, LoopConfig};
-use crate::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
+use crate::control::LoopConfig;
+use crate::ipc::publisher::{PublisherConfig, TransitionPublisher};
 use crate::ipc::weights::WeightsSubscriber;
 use crate::policy_slot::PolicySlot;
 use crate::realtime::{lock_memory, set_fifo_priority};
@@ -342,95 +341,6 @@ fn enter_realtime(clock: &RigClock) {
     }
     if let Err(warning) = lock_memory() {
         eprintln!("warning: {warning}");
-    }
-}
-
-/// Progress output: a bar on a terminal, else plain lines on stdout.
-pub struct Progress {
-    bar: Option<ProgressBar>,
-    prefix: String,
-    outbox: Outbox,
-    told_no_listener: std::cell::Cell<bool>,
-}
-
-impl Progress {
-    fn new(episodes: Option<u64>, prefix: &str, outbox: Outbox) -> Self {
-        let bar = std::io::stderr().is_terminal().then(|| {
-            let (bar, template) = match episodes {
-                Some(n) => (
-                    ProgressBar::new(n),
-                    "[{elapsed}] {pos}/{len} episodes {msg}",
-                ),
-                None => (ProgressBar::no_length(), "[{elapsed}] {pos} episodes {msg}"),
-            };
-            if let Ok(style) = ProgressStyle::with_template(template) {
-                bar.set_style(style);
-            }
-            bar
-        });
-        Self {
-            bar,
-            prefix: prefix.to_owned(),
-            outbox,
-            told_no_listener: std::cell::Cell::new(false),
-        }
-    }
-
-    /// Says once when transitions reach nobody, and again when a learner comes back.
-    fn listeners(&self, version: u64) {
-        let sent = self.outbox.stats().transitions_sent > 0;
-        let listening = self.outbox.listeners() > 0;
-        if sent && !listening && !self.told_no_listener.get() {
-            self.note(&format!(
-                "no learner is listening on {}/transitions: playing policy version {version} \
-                 until one is",
-                self.prefix
-            ));
-            self.told_no_listener.set(true);
-        } else if listening && self.told_no_listener.get() {
-            self.note(&format!("a learner listens on {}/transitions", self.prefix));
-            self.told_no_listener.set(false);
-        }
-    }
-
-    fn finish(&self, summary: &TrainSummary) {
-        if let Some(bar) = &self.bar {
-            bar.finish_and_clear();
-        }
-        println!(
-            "played {} episodes ({} by the policy, {} flagged, {} failed resets, {} refits){}; \
-             policy version {}; {} transitions sent, {} episodes dropped",
-            summary.episodes,
-            summary.policy_episodes,
-            summary.flagged,
-            summary.reset_failures,
-            summary.refits,
-            if summary.stopped { ", stopped" } else { "" },
-            summary.policy_version,
-            summary.transitions_sent,
-            summary.episodes_dropped
-        );
-    }
-}
-
-impl TrainingObserver for Progress {
-    fn note(&self, line: &str) {
-        match &self.bar {
-            Some(bar) => bar.println(line),
-            None => println!("{line}"),
-        }
-    }
-
-    fn episode(&self, report: &EpisodeReport, criterion: &SuccessCriterion) {
-        let line = describe(report, criterion);
-        match &self.bar {
-            Some(bar) => {
-                bar.inc(1);
-                bar.set_message(line);
-            }
-            None => println!("{line}"),
-        }
-        self.listeners(report.summary.policy_version);
     }
 }
 

@@ -121,7 +121,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 duration_s,
                 countdown_s: 0.0,
                 listen_s: None,
-                trim: record::Trim::Start,
+                trim: rt_controller::audio::take::Trim::Start,
                 pre_roll_s: 0.0,
             };
             record::run(&args).map(|_| ())
