@@ -23,7 +23,7 @@ use crate::audio::cpal_source::{CpalMicrophone, CpalOpenError, CpalSettings};
 use crate::clock::{Clock, MonotonicClock, SimClock};
 use crate::hand::Hand;
 use crate::hand::serial::{SerialHand, SerialHandSettings, SerialOpenError};
-use crate::sim::{SimError, SimRig, SimWorld};
+use crate::sim::{SimEpisodes, SimError, SimRig};
 use shifted::TimeShifted;
 pub use spec::{AudioSpec, HandSpec};
 
@@ -93,12 +93,12 @@ pub struct Rig {
     pub audio: Box<dyn AudioSource>,
     /// The clock the loop runs on.
     pub clock: RigClock,
-    /// The simulated world, when a part is simulated (episodes begin in it).
-    pub world: Option<SimWorld>,
+    /// The simulated world, when a part is simulated: its episodes, never its ground truth.
+    pub world: Option<SimEpisodes>,
     /// What the rig is, in words, for the run's log.
     pub description: String,
     /// With a simulated microphone, how much louder its session hears a human tap than the
-    /// nominal world (dB, [`SimWorld::human_tap_level_offset_db`]); `None` with a real microphone.
+    /// nominal world (dB, [`SimEpisodes::human_tap_level_offset_db`]); `None` with a real microphone.
     pub simulated_reference_offset_db: Option<f64>,
 }
 
@@ -132,7 +132,7 @@ impl Rig {
                     audio: Box::new(TimeShifted::new(sim_microphone, origin_ns)),
                     clock: RigClock::Monotonic(MonotonicClock),
                     simulated_reference_offset_db: Some(world.human_tap_level_offset_db()),
-                    world: Some(world),
+                    world: Some(world.into_episodes()),
                     description: format!(
                         "simulated hand and microphone at real-time pace (seed {seed})"
                     ),
@@ -145,7 +145,7 @@ impl Rig {
                     audio: Box::new(sim_microphone),
                     clock: RigClock::Sim(sim_clock),
                     simulated_reference_offset_db: Some(world.human_tap_level_offset_db()),
-                    world: Some(world),
+                    world: Some(world.into_episodes()),
                     description: format!("simulated hand and microphone (seed {seed})"),
                 }
             }
@@ -157,7 +157,7 @@ impl Rig {
                     audio: Box::new(TimeShifted::new(sim_microphone, origin_ns)),
                     clock: RigClock::Monotonic(MonotonicClock),
                     simulated_reference_offset_db: Some(world.human_tap_level_offset_db()),
-                    world: Some(world),
+                    world: Some(world.into_episodes()),
                     description: format!(
                         "Ability Hand on {port_path} with the simulated microphone (seed \
                          {seed}); the simulated room hears no tap"
@@ -173,7 +173,7 @@ impl Rig {
                     audio: Box::new(microphone),
                     clock: RigClock::Monotonic(MonotonicClock),
                     simulated_reference_offset_db: None,
-                    world: Some(world),
+                    world: Some(world.into_episodes()),
                     description: format!(
                         "simulated hand (seed {seed}) with the microphone {label}; the \
                          microphone does not hear the simulated finger"

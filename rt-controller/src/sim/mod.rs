@@ -74,13 +74,58 @@ pub enum SimError {
     Settings(#[from] ConfigError),
 }
 
-/// The simulator's own handle on the world: episodes, fault injection and ground truth.
+/// The simulator's own handle on the world: episodes, fault injection and ground truth (the
+/// pad's true angle, the true joint state, contacts, impacts, faults, latency). Ground truth
+/// serves the simulated world's own set-up, its diagnostics (`simulate`) and tests; a rig keeps
+/// only [`SimEpisodes`] ([`Self::into_episodes`]), so no loop, scoring, warm-start or learner
+/// path can read what a real rig would not know.
 #[derive(Debug, Clone)]
 pub struct SimWorld {
     world: Rc<RefCell<World>>,
 }
 
+/// What a rig's session may do with the simulated world: start episodes, move past episodes,
+/// switch to evaluation noise, and say how loud the rig makes a human tap (to hear the
+/// reference through it). No ground truth: a rig's world cannot tell where the pad is.
+///
+/// ```compile_fail
+/// fn pad_angle(rig: &rt_controller::rig::Rig) -> Option<f64> {
+///     rig.world.as_ref().map(|world| world.pad_angle_rad())
+/// }
+/// ```
+#[derive(Debug, Clone)]
+pub struct SimEpisodes {
+    world: SimWorld,
+}
+
+impl SimEpisodes {
+    /// [`SimWorld::begin_episode`].
+    pub fn begin_episode(&self) {
+        self.world.begin_episode();
+    }
+
+    /// [`SimWorld::skip_episodes`].
+    pub fn skip_episodes(&self, episodes: u64) {
+        self.world.skip_episodes(episodes);
+    }
+
+    /// [`SimWorld::use_evaluation_noise`].
+    pub fn use_evaluation_noise(&self) {
+        self.world.use_evaluation_noise();
+    }
+
+    /// [`SimWorld::human_tap_level_offset_db`].
+    pub fn human_tap_level_offset_db(&self) -> f64 {
+        self.world.human_tap_level_offset_db()
+    }
+}
+
 impl SimWorld {
+    /// The handle a rig keeps: episodes without ground truth.
+    pub fn into_episodes(self) -> SimEpisodes {
+        SimEpisodes { world: self }
+    }
+
     /// Starts the next episode: re-draws per-episode values (pad drift, ±5 % dynamics,
     /// latency jitter, gain), puts the finger at rest with zero velocity (it teleports; the
     /// controller's reset still finds it settled), clears a stall and pending commands, and

@@ -19,7 +19,7 @@ use crate::rig::{Rig, RigClock};
 use crate::score::aim::ReferenceAim;
 use crate::score::{AmplitudeScorer, ClipScorer, tap_scorers};
 use crate::shutdown::StopFlag;
-use crate::sim::SimWorld;
+use crate::sim::SimEpisodes;
 
 /// Resets that may fail in a row before the command gives up.
 pub const MAX_RESET_FAILURES: u32 = 3;
@@ -87,7 +87,7 @@ pub struct Session {
     /// The loop.
     pub control: RigLoop,
     /// The simulated world, when part of the rig is simulated.
-    pub world: Option<SimWorld>,
+    pub world: Option<SimEpisodes>,
     step_scorer: AmplitudeScorer,
     clip_scorer: ClipScorer,
     criterion: SuccessCriterion,
