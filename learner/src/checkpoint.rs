@@ -30,7 +30,7 @@ use shared::config::ppo::PpoSettings;
 use thiserror::Error;
 
 use crate::adam::FusedAdam;
-use crate::model::ActorCriticConfig;
+use crate::model::{ActorCritic, ActorCriticConfig};
 use crate::normalizer::ObsNormalizer;
 use crate::trainer::{Counters, Trainer, TrainerParts};
 
@@ -115,6 +115,16 @@ struct RngState {
     stream: u64,
     word_pos_hi: u64,
     word_pos_lo: u64,
+}
+
+impl RngState {
+    /// The generator at the saved position.
+    fn restore(&self) -> ChaCha8Rng {
+        let mut rng = ChaCha8Rng::from_seed(self.seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos((u128::from(self.word_pos_hi) << 64) | u128::from(self.word_pos_lo));
+        rng
+    }
 }
 
 /// `state.bin`.
@@ -244,121 +254,14 @@ pub fn latest(parent: &Path) -> Option<PathBuf> {
 /// With `expected`, the checkpoint's settings must equal it (the first differing key is reported);
 /// without, the checkpoint's own settings are used.
 pub fn load(dir: &Path, expected: Option<&PpoSettings>) -> Result<Trainer, CheckpointError> {
-    let corrupt = |file: &str, reason: String| CheckpointError::Corrupt {
-        dir: dir.to_path_buf(),
-        file: file.to_owned(),
-        reason,
-    };
-    let mismatch = |key: &str, checkpoint: String, current: String| CheckpointError::Mismatch {
-        dir: dir.to_path_buf(),
-        key: key.to_owned(),
-        checkpoint,
-        current,
-    };
-
-    let manifest_path = dir.join(MANIFEST_FILE);
-    if !manifest_path.is_file() {
-        return Err(CheckpointError::NotACheckpoint(dir.to_path_buf()));
-    }
-    let manifest = std::fs::read(&manifest_path).map_err(|source| CheckpointError::Io {
-        path: manifest_path.clone(),
-        source,
-    })?;
-    let manifest: Manifest =
-        serde_json::from_slice(&manifest).map_err(|e| corrupt(MANIFEST_FILE, e.to_string()))?;
-    if manifest.format_version != FORMAT_VERSION {
-        return Err(mismatch(
-            "format_version",
-            manifest.format_version.to_string(),
-            FORMAT_VERSION.to_string(),
-        ));
-    }
-    let read = |name: &str| -> Result<Vec<u8>, CheckpointError> {
-        let entry = manifest
-            .files
-            .iter()
-            .find(|f| f.name == name)
-            .ok_or_else(|| corrupt(name, "missing from the manifest".into()))?;
-        let path = dir.join(name);
-        let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path, source })?;
-        if bytes.len() as u64 != entry.len {
-            return Err(corrupt(
-                name,
-                format!("{} bytes, the manifest says {}", bytes.len(), entry.len),
-            ));
-        }
-        let crc = crc32fast::hash(&bytes);
-        if crc != entry.crc32 {
-            return Err(corrupt(
-                name,
-                format!("CRC-32 {crc:08x}, the manifest says {:08x}", entry.crc32),
-            ));
-        }
-        Ok(bytes)
-    };
-
-    let settings_text = String::from_utf8(read(SETTINGS_FILE)?)
-        .map_err(|e| corrupt(SETTINGS_FILE, e.to_string()))?;
-    #[derive(Deserialize)]
-    #[serde(deny_unknown_fields)]
-    struct Wrapper {
-        ppo: PpoSettings,
-    }
-    let settings = toml::from_str::<Wrapper>(&settings_text)
-        .map_err(|e| corrupt(SETTINGS_FILE, e.to_string()))?
-        .ppo;
-    if let Some(expected) = expected
-        && let Some((key, saved, current)) = first_difference(&settings, expected)
-    {
-        return Err(mismatch(&key, saved, current));
-    }
-
-    let state: SavedState =
-        postcard::from_bytes(&read(STATE_FILE)?).map_err(|e| corrupt(STATE_FILE, e.to_string()))?;
-    if state.format_version != FORMAT_VERSION {
-        return Err(mismatch(
-            "format_version",
-            state.format_version.to_string(),
-            FORMAT_VERSION.to_string(),
-        ));
-    }
+    let checkpoint = Checkpoint::open(dir)?;
+    let settings = checkpoint.settings(expected)?;
+    let state = checkpoint.state()?;
     let obs_dim = state.obs_dim as usize;
-    if state.normalizer.obs_dim() != obs_dim {
-        return Err(corrupt(
-            STATE_FILE,
-            format!(
-                "normaliser of length {} for observations of length {obs_dim}",
-                state.normalizer.obs_dim()
-            ),
-        ));
-    }
-
     let device = burn::tensor::Device::flex().autodiff();
-    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(read(MODEL_FILE)?))
-        .map_err(|e| corrupt(MODEL_FILE, e.to_string()))?;
-    let model = ActorCriticConfig::from_settings(&settings, obs_dim)
-        .init(&device)
-        .try_load_record(record)
-        .map_err(|e| {
-            mismatch(
-                "model",
-                format!("a record that does not fit ({e})"),
-                format!("{obs_dim} inputs with the settings' layers"),
-            )
-        })?;
-    let optimizer: FusedAdam = postcard::from_bytes(&read(OPTIMIZER_FILE)?)
-        .map_err(|e| corrupt(OPTIMIZER_FILE, e.to_string()))?;
-    if !optimizer.fits(&model) {
-        return Err(corrupt(
-            OPTIMIZER_FILE,
-            "optimiser state of another model shape".into(),
-        ));
-    }
-
-    let mut rng = ChaCha8Rng::from_seed(state.rng.seed);
-    rng.set_stream(state.rng.stream);
-    rng.set_word_pos((u128::from(state.rng.word_pos_hi) << 64) | u128::from(state.rng.word_pos_lo));
-
+    let model = checkpoint.model(&settings, obs_dim, &device)?;
+    let optimizer = checkpoint.optimizer(&model)?;
+    let rng = state.rng.restore();
     Ok(Trainer::from_parts(TrainerParts {
         settings,
         device,
@@ -369,6 +272,163 @@ pub fn load(dir: &Path, expected: Option<&PpoSettings>) -> Result<Trainer, Check
         counters: state.counters,
         learning_rate: state.learning_rate,
     }))
+}
+
+/// A checkpoint directory whose manifest was read: its files are read through it, each checked
+/// against its manifest entry.
+struct Checkpoint<'a> {
+    dir: &'a Path,
+    manifest: Manifest,
+}
+
+impl<'a> Checkpoint<'a> {
+    /// Reads the manifest of `dir` and checks its format version.
+    fn open(dir: &'a Path) -> Result<Self, CheckpointError> {
+        let path = dir.join(MANIFEST_FILE);
+        if !path.is_file() {
+            return Err(CheckpointError::NotACheckpoint(dir.to_path_buf()));
+        }
+        let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path, source })?;
+        let manifest: Manifest = serde_json::from_slice(&bytes)
+            .map_err(|e| corrupt(dir, MANIFEST_FILE, e.to_string()))?;
+        let checkpoint = Self { dir, manifest };
+        checkpoint.check_format_version(checkpoint.manifest.format_version)?;
+        Ok(checkpoint)
+    }
+
+    /// The file `name`, once its length and CRC-32 match the manifest's.
+    fn read(&self, name: &str) -> Result<Vec<u8>, CheckpointError> {
+        let entry = self
+            .manifest
+            .files
+            .iter()
+            .find(|f| f.name == name)
+            .ok_or_else(|| self.corrupt(name, "missing from the manifest".into()))?;
+        let path = self.dir.join(name);
+        let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path, source })?;
+        if bytes.len() as u64 != entry.len {
+            return Err(self.corrupt(
+                name,
+                format!("{} bytes, the manifest says {}", bytes.len(), entry.len),
+            ));
+        }
+        let crc = crc32fast::hash(&bytes);
+        if crc != entry.crc32 {
+            return Err(self.corrupt(
+                name,
+                format!("CRC-32 {crc:08x}, the manifest says {:08x}", entry.crc32),
+            ));
+        }
+        Ok(bytes)
+    }
+
+    /// The saved PPO settings, which must equal `expected` when it is given.
+    fn settings(&self, expected: Option<&PpoSettings>) -> Result<PpoSettings, CheckpointError> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Wrapper {
+            ppo: PpoSettings,
+        }
+        let text = String::from_utf8(self.read(SETTINGS_FILE)?)
+            .map_err(|e| self.corrupt(SETTINGS_FILE, e.to_string()))?;
+        let settings = toml::from_str::<Wrapper>(&text)
+            .map_err(|e| self.corrupt(SETTINGS_FILE, e.to_string()))?
+            .ppo;
+        if let Some(expected) = expected
+            && let Some((key, saved, current)) = first_difference(&settings, expected)
+        {
+            return Err(self.mismatch(&key, saved, current));
+        }
+        Ok(settings)
+    }
+
+    /// The saved counters, normaliser, RNG position and step size, checked for their format
+    /// version and a normaliser of the saved observation length.
+    fn state(&self) -> Result<SavedState, CheckpointError> {
+        let state: SavedState = postcard::from_bytes(&self.read(STATE_FILE)?)
+            .map_err(|e| self.corrupt(STATE_FILE, e.to_string()))?;
+        self.check_format_version(state.format_version)?;
+        let obs_dim = state.obs_dim as usize;
+        if state.normalizer.obs_dim() != obs_dim {
+            return Err(self.corrupt(
+                STATE_FILE,
+                format!(
+                    "normaliser of length {} for observations of length {obs_dim}",
+                    state.normalizer.obs_dim()
+                ),
+            ));
+        }
+        Ok(state)
+    }
+
+    /// The saved model, loaded into a model of the settings' shape for `obs_dim` inputs.
+    fn model(
+        &self,
+        settings: &PpoSettings,
+        obs_dim: usize,
+        device: &burn::tensor::Device,
+    ) -> Result<ActorCritic, CheckpointError> {
+        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(self.read(MODEL_FILE)?))
+            .map_err(|e| self.corrupt(MODEL_FILE, e.to_string()))?;
+        ActorCriticConfig::from_settings(settings, obs_dim)
+            .init(device)
+            .try_load_record(record)
+            .map_err(|e| {
+                self.mismatch(
+                    "model",
+                    format!("a record that does not fit ({e})"),
+                    format!("{obs_dim} inputs with the settings' layers"),
+                )
+            })
+    }
+
+    /// The saved Adam state, which must fit `model`.
+    fn optimizer(&self, model: &ActorCritic) -> Result<FusedAdam, CheckpointError> {
+        let optimizer: FusedAdam = postcard::from_bytes(&self.read(OPTIMIZER_FILE)?)
+            .map_err(|e| self.corrupt(OPTIMIZER_FILE, e.to_string()))?;
+        if !optimizer.fits(model) {
+            return Err(self.corrupt(
+                OPTIMIZER_FILE,
+                "optimiser state of another model shape".into(),
+            ));
+        }
+        Ok(optimizer)
+    }
+
+    /// A mismatch unless `found` is this build's [`FORMAT_VERSION`].
+    fn check_format_version(&self, found: u32) -> Result<(), CheckpointError> {
+        if found == FORMAT_VERSION {
+            Ok(())
+        } else {
+            Err(self.mismatch(
+                "format_version",
+                found.to_string(),
+                FORMAT_VERSION.to_string(),
+            ))
+        }
+    }
+
+    fn corrupt(&self, file: &str, reason: String) -> CheckpointError {
+        corrupt(self.dir, file, reason)
+    }
+
+    fn mismatch(&self, key: &str, checkpoint: String, current: String) -> CheckpointError {
+        CheckpointError::Mismatch {
+            dir: self.dir.to_path_buf(),
+            key: key.to_owned(),
+            checkpoint,
+            current,
+        }
+    }
+}
+
+/// `file` of the checkpoint `dir` is corrupt: `reason`.
+fn corrupt(dir: &Path, file: &str, reason: String) -> CheckpointError {
+    CheckpointError::Corrupt {
+        dir: dir.to_path_buf(),
+        file: file.to_owned(),
+        reason,
+    }
 }
 
 /// The first key (in sorted order) whose value differs between two settings, as
