@@ -29,7 +29,6 @@ use crate::export::policy_layout;
 use crate::ipc::{IpcError, LearnerIpc};
 use crate::rollout::{DropCounts, RolloutCollector};
 use crate::session::{Progress, SessionError, SessionOptions, SessionSummary, TrainingSession};
-use crate::trainer::Trainer;
 
 /// How long one wait for transitions lasts before the loop looks at its stop flag again.
 const WAIT: Duration = Duration::from_millis(100);
@@ -80,138 +79,214 @@ pub fn serve<S: Service>(
     stop: &AtomicBool,
     on_update: &mut dyn FnMut(&Progress),
 ) -> Result<ServeSummary, ServeError> {
-    let mut session = TrainingSession::open(&options.session)?;
-    let layout = policy_layout(session.trainer());
-    let ipc = LearnerIpc::<S>::open(&options.prefix, layout.n_params())?;
-    tracing::info!(prefix = %options.prefix, %layout, "learner ready");
-    let start_origin =
-        if session.trainer().counters().updates > 0 || options.session.resume.is_some() {
-            WeightsOrigin::Update
+    let mut server = Server::<S>::start(options)?;
+    while !stop.load(Ordering::Relaxed) && server.more_updates() {
+        server.receive_transitions()?;
+        server.follow_a_newer_controller()?;
+        server.record_episodes()?;
+        server.beat_if_due()?;
+        server.clone_demonstrations_once_arrived()?;
+        if options.clone_only {
+            server.drop_a_full_rollout();
         } else {
-            WeightsOrigin::Initial
-        };
-    publish(
-        &ipc,
-        session.trainer(),
-        &session.save_policy()?,
-        start_origin,
-    )?;
-
-    let settings = session.trainer().settings().clone();
-    let mut collector = RolloutCollector::new(session.trainer().obs_dim(), settings.max_policy_lag);
-    let mut last_heartbeat_ns = 0u64;
-    let heartbeat = |trainer: &Trainer, collector: &RolloutCollector, phase: Phase| Heartbeat {
-        t_ns: monotonic_ns(),
-        policy_version: trainer.counters().policy_version,
-        episodes: collector.episodes_seen(),
-        dropped: collector.dropped().total(),
-        counter: trainer.counters().updates,
-        role: ProcessRole::Learner as u8,
-        phase: phase as u8,
-        ..Heartbeat::default()
-    };
-    let more_updates = |session: &TrainingSession| {
-        options
-            .max_updates
-            .is_none_or(|n| session.session_updates() < n)
-    };
-
-    while !stop.load(Ordering::Relaxed) && more_updates(&session) {
-        ipc.wait(WAIT)?;
-        ipc.connect_late_subscribers()?;
-        let version = session.trainer().counters().policy_version;
-        ipc.drain_transitions(|t| collector.push(t, version))?;
-        let newest_seen = collector.newest_version_seen();
-        if newest_seen > version {
-            // The controller plays a version this learner never published: a lineage before a
-            // restart. Carry on past it with the current weights, so they are newer to it.
-            let adopted = newest_seen + 1;
-            let discarded = collector.start_lineage_at(adopted);
-            session.adopt_version(adopted);
-            tracing::info!(
-                controller_version = newest_seen,
-                adopted,
-                discarded_episodes = discarded,
-                "the controller plays a newer version than this learner's; carrying on from it"
-            );
-            publish(
-                &ipc,
-                session.trainer(),
-                &session.save_policy()?,
-                start_origin,
-            )?;
+            server.update_on_full_rollouts(on_update)?;
         }
+    }
+    server.finish()
+}
+
+/// A running `serve`: the session, its transport and the rollout being collected.
+struct Server<'a, S: Service> {
+    options: &'a ServeOptions,
+    session: TrainingSession,
+    ipc: LearnerIpc<S>,
+    collector: RolloutCollector,
+    /// Transitions per rollout (`ppo.n_steps`).
+    n_steps: usize,
+    /// Origin of the weights the session started with.
+    start_origin: WeightsOrigin,
+    last_heartbeat_ns: u64,
+}
+
+impl<'a, S: Service> Server<'a, S> {
+    /// Opens the session and the services and publishes the weights the session starts with.
+    fn start(options: &'a ServeOptions) -> Result<Self, ServeError> {
+        let session = TrainingSession::open(&options.session)?;
+        let layout = policy_layout(session.trainer());
+        let ipc = LearnerIpc::<S>::open(&options.prefix, layout.n_params())?;
+        tracing::info!(prefix = %options.prefix, %layout, "learner ready");
+        let start_origin =
+            if session.trainer().counters().updates > 0 || options.session.resume.is_some() {
+                WeightsOrigin::Update
+            } else {
+                WeightsOrigin::Initial
+            };
+        let settings = session.trainer().settings();
+        let collector = RolloutCollector::new(session.trainer().obs_dim(), settings.max_policy_lag);
+        let server = Self {
+            options,
+            n_steps: settings.n_steps,
+            session,
+            ipc,
+            collector,
+            start_origin,
+            last_heartbeat_ns: 0,
+        };
+        server.publish(&server.session.save_policy()?, start_origin)?;
+        Ok(server)
+    }
+
+    /// True while the session may run another update (`options.max_updates`).
+    fn more_updates(&self) -> bool {
+        self.options
+            .max_updates
+            .is_none_or(|n| self.session.session_updates() < n)
+    }
+
+    /// Waits for the controller's wake-up (or the timeout) and feeds the waiting transitions to
+    /// the collector.
+    fn receive_transitions(&mut self) -> Result<(), ServeError> {
+        self.ipc.wait(WAIT)?;
+        self.ipc.connect_late_subscribers()?;
+        let version = self.session.trainer().counters().policy_version;
+        let collector = &mut self.collector;
+        self.ipc.drain_transitions(|t| collector.push(t, version))?;
+        Ok(())
+    }
+
+    /// When the controller plays a version this learner never published (a lineage before a
+    /// restart), carries on past it with the current weights, so they are newer to it.
+    fn follow_a_newer_controller(&mut self) -> Result<(), ServeError> {
+        let version = self.session.trainer().counters().policy_version;
+        let newest_seen = self.collector.newest_version_seen();
+        if newest_seen <= version {
+            return Ok(());
+        }
+        let adopted = newest_seen + 1;
+        let discarded = self.collector.start_lineage_at(adopted);
+        self.session.adopt_version(adopted);
+        tracing::info!(
+            controller_version = newest_seen,
+            adopted,
+            discarded_episodes = discarded,
+            "the controller plays a newer version than this learner's; carrying on from it"
+        );
+        self.publish(&self.session.save_policy()?, self.start_origin)
+    }
+
+    /// Appends the waiting episode summaries to `episodes.csv`.
+    fn record_episodes(&mut self) -> Result<(), ServeError> {
         let mut episode_error: Option<SessionError> = None;
-        ipc.drain_episodes(|e| {
+        let session = &mut self.session;
+        self.ipc.drain_episodes(|e| {
             if let Err(err) = session.record_episode(&e) {
                 episode_error.get_or_insert(err);
             }
         })?;
-        if let Some(err) = episode_error {
-            return Err(err.into());
-        }
-        let now = monotonic_ns();
-        if now.saturating_sub(last_heartbeat_ns) >= HEARTBEAT_PERIOD_NS {
-            ipc.publish_heartbeat(heartbeat(session.trainer(), &collector, Phase::Collecting))?;
-            last_heartbeat_ns = now;
-        }
-
-        if let Some(warm) = &options.warm_start
-            && let Some(demos) = collector.take_demonstrations_if(warm.demo_episodes as usize)
-        {
-            ipc.publish_heartbeat(heartbeat(session.trainer(), &collector, Phase::Updating))?;
-            let (stats, weights) = session.clone_demonstrations(&demos, warm)?;
-            let discarded = collector.discard_rollout();
-            tracing::info!(
-                demonstrations = demos.len(),
-                discarded_episodes = discarded,
-                transitions = stats.transitions,
-                epochs = stats.epochs,
-                action_rmse_rad = stats.action_rmse_rad,
-                value_rmse = stats.value_rmse,
-                policy_version = session.trainer().counters().policy_version,
-                "cloned the warm start's demonstrations"
-            );
-            publish(&ipc, session.trainer(), &weights, WeightsOrigin::Clone)?;
-        }
-        if options.clone_only {
-            collector.take_if_ready(settings.n_steps);
-            continue;
-        }
-        while more_updates(&session)
-            && let Some(rollout) = collector.take_if_ready(settings.n_steps)
-        {
-            ipc.publish_heartbeat(heartbeat(session.trainer(), &collector, Phase::Updating))?;
-            let updated = session.update(&rollout, collector.dropped())?;
-            publish(
-                &ipc,
-                session.trainer(),
-                &updated.weights,
-                WeightsOrigin::Update,
-            )?;
-            on_update(&Progress {
-                row: updated.row,
-                session_updates: session.session_updates(),
-                episodes_received: collector.episodes_seen(),
-            });
+        match episode_error {
+            Some(err) => Err(err.into()),
+            None => Ok(()),
         }
     }
 
-    ipc.publish_heartbeat(heartbeat(session.trainer(), &collector, Phase::Stopping))?;
-    Ok(ServeSummary {
-        session: session.finish()?,
-        dropped: collector.dropped(),
-    })
-}
+    /// Publishes a heartbeat when the last one is [`HEARTBEAT_PERIOD_NS`] old.
+    fn beat_if_due(&mut self) -> Result<(), ServeError> {
+        let now = monotonic_ns();
+        if now.saturating_sub(self.last_heartbeat_ns) >= HEARTBEAT_PERIOD_NS {
+            self.ipc
+                .publish_heartbeat(self.heartbeat(Phase::Collecting))?;
+            self.last_heartbeat_ns = now;
+        }
+        Ok(())
+    }
 
-/// Publishes `weights`, the trainer's current actor, under its version as weights of `origin`.
-fn publish<S: Service>(
-    ipc: &LearnerIpc<S>,
-    trainer: &Trainer,
-    weights: &PolicyWeights,
-    origin: WeightsOrigin,
-) -> Result<(), ServeError> {
-    let version = trainer.counters().policy_version;
-    ipc.publish_weights(weights, version, origin, monotonic_ns())?;
-    Ok(())
+    /// With a warm start, clones its demonstrations once all of them have arrived and publishes
+    /// the clone.
+    fn clone_demonstrations_once_arrived(&mut self) -> Result<(), ServeError> {
+        let Some(warm) = &self.options.warm_start else {
+            return Ok(());
+        };
+        let Some(demos) = self
+            .collector
+            .take_demonstrations_if(warm.demo_episodes as usize)
+        else {
+            return Ok(());
+        };
+        self.ipc
+            .publish_heartbeat(self.heartbeat(Phase::Updating))?;
+        let (stats, weights) = self.session.clone_demonstrations(&demos, warm)?;
+        let discarded = self.collector.discard_rollout();
+        tracing::info!(
+            demonstrations = demos.len(),
+            discarded_episodes = discarded,
+            transitions = stats.transitions,
+            epochs = stats.epochs,
+            action_rmse_rad = stats.action_rmse_rad,
+            value_rmse = stats.value_rmse,
+            policy_version = self.session.trainer().counters().policy_version,
+            "cloned the warm start's demonstrations"
+        );
+        self.publish(&weights, WeightsOrigin::Clone)
+    }
+
+    /// Drops one full rollout, if there is one (the clone-only ablation trains on none).
+    fn drop_a_full_rollout(&mut self) {
+        self.collector.take_if_ready(self.n_steps);
+    }
+
+    /// Runs a PPO update on every full rollout (within `options.max_updates`), publishing the
+    /// weights of each and calling `on_update`.
+    fn update_on_full_rollouts(
+        &mut self,
+        on_update: &mut dyn FnMut(&Progress),
+    ) -> Result<(), ServeError> {
+        while self.more_updates()
+            && let Some(rollout) = self.collector.take_if_ready(self.n_steps)
+        {
+            self.ipc
+                .publish_heartbeat(self.heartbeat(Phase::Updating))?;
+            let updated = self.session.update(&rollout, self.collector.dropped())?;
+            self.publish(&updated.weights, WeightsOrigin::Update)?;
+            on_update(&Progress {
+                row: updated.row,
+                session_updates: self.session.session_updates(),
+                episodes_received: self.collector.episodes_seen(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Says it stops and saves the final checkpoint.
+    fn finish(self) -> Result<ServeSummary, ServeError> {
+        self.ipc
+            .publish_heartbeat(self.heartbeat(Phase::Stopping))?;
+        Ok(ServeSummary {
+            session: self.session.finish()?,
+            dropped: self.collector.dropped(),
+        })
+    }
+
+    /// The learner's heartbeat in `phase`.
+    fn heartbeat(&self, phase: Phase) -> Heartbeat {
+        let counters = self.session.trainer().counters();
+        Heartbeat {
+            t_ns: monotonic_ns(),
+            policy_version: counters.policy_version,
+            episodes: self.collector.episodes_seen(),
+            dropped: self.collector.dropped().total(),
+            counter: counters.updates,
+            role: ProcessRole::Learner as u8,
+            phase: phase as u8,
+            ..Heartbeat::default()
+        }
+    }
+
+    /// Publishes `weights`, the trainer's current actor, under its version as weights of
+    /// `origin`.
+    fn publish(&self, weights: &PolicyWeights, origin: WeightsOrigin) -> Result<(), ServeError> {
+        let version = self.session.trainer().counters().policy_version;
+        self.ipc
+            .publish_weights(weights, version, origin, monotonic_ns())?;
+        Ok(())
+    }
 }
