@@ -1,10 +1,11 @@
 //! `learner`: the command line of soundtap's PPO process.
 //!
-//! `learner serve --run-dir DIR [--config FILE] [--preset default|paper] [--prefix P] [--resume DIR]
-//! [--updates N]` trains from the controller's transitions and publishes weights; a progress bar
-//! counts updates. Ctrl-C (or SIGTERM) saves a checkpoint and exits 0.
+//! `learner serve --run-dir DIR [--config FILE] [--preset default|from-scratch|paper] [--prefix P]
+//! [--resume DIR] [--updates N]` trains from the controller's transitions and
+//! publishes weights; a progress bar counts updates. Ctrl-C (or SIGTERM) saves a checkpoint and
+//! exits 0.
 //!
-//! `learner offline --log FILE... --run-dir DIR [--config FILE] [--preset default|paper]
+//! `learner offline --log FILE... --run-dir DIR [--config FILE] [--preset default|from-scratch|paper]
 //! [--resume DIR] [--passes N]` trains the same way from the controller's episode logs, with a
 //! progress bar over the updates the logs give.
 //!
@@ -24,7 +25,7 @@ use learner::offline::{OfflineOptions, OfflineTraining};
 use learner::report::{ReportOptions, generate};
 use learner::server::{ServeOptions, serve};
 use learner::session::{Progress, SessionOptions, SessionSummary};
-use shared::config::Settings;
+use shared::config::{Preset as BasePreset, Settings};
 use shared::msg::SuccessCriterion;
 use shared::obs::PAPER_DIM;
 
@@ -86,6 +87,17 @@ enum Preset {
     Paper,
 }
 
+impl Preset {
+    /// The settings tree it names.
+    fn base(self) -> BasePreset {
+        match self {
+            Self::Default => BasePreset::Default,
+            Self::FromScratch => BasePreset::FromScratch,
+            Self::Paper => BasePreset::Paper,
+        }
+    }
+}
+
 /// Where a training session writes and what it starts from (`serve` and `offline`).
 #[derive(Debug, clap::Args)]
 struct SessionArgs {
@@ -94,10 +106,12 @@ struct SessionArgs {
     run_dir: PathBuf,
     /// Settings file (TOML, the controller's settings tree, e.g. its run directory's
     /// controller.toml): the learner reads `[ppo]` and the observation layout from it; keys it
-    /// leaves out take the default preset's values.
-    #[arg(long, conflicts_with = "preset")]
+    /// leaves out take the values of its base preset (its `base` key, else `--preset`, else the
+    /// default preset).
+    #[arg(long)]
     config: Option<PathBuf>,
-    /// A built-in preset instead of a file (it must match the controller's settings).
+    /// A built-in preset instead of a file (it must match the controller's settings); with
+    /// `--config`, the base of a file that names none (one that names another is refused).
     #[arg(long, value_enum)]
     preset: Option<Preset>,
     /// Continue from a checkpoint directory, or from the newest checkpoint of a run directory.
@@ -174,13 +188,11 @@ impl SessionArgs {
     /// The whole settings tree from the config file or the preset (the default preset for a fresh
     /// run); `None` for a resumed run given neither, which keeps its checkpoint's settings.
     fn settings(&self) -> Result<Option<Settings>> {
-        let settings = match (&self.config, self.preset) {
+        let preset = self.preset.map(Preset::base);
+        let settings = match (&self.config, preset) {
             (None, None) if self.resume.is_some() => return Ok(None),
-            (None, None) => Settings::default(),
-            (Some(path), _) => Settings::load(path)?,
-            (None, Some(Preset::Default)) => Settings::default(),
-            (None, Some(Preset::Paper)) => Settings::paper(),
-            (None, Some(Preset::FromScratch)) => Settings::from_scratch(),
+            (Some(path), preset) => Settings::load_over(path, preset)?,
+            (None, preset) => preset.unwrap_or(BasePreset::Default).settings(),
         };
         settings.validate().context("invalid settings")?;
         Ok(Some(settings))

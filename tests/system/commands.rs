@@ -175,11 +175,10 @@ fn train_with_a_missing_reference_says_which_file_is_missing() {
 
 #[test]
 fn bad_flags_are_refused_with_usage_errors() {
-    let cases: [&[&str]; 5] = [
+    let cases: [&[&str]; 4] = [
         &["train", "--episodes", "0"],
         &["train", "--hand", "usb:/dev/ttyUSB0"],
         &["train", "--audio", "cpal:"],
-        &["train", "--preset", "paper", "--config", "x.toml"],
         &["tap", "--reference", REFERENCE],
     ];
     for args in cases {
@@ -214,6 +213,31 @@ fn a_settings_file_with_a_bad_value_names_the_file_and_the_key() {
     let message = stderr(&output);
     assert!(message.contains("bad.toml"), "{message}");
     assert!(message.contains("control.control_hz"), "{message}");
+}
+
+#[test]
+fn a_settings_file_whose_base_is_not_the_preset_given_is_refused_naming_both() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("mine.toml");
+    std::fs::write(&config, "base = \"paper\"\n[control]\ncontrol_hz = 50\n").unwrap();
+    let config_arg = config.display().to_string();
+    let run_dir = dir.path().join("run").display().to_string();
+    let output = run(&[
+        "train",
+        "--config",
+        &config_arg,
+        "--preset",
+        "default",
+        "--run-dir",
+        &run_dir,
+        "--episodes",
+        "1",
+    ]);
+    assert_eq!(output.status.code(), Some(1), "{}", stderr(&output));
+    let message = stderr(&output);
+    assert!(message.contains("mine.toml"), "{message}");
+    assert!(message.contains("base = \"paper\""), "{message}");
+    assert!(message.contains("--preset default"), "{message}");
 }
 
 #[test]

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use shared::config::Settings;
+use shared::config::{Preset as BasePreset, Settings};
 use shared::msg::{EpisodeFlags, SuccessCriterion};
 use shared::reference::ReferenceTap;
 
@@ -24,13 +24,26 @@ pub enum Preset {
     Paper,
 }
 
+impl Preset {
+    /// The settings tree it names.
+    pub fn base(self) -> BasePreset {
+        match self {
+            Self::Default => BasePreset::Default,
+            Self::FromScratch => BasePreset::FromScratch,
+            Self::Paper => BasePreset::Paper,
+        }
+    }
+}
+
 /// Where the settings come from.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct SettingsArgs {
-    /// Settings file (TOML); keys it leaves out take the default preset's values.
-    #[arg(long, value_name = "FILE", conflicts_with = "preset")]
+    /// Settings file (TOML); keys it leaves out take the values of its base preset (its `base`
+    /// key, else `--preset`, else the default preset).
+    #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// A built-in preset instead of a file [default: default].
+    /// A built-in preset instead of a file [default: default]; with `--config`, the base of a
+    /// file that names none (one that names another is refused).
     #[arg(long, value_enum)]
     pub preset: Option<Preset>,
     /// Draws the simulated rig (hand, pad, room, microphone) from the settings' spans for the
@@ -47,11 +60,10 @@ impl SettingsArgs {
     /// The settings file, the preset, or the default preset, with the flags' overrides;
     /// validated.
     pub fn load(&self) -> anyhow::Result<Settings> {
-        let mut settings = match (&self.config, self.preset) {
-            (Some(path), _) => Settings::load(path)?,
-            (None, Some(Preset::Paper)) => Settings::paper(),
-            (None, Some(Preset::FromScratch)) => Settings::from_scratch(),
-            (None, Some(Preset::Default) | None) => Settings::default(),
+        let preset = self.preset.map(Preset::base);
+        let mut settings = match &self.config {
+            Some(path) => Settings::load_over(path, preset)?,
+            None => preset.unwrap_or(BasePreset::Default).settings(),
         };
         settings.sim.draw_rig |= self.draw_rig;
         if let Some(gain_db) = self.reference_gain_db {

@@ -14,18 +14,22 @@
 //! - [`WarmStartSettings`] (`[warm_start]`): calibration probes, demonstrations and behaviour
 //!   cloning before PPO.
 //! - [`SuccessSettings`] (`[success]`): when an episode matches its reference.
+//! - [`Preset`]: the built-in trees, and the base a settings file is layered over.
 //! - [`ConfigError`] and [`check_range`], the one range check every section uses.
 //!
 //! # Files
 //! Every struct rejects unknown keys (`deny_unknown_fields`), at the top level and in every
 //! section, and every value must have the key's type. A section or key left out takes its value
-//! from [`Settings::default`], so a user file may hold only the keys it changes. To start from the
-//! paper instead, copy `paper.toml` and edit it.
+//! from the file's base preset, so a user file may hold only the keys it changes: the preset its
+//! top-level `base` key names (`base = "paper"`; every preset file names its own, so a copy keeps
+//! it), else the one the caller names ([`Settings::load_over`], the command line's `--preset`),
+//! else the default preset. A `base` and a caller's preset that differ are refused.
 
 mod control;
 mod ipc;
 mod observation;
 pub mod ppo;
+mod preset;
 mod reward;
 pub mod sim;
 mod success;
@@ -42,6 +46,7 @@ pub use control::{
 };
 pub use ipc::IpcSettings;
 pub use observation::{AngleSource, LOOKAHEAD_STEPS_MAX, ObservationMode, ObservationSettings};
+pub use preset::{BASE_KEY, Preset};
 pub use reward::{EndTermsAt, PAPER_HIT_THRESHOLD_DBFS, RewardMode, RewardSettings};
 pub use success::SuccessSettings;
 pub use warm_start::WarmStartSettings;
@@ -94,6 +99,17 @@ pub enum ConfigError {
     /// Values that are each in range contradict each other; the text names the keys and values.
     #[error("settings are inconsistent: {0}")]
     Inconsistent(String),
+    /// The file's `base` key and the caller (`--preset`) name different presets.
+    #[error(
+        "the file builds on `base = \"{file}\"` but `--preset {preset}` was given: drop \
+         `--preset`, or change `base` to \"{preset}\""
+    )]
+    BaseConflict {
+        /// The preset the file's `base` key names.
+        file: Preset,
+        /// The preset the caller named.
+        preset: Preset,
+    },
 }
 
 /// Checks that `value` lies in the closed range `[min, max]`, naming `key` in the error.
@@ -170,22 +186,37 @@ impl Settings {
         }
     }
 
-    /// Parses TOML text and validates it. Missing keys take [`Settings::default`]'s values.
+    /// Parses TOML text over its base preset (its `base` key, else the default preset) and
+    /// validates it.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let settings: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        Self::from_toml_str_over(text, None)
+    }
+
+    /// Parses TOML text over its base preset and validates it. The base is the preset its
+    /// `base` key names, else `preset`, else the default preset; a `base` other than `preset`
+    /// is an error ([`ConfigError::BaseConflict`]).
+    pub fn from_toml_str_over(text: &str, preset: Option<Preset>) -> Result<Self, ConfigError> {
+        let settings = preset::layered(text, preset)?;
         settings.validate()?;
         Ok(settings)
     }
 
-    /// Reads, parses and validates a settings file; every error names the file.
+    /// Reads, parses and validates a settings file over its base preset (its `base` key, else
+    /// the default preset); every error names the file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        Self::load_over(path, None)
+    }
+
+    /// Reads, parses and validates a settings file over its base preset, as
+    /// [`Settings::from_toml_str_over`] chooses it; every error names the file.
+    pub fn load_over(path: impl AsRef<Path>, preset: Option<Preset>) -> Result<Self, ConfigError> {
         let path = path.as_ref();
         let shown = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
             path: shown.clone(),
             reason: e.to_string(),
         })?;
-        Self::from_toml_str(&text).map_err(|error| ConfigError::InFile {
+        Self::from_toml_str_over(&text, preset).map_err(|error| ConfigError::InFile {
             path: shown,
             error: Box::new(error),
         })
@@ -295,10 +326,111 @@ mod tests {
             keys.sort();
             keys
         }
-        let full = keys(&Settings::default().to_toml_string().unwrap());
+        let mut full = keys(&Settings::default().to_toml_string().unwrap());
+        full.push(BASE_KEY.to_owned());
+        full.sort();
         assert_eq!(keys(DEFAULT_TOML), full);
         assert_eq!(keys(FROM_SCRATCH_TOML), full);
         assert_eq!(keys(PAPER_TOML), full);
+    }
+
+    #[test]
+    fn each_preset_file_names_itself_as_its_base() {
+        for (text, preset) in [
+            (DEFAULT_TOML, Preset::Default),
+            (FROM_SCRATCH_TOML, Preset::FromScratch),
+            (PAPER_TOML, Preset::Paper),
+        ] {
+            let table: toml::Table = toml::from_str(text).unwrap();
+            assert_eq!(
+                table.get(BASE_KEY).and_then(toml::Value::as_str),
+                Some(preset.name())
+            );
+        }
+    }
+
+    /// `text` with the lines that set `key` (in any section) left out: a trimmed copy.
+    fn without_key(text: &str, key: &str) -> String {
+        text.lines()
+            .filter(|line| !line.starts_with(&format!("{key} =")))
+            .map(|line| format!("{line}\n"))
+            .collect()
+    }
+
+    #[test]
+    fn a_trimmed_copy_of_paper_toml_takes_its_missing_keys_from_the_paper() {
+        let trimmed = without_key(PAPER_TOML, "action_mode");
+        assert!(!trimmed.contains("action_mode"));
+        let sut = Settings::from_toml_str(&trimmed).unwrap();
+        assert_eq!(sut, Settings::paper());
+    }
+
+    #[test]
+    fn a_file_names_its_base_and_overrides_only_its_keys() {
+        let sut =
+            Settings::from_toml_str("base = \"paper\"\n[control]\ncontrol_hz = 100\n").unwrap();
+        let mut expected = Settings::paper();
+        expected.control.control_hz = 100;
+        assert_eq!(sut, expected);
+    }
+
+    #[test]
+    fn a_base_fills_missing_keys_inside_an_inline_table() {
+        let sut = Settings::from_toml_str(
+            "base = \"paper\"\n[sim.finger]\ntau_m_ms = { nominal = 9.0 }\n",
+        )
+        .unwrap();
+        let mut expected = Settings::paper();
+        expected.sim.finger.tau_m_ms.nominal = 9.0;
+        assert_eq!(sut, expected);
+    }
+
+    #[test]
+    fn the_caller_names_the_base_of_a_file_without_one() {
+        let text = "[control]\ncontrol_hz = 100\n";
+        let sut = Settings::from_toml_str_over(text, Some(Preset::FromScratch)).unwrap();
+        let mut expected = Settings::from_scratch();
+        expected.control.control_hz = 100;
+        assert_eq!(sut, expected);
+        assert_eq!(
+            Settings::from_toml_str_over("base = \"paper\"\n", Some(Preset::Paper)).unwrap(),
+            Settings::paper()
+        );
+    }
+
+    #[test]
+    fn a_base_other_than_the_callers_preset_is_refused_naming_both() {
+        let err =
+            Settings::from_toml_str_over("base = \"paper\"\n", Some(Preset::Default)).unwrap_err();
+        assert_eq!(
+            err,
+            ConfigError::BaseConflict {
+                file: Preset::Paper,
+                preset: Preset::Default
+            }
+        );
+        let message = err.to_string();
+        assert!(message.contains("base = \"paper\""), "{message}");
+        assert!(message.contains("--preset default"), "{message}");
+    }
+
+    #[test]
+    fn an_unknown_base_is_refused_naming_the_presets() {
+        for text in ["base = \"papr\"\n", "base = 3\n"] {
+            let err = Settings::from_toml_str(text).unwrap_err();
+            assert!(
+                matches!(&err, ConfigError::Invalid { key, .. } if key == BASE_KEY),
+                "{err}"
+            );
+            assert!(err.to_string().contains("\"from-scratch\""), "{err}");
+        }
+    }
+
+    #[test]
+    fn an_error_in_a_layered_file_points_at_its_own_line() {
+        let message = parse_error("base = \"paper\"\n\n[control]\ncontrol_hz = \"fifty\"\n");
+        assert!(message.contains("line 4"), "{message}");
+        assert!(message.contains("control_hz"), "{message}");
     }
 
     #[test]
