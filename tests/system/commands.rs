@@ -241,6 +241,48 @@ fn a_settings_file_whose_base_is_not_the_preset_given_is_refused_naming_both() {
 }
 
 #[test]
+fn train_from_a_policy_of_another_hidden_size_or_activation_is_refused_naming_both_layouts() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = policy_file(dir.path());
+    let trained = initial_layout(&Settings::default());
+    for (name, ppo) in [
+        ("hidden", "hidden = [64, 64]"),
+        ("activation", "activation = \"relu\""),
+    ] {
+        let config = dir.path().join(format!("{name}.toml"));
+        std::fs::write(
+            &config,
+            format!("[warm_start]\nenabled = false\n[ppo]\n{ppo}\n"),
+        )
+        .unwrap();
+        let settings = Settings::load(&config).unwrap();
+        let prefix = unique_prefix(&format!("layout-{name}"));
+        let config_arg = config.display().to_string();
+        let run_dir = dir.path().join(format!("run-{name}")).display().to_string();
+        let output = run(&[
+            "train",
+            "--config",
+            &config_arg,
+            "--policy",
+            &policy,
+            "--prefix",
+            &prefix,
+            "--run-dir",
+            &run_dir,
+            "--episodes",
+            "1",
+        ]);
+        let message = stderr(&output);
+        assert_eq!(output.status.code(), Some(1), "{name}: {message}");
+        assert!(message.contains(&trained.to_string()), "{name}: {message}");
+        assert!(
+            message.contains(&initial_layout(&settings).to_string()),
+            "{name}: {message}"
+        );
+    }
+}
+
+#[test]
 fn tap_with_wait_key_plays_one_episode_per_enter_and_stops_at_the_end_of_input() {
     use std::io::Write;
     use std::process::Stdio;

@@ -18,11 +18,12 @@
 //! Progress: a bar on a terminal, else one line per episode on stdout.
 //!
 //! # The initial policy
-//! `--policy FILE` starts from a policy file, played from the first episode (its layout is
-//! kept, so the learner's weights must follow it). Otherwise the controller plays only what the
-//! learner trained: the warm start's script until the clone arrives, or nothing (the finger at
-//! rest) until the learner's first policy does. Its slot is sized by [`initial_layout`]: the
-//! observation the settings build and the learner's actor.
+//! `--policy FILE` starts from a policy file, played from the first episode. Its layout must be
+//! the settings' (the learner's weights follow the settings), else the run is refused naming both
+//! layouts. Otherwise the controller plays only what the learner trained: the warm start's
+//! script until the clone arrives, or nothing (the finger at rest) until the learner's first
+//! policy does. Its slot is sized by [`initial_layout`]: the observation the settings build and
+//! the learner's actor.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -89,7 +90,8 @@ pub struct TrainArgs {
     /// The hand and the microphone.
     #[command(flatten)]
     pub devices: DeviceArgs,
-    /// Start from this policy file, played from the first episode (no warm start).
+    /// Start from this policy file, played from the first episode (no warm start); its layout
+    /// must be the settings'.
     #[arg(long, value_name = "FILE")]
     pub policy: Option<PathBuf>,
     /// Run the loop under SCHED_FIFO with locked memory (warns and goes on when refused).
@@ -131,8 +133,15 @@ pub fn resolve_settings(args: &TrainArgs) -> anyhow::Result<Settings> {
 fn initial_policy(args: &TrainArgs, settings: &Settings) -> anyhow::Result<PolicySlot> {
     match &args.policy {
         Some(path) => {
-            let file = PolicyFile::load(path)
-                .with_context(|| format!("loading the policy {}", path.display()))?;
+            let file =
+                PolicyFile::load_expecting(path, &initial_layout(settings)).with_context(|| {
+                    format!(
+                        "loading the policy {}: the learner trains the settings' actor \
+                         (`ppo.hidden`, `ppo.activation`, the observation) and the controller \
+                         would refuse its weights; give the settings the policy was trained with",
+                        path.display()
+                    )
+                })?;
             Ok(PolicySlot::new(
                 file.weights,
                 file.weights_version,
