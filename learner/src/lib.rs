@@ -12,6 +12,8 @@
 //! - [`export::export`] turns the actor and normaliser into `shared::policy::PolicyWeights`, the
 //!   flat layout the controller runs; [`ipc::LearnerIpc`] moves transitions, episode summaries,
 //!   weights and heartbeats over iceoryx2; [`server::serve`] is the online loop around all of it.
+//!   [`import::import`] is the reverse of the export: a policy file's actor into a trainer, for
+//!   `learner serve --policy FILE`.
 //! - [`offline::OfflineTraining`] trains on the controller's episode logs instead, replaying them
 //!   through the same collector and update.
 //! - [`session::TrainingSession`] is what both share: the run directory, the trainer, an update
@@ -31,6 +33,7 @@ pub mod episode;
 pub mod export;
 pub mod gae;
 pub mod grad_clip;
+pub mod import;
 pub mod ipc;
 pub mod metrics;
 pub mod model;

@@ -1,7 +1,7 @@
 //! `learner`: the command line of soundtap's PPO process.
 //!
 //! `learner serve --run-dir DIR [--config FILE] [--preset default|from-scratch|paper] [--prefix P]
-//! [--resume DIR] [--updates N]` trains from the controller's transitions and
+//! [--resume DIR | --policy FILE] [--updates N]` trains from the controller's transitions and
 //! publishes weights; a progress bar counts updates. Ctrl-C (or SIGTERM) saves a checkpoint and
 //! exits 0.
 //!
@@ -28,6 +28,7 @@ use learner::session::{Progress, SessionOptions, SessionSummary};
 use shared::config::{Preset as BasePreset, Settings};
 use shared::msg::SuccessCriterion;
 use shared::obs::PAPER_DIM;
+use shared::policy::PolicyFile;
 
 /// soundtap's PPO learner: trains on the controller's transitions and pushes policy weights back.
 #[derive(Debug, Parser)]
@@ -133,6 +134,10 @@ struct ServeArgs {
     /// ablation, against which PPO's own contribution is measured.
     #[arg(long)]
     clone_only: bool,
+    /// Start from this policy file, the one the controller plays (`rt-controller train
+    /// --policy FILE`): PPO continues from its actor and version, the critic starts afresh.
+    #[arg(long, value_name = "FILE", conflicts_with = "resume")]
+    policy: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -267,6 +272,14 @@ fn run_serve(args: &ServeArgs) -> Result<()> {
             .map(|s| s.warm_start)
             .filter(|w| w.enabled),
         clone_only: args.clone_only,
+        policy: args
+            .policy
+            .as_ref()
+            .map(|path| {
+                PolicyFile::load(path)
+                    .with_context(|| format!("loading the policy {}", path.display()))
+            })
+            .transpose()?,
     };
     let stop = stop_flag()?;
     let bar = update_bar(args.updates)?;

@@ -38,6 +38,17 @@ impl ObsNormalizer {
         }
     }
 
+    /// Enabled statistics of mean `mean` and variance `var` (exported values, one per input), as
+    /// if merged from `count` observations.
+    pub fn with_statistics(mean: &[f32], var: &[f32], count: f64) -> Self {
+        Self {
+            mean: mean.iter().map(|m| f64::from(*m)).collect(),
+            var: var.iter().map(|v| f64::from(*v)).collect(),
+            count,
+            enabled: true,
+        }
+    }
+
     /// Length of the observations.
     pub fn obs_dim(&self) -> usize {
         self.mean.len()

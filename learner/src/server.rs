@@ -8,10 +8,17 @@
 //! `updates.csv`, due checkpoints), then publish the weights with their new version
 //! ([`WeightsOrigin`] says whether they are the initial weights, a clone or an update).
 //!
+//! With [`ServeOptions::policy`] (`learner serve --policy FILE`, the file the controller was
+//! started from) the learner starts from that policy instead of its initial weights: at the
+//! file's version, so the controller's episodes are fresh to it and its first update is the
+//! next version ([`TrainingSession::adopt_policy`]).
+//!
 //! A controller that plays a version newer than this learner's (a learner that restarted from
 //! an older checkpoint) makes it carry on from past that version: it republishes its weights as
 //! the next one and drops the older lineage's episodes
-//! ([`RolloutCollector::start_lineage_at`]).
+//! ([`RolloutCollector::start_lineage_at`]). A learner whose weights are still the untrained
+//! initial ones cannot carry on from a trained policy it never saw: it stops with
+//! [`ServeError::UntrainedBesideTrained`], which names the fix.
 //! On a stop request (Ctrl-C) or after the requested number of updates it saves a final
 //! checkpoint and returns. The run directory's files are those of [`crate::session`].
 
@@ -21,7 +28,7 @@ use std::time::Duration;
 use iceoryx2::service::Service;
 use shared::config::WarmStartSettings;
 use shared::msg::{Heartbeat, Phase, ProcessRole, WeightsOrigin};
-use shared::policy::PolicyWeights;
+use shared::policy::{PolicyFile, PolicyWeights};
 use thiserror::Error;
 
 use crate::clock::monotonic_ns;
@@ -50,6 +57,9 @@ pub struct ServeOptions {
     /// Clone the demonstrations but never run a PPO update (the `clone-only` ablation): full
     /// rollouts are dropped, counted as stale.
     pub clone_only: bool,
+    /// The policy to start from instead of the initial weights (the controller's `--policy`
+    /// file), for a fresh session.
+    pub policy: Option<PolicyFile>,
 }
 
 /// A failure of the training loop.
@@ -61,6 +71,21 @@ pub enum ServeError {
     /// The session could not start, write its files or checkpoint.
     #[error(transparent)]
     Session(#[from] SessionError),
+    /// The controller plays a trained policy while this learner holds untrained weights.
+    #[error(
+        "the controller plays policy version {controller_version}, which this learner never \
+         trained: it started afresh (version {learner_version}, untrained weights), so every \
+         episode would be stale to it and its weights would be refused. Start the learner from \
+         the controller's policy with `learner serve --policy FILE` (the file given to \
+         `rt-controller train --policy`, or the run's policy.bin), or resume the run that trained \
+         it with `--resume DIR`"
+    )]
+    UntrainedBesideTrained {
+        /// The newest version the controller's transitions carry.
+        controller_version: u64,
+        /// The version of this learner's weights.
+        learner_version: u64,
+    },
 }
 
 /// How a `serve` session ended.
@@ -103,24 +128,40 @@ struct Server<'a, S: Service> {
     collector: RolloutCollector,
     /// Transitions per rollout (`ppo.n_steps`).
     n_steps: usize,
-    /// Origin of the weights the session started with.
-    start_origin: WeightsOrigin,
+    /// Origin of the current weights.
+    origin: WeightsOrigin,
     last_heartbeat_ns: u64,
 }
 
 impl<'a, S: Service> Server<'a, S> {
     /// Opens the session and the services and publishes the weights the session starts with.
     fn start(options: &'a ServeOptions) -> Result<Self, ServeError> {
-        let session = TrainingSession::open(&options.session)?;
+        let mut session = TrainingSession::open(&options.session)?;
+        if let Some(policy) = &options.policy {
+            let learning_rate = options
+                .warm_start
+                .as_ref()
+                .map_or(session.trainer().settings().learning_rate, |warm| {
+                    warm.ppo_learning_rate
+                });
+            session.adopt_policy(&policy.weights, policy.weights_version, learning_rate)?;
+            tracing::info!(
+                policy_version = policy.weights_version,
+                learning_rate,
+                "starting from the controller's policy"
+            );
+        }
         let layout = policy_layout(session.trainer());
         let ipc = LearnerIpc::<S>::open(&options.prefix, layout.n_params())?;
         tracing::info!(prefix = %options.prefix, %layout, "learner ready");
-        let start_origin =
-            if session.trainer().counters().updates > 0 || options.session.resume.is_some() {
-                WeightsOrigin::Update
-            } else {
-                WeightsOrigin::Initial
-            };
+        let trained = session.trainer().counters().updates > 0
+            || options.session.resume.is_some()
+            || options.policy.is_some();
+        let origin = if trained {
+            WeightsOrigin::Update
+        } else {
+            WeightsOrigin::Initial
+        };
         let settings = session.trainer().settings();
         let collector = RolloutCollector::new(session.trainer().obs_dim(), settings.max_policy_lag);
         let server = Self {
@@ -129,10 +170,10 @@ impl<'a, S: Service> Server<'a, S> {
             session,
             ipc,
             collector,
-            start_origin,
+            origin,
             last_heartbeat_ns: 0,
         };
-        server.publish(&server.session.save_policy()?, start_origin)?;
+        server.publish(&server.session.save_policy()?, origin)?;
         Ok(server)
     }
 
@@ -155,12 +196,19 @@ impl<'a, S: Service> Server<'a, S> {
     }
 
     /// When the controller plays a version this learner never published (a lineage before a
-    /// restart), carries on past it with the current weights, so they are newer to it.
+    /// restart), carries on past it with the current weights, so they are newer to it; refuses
+    /// to when they are untrained.
     fn follow_a_newer_controller(&mut self) -> Result<(), ServeError> {
         let version = self.session.trainer().counters().policy_version;
         let newest_seen = self.collector.newest_version_seen();
         if newest_seen <= version {
             return Ok(());
+        }
+        if self.origin == WeightsOrigin::Initial {
+            return Err(ServeError::UntrainedBesideTrained {
+                controller_version: newest_seen,
+                learner_version: version,
+            });
         }
         let adopted = newest_seen + 1;
         let discarded = self.collector.start_lineage_at(adopted);
@@ -171,7 +219,7 @@ impl<'a, S: Service> Server<'a, S> {
             discarded_episodes = discarded,
             "the controller plays a newer version than this learner's; carrying on from it"
         );
-        self.publish(&self.session.save_policy()?, self.start_origin)
+        self.publish(&self.session.save_policy()?, self.origin)
     }
 
     /// Appends the waiting episode summaries to `episodes.csv`.
@@ -226,6 +274,7 @@ impl<'a, S: Service> Server<'a, S> {
             policy_version = self.session.trainer().counters().policy_version,
             "cloned the warm start's demonstrations"
         );
+        self.origin = WeightsOrigin::Clone;
         self.publish(&weights, WeightsOrigin::Clone)
     }
 
@@ -246,6 +295,7 @@ impl<'a, S: Service> Server<'a, S> {
             self.ipc
                 .publish_heartbeat(self.heartbeat(Phase::Updating))?;
             let updated = self.session.update(&rollout, self.collector.dropped())?;
+            self.origin = WeightsOrigin::Update;
             self.publish(&updated.weights, WeightsOrigin::Update)?;
             on_update(&Progress {
                 row: updated.row,

@@ -27,6 +27,7 @@ use crate::bc::BcStats;
 use crate::checkpoint::{self, CheckpointError};
 use crate::clock::monotonic_ns;
 use crate::export::export;
+use crate::import::{ImportError, import};
 use crate::metrics::{EpisodeLog, UpdateLog, UpdateRow};
 use crate::rollout::{DropCounts, Rollout};
 use crate::trainer::Trainer;
@@ -83,6 +84,9 @@ pub enum SessionError {
     /// `resume` names a directory with no checkpoint.
     #[error("no checkpoint found in {0}")]
     NoCheckpoint(PathBuf),
+    /// A policy to start from does not fit the settings.
+    #[error("cannot start from the policy: {0}")]
+    Import(#[from] ImportError),
     /// The settings do not serialise (should not happen).
     #[error("cannot write the settings: {0}")]
     Settings(String),
@@ -200,6 +204,18 @@ impl TrainingSession {
         let weights = self.save_policy()?;
         checkpoint::save(&self.trainer, &self.run_dir.join(CHECKPOINTS_DIR))?;
         Ok((stats, weights))
+    }
+
+    /// Starts from `policy` instead of the initial actor ([`import`]): its weights become policy
+    /// `version`, PPO goes on at `learning_rate`.
+    pub fn adopt_policy(
+        &mut self,
+        policy: &PolicyWeights,
+        version: u64,
+        learning_rate: f64,
+    ) -> Result<(), SessionError> {
+        import(&mut self.trainer, policy, version, learning_rate)?;
+        Ok(())
     }
 
     /// Carries on the version count from `version` ([`Trainer::adopt_version`]).

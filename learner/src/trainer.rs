@@ -16,6 +16,7 @@ use shared::msg::Transition;
 
 use crate::adam::{AdamConfig, FusedAdam};
 use crate::bc::{self, BcBatch, BcConfig, BcStats};
+use crate::import::ImportedActor;
 use crate::model::{ActorCritic, ActorCriticConfig};
 use crate::normalizer::ObsNormalizer;
 use crate::ppo::{self, PpoBatch, UpdateStats};
@@ -165,6 +166,29 @@ impl Trainer {
                 .clone()
                 .map(|tensor| Tensor::<1>::full([1], ceiling, &tensor.device()).require_grad());
         }
+    }
+
+    /// Puts `actor` in place of the current actor, log-std and normaliser ([`crate::import`]) as
+    /// policy `version`; the critic stays, Adam starts afresh at `learning_rate`.
+    pub(crate) fn replace_actor(&mut self, actor: ImportedActor, version: u64, learning_rate: f64) {
+        for (layer, (weight, bias)) in self.model.actor.layers.iter_mut().zip(actor.layers) {
+            let dims = layer.weight.val().dims();
+            let d_output = dims[1];
+            layer.weight = Param::from_tensor(Tensor::<2>::from_data(
+                TensorData::new(weight, dims),
+                &self.device,
+            ));
+            layer.bias = Some(Param::from_tensor(Tensor::<1>::from_data(
+                TensorData::new(bias, [d_output]),
+                &self.device,
+            )));
+        }
+        self.model.log_std =
+            Param::from_tensor(Tensor::<1>::full([1], actor.log_std, &self.device));
+        self.normalizer = actor.normalizer;
+        self.optimizer = adam(&self.settings);
+        self.learning_rate = learning_rate;
+        self.counters.policy_version = version;
     }
 
     /// Carries on the version count from `version`: the current weights become that version

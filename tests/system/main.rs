@@ -10,6 +10,7 @@ mod train_free;
 mod train_from_scratch;
 mod train_ipc;
 mod train_offline;
+mod train_policy_file;
 mod train_serial;
 
 #[test]

@@ -20,10 +20,10 @@
 //! # The initial policy
 //! `--policy FILE` starts from a policy file, played from the first episode. Its layout must be
 //! the settings' (the learner's weights follow the settings), else the run is refused naming both
-//! layouts. Otherwise the controller plays only what the learner trained: the warm start's
-//! script until the clone arrives, or nothing (the finger at rest) until the learner's first
-//! policy does. Its slot is sized by [`initial_layout`]: the observation the settings build and
-//! the learner's actor.
+//! layouts; the learner continues from it with `learner serve --policy FILE`. Otherwise the
+//! controller plays only what the learner trained: the warm start's script until the clone
+//! arrives, or nothing (the finger at rest) until the learner's first policy does. Its slot is
+//! sized by [`initial_layout`]: the observation the settings build and the learner's actor.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -91,7 +91,7 @@ pub struct TrainArgs {
     #[command(flatten)]
     pub devices: DeviceArgs,
     /// Start from this policy file, played from the first episode (no warm start); its layout
-    /// must be the settings'.
+    /// must be the settings'. Start the learner with the same `--policy FILE`.
     #[arg(long, value_name = "FILE")]
     pub policy: Option<PathBuf>,
     /// Run the loop under SCHED_FIFO with locked memory (warns and goes on when refused).
