@@ -5,7 +5,8 @@
 //! never touched.
 //!
 //! The `file` plugin's `null` slave gives no real-time pacing, so these tests check content,
-//! format choice and timestamps, not timing.
+//! format choice and timestamps, not timing. A machine without ALSA's configuration skips them
+//! through `test_support::skip` (a failure under CI, which always has it).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -35,10 +36,13 @@ fn known_samples() -> Vec<i16> {
 }
 
 impl TapFileHome {
-    /// `None` (with the reason printed) when this machine has no ALSA configuration.
-    fn prepare(test: &str) -> Option<Self> {
+    /// `None` when this machine has no ALSA configuration, after [`test_support::skip`] said
+    /// so (a failure under CI).
+    fn prepare() -> Option<Self> {
         if !Path::new(ALSA_CONF).exists() {
-            println!("SKIP {test}: {ALSA_CONF} is missing, so libasound cannot load any PCM here");
+            test_support::skip(format_args!(
+                "{ALSA_CONF} is missing, so libasound cannot load any PCM here"
+            ));
             return None;
         }
         let dir = tempfile::tempdir().expect("temp dir");
@@ -95,7 +99,7 @@ fn as_u64s(value: &serde_json::Value) -> Vec<u64> {
 
 #[test]
 fn cpal_capture_delivers_the_files_samples_in_order_on_the_controller_clock() {
-    let Some(home) = TapFileHome::prepare("cpal_capture") else {
+    let Some(home) = TapFileHome::prepare() else {
         return;
     };
     const COUNT: usize = 22_050;
@@ -163,7 +167,7 @@ fn cpal_capture_delivers_the_files_samples_in_order_on_the_controller_clock() {
 
 #[test]
 fn record_writes_the_captured_samples_as_16_bit_wav() {
-    let Some(home) = TapFileHome::prepare("record through cpal") else {
+    let Some(home) = TapFileHome::prepare() else {
         return;
     };
     let out = home.path("clip.wav");
@@ -196,7 +200,7 @@ fn record_writes_the_captured_samples_as_16_bit_wav() {
 
 #[test]
 fn devices_lists_the_file_plugin_input_and_how_it_opens() {
-    let Some(home) = TapFileHome::prepare("devices through cpal") else {
+    let Some(home) = TapFileHome::prepare() else {
         return;
     };
     let output = home.probe(&["devices"]);
@@ -209,11 +213,11 @@ fn devices_lists_the_file_plugin_input_and_how_it_opens() {
 
 #[test]
 fn the_default_input_without_a_sound_card_is_reported_as_no_device() {
-    let Some(home) = TapFileHome::prepare("default input without a card") else {
+    let Some(home) = TapFileHome::prepare() else {
         return;
     };
     if Path::new("/dev/snd").exists() {
-        println!("SKIP default input without a card: this machine has /dev/snd");
+        test_support::skip("this machine has /dev/snd, so its default input may open");
         return;
     }
     let output = home.probe(&["samples", "--count", "10"]);

@@ -752,7 +752,7 @@ mod tests {
             .map(|n| std::path::Path::new(dir).join(format!("{n}.wav")))
             .collect();
         if !paths.iter().all(|p| p.exists()) {
-            println!("SKIPPED: the human reference clips are not in {dir}");
+            test_support::skip(format_args!("the human reference clips are not in {dir}"));
             return;
         }
         let mut report = CalibrationReport::default();
