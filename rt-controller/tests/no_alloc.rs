@@ -55,6 +55,13 @@ fn fixture(settings: Settings) -> Fixture {
     })
 }
 
+/// Without this, a binary whose counter counted nothing would pass every test below.
+#[test]
+fn the_counter_sees_an_allocation() {
+    let ((), allocations) = allocations_in(|| drop(std::hint::black_box(vec![1u8; 64])));
+    assert_eq!(allocations, 1);
+}
+
 #[test]
 fn a_thousand_steps_on_the_simulator_allocate_nothing_on_the_loop_thread() {
     let fixture = fixture(Settings::default());

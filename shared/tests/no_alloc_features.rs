@@ -24,6 +24,13 @@ fn tap_clip() -> Vec<f32> {
         .collect()
 }
 
+/// Without this, a binary whose counter counted nothing would pass every test below.
+#[test]
+fn the_counter_sees_an_allocation() {
+    let ((), allocations) = allocations_in(|| drop(std::hint::black_box(vec![1u8; 64])));
+    assert_eq!(allocations, 1);
+}
+
 #[test]
 fn window_rms_dbfs_allocates_nothing_over_many_calls() {
     let clip = tap_clip();
