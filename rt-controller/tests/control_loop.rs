@@ -176,42 +176,83 @@ fn each_steps_amplitude_reward_is_eq_1_of_its_own_window_against_the_reference()
     );
 }
 
+/// The steps a loop on absolute deadlines runs in an episode of `n_steps` when the clock jumps
+/// forward by `jump_ns` right after step `step`, for each `(step, jump_ns)` of `jumps`, worked out
+/// from the rule alone: a deadline the clock has passed is skipped, one it stands on is kept,
+/// and no step is due after the last. Gives each step as `(step, deadline - t0, deadlines skipped
+/// just before it)`, and the deadlines skipped in all (those past the end included).
+fn expected_steps(n_steps: u32, jumps: &[(u32, u64)]) -> (Vec<(u32, u64, u64)>, u64) {
+    let mut steps = Vec::new();
+    let (mut k, mut skipped, mut total_skipped) = (0u32, 0u64, 0u64);
+    while k < n_steps {
+        steps.push((k, u64::from(k) * PERIOD_NS, skipped));
+        if k + 1 == n_steps {
+            break;
+        }
+        let jump_ns = jumps.iter().find(|(step, _)| *step == k).map_or(0, |j| j.1);
+        // The clock stood on deadline k; the deadlines after it that now lie behind it are missed.
+        skipped = jump_ns.div_ceil(PERIOD_NS).saturating_sub(1);
+        total_skipped += skipped;
+        k = k.saturating_add(1 + u32::try_from(skipped).unwrap());
+    }
+    (steps, total_skipped)
+}
+
 #[test]
-fn the_loop_keeps_its_period_exactly_over_ten_thousand_steps() {
+fn the_loop_keeps_its_absolute_deadlines_through_injected_clock_jumps() {
+    const STEPS: u32 = 120;
+    let jumps = [
+        // Jitter inside a period: nothing is missed.
+        (3, PERIOD_NS / 3),
+        // Exactly onto the next deadline: it is kept.
+        (10, PERIOD_NS),
+        // One nanosecond past it: it is missed.
+        (20, PERIOD_NS + 1),
+        // Exactly onto the deadline after next: the one between is missed.
+        (30, 2 * PERIOD_NS),
+        (40, 2 * PERIOD_NS - 1),
+        // Three and a half periods: three missed, then one more stall straight after.
+        (50, 3 * PERIOD_NS + PERIOD_NS / 2),
+        (54, PERIOD_NS + 1),
+        // Past the end of the episode: no step runs after it.
+        (STEPS - 3, 3 * PERIOD_NS + PERIOD_NS / 2),
+    ];
+    // The extended observation needs the reference's tracks for `STEPS` steps; paper's does not.
     let mut settings = Fixture::new().settings;
     settings.observation = ObservationSettings::paper();
     let fixture = Fixture::with_settings(settings);
     let mut config = fixture.config();
-    config.n_steps = 10_000;
-    config.watchdog = WatchdogLimits::derived(100 * MS, config.n_steps);
-    let (mut sut, world) = fixture.started_with(
+    config.n_steps = STEPS;
+    config.watchdog = WatchdogLimits::derived(100 * MS, STEPS);
+    let (mut sut, _world) = fixture.started_with(
         fixture.initial_policy(),
         Outbox::detached(16),
         config,
         |hand| hand,
     );
     let (mut scorer, _) = fixture.scorers();
+    let clock = sut.clock().clone();
     let t0_ns = sut.begin_episode();
-    let mut steps = 0u64;
+    let mut steps = Vec::new();
     while let Some(report) = sut.step(&mut scorer) {
-        assert_eq!(u64::from(report.step), steps);
-        assert_eq!(report.skipped, 0);
-        assert_eq!(report.deadline_ns, t0_ns + steps * PERIOD_NS);
-        assert_eq!(sut.clock().now_ns(), report.deadline_ns);
-        steps += 1;
+        steps.push((report.step, report.deadline_ns - t0_ns, report.skipped));
+        if let Some(&(_, jump_ns)) = jumps.iter().find(|(step, _)| *step == report.step) {
+            clock.advance_ns(jump_ns);
+        }
     }
-    assert_eq!(steps, 10_000);
-    assert_eq!(sut.guard().counters().missed_deadlines, 0);
-    let last_ns = t0_ns + 9_999 * PERIOD_NS;
-    assert!((last_ns - MS..=last_ns).contains(&world.time_ns()));
-    let recorded = sut.transitions();
-    assert_eq!(recorded.len(), 10_000);
-    assert!(
-        recorded
-            .iter()
-            .enumerate()
-            .all(|(k, t)| t.t_step_ns == t0_ns + k as u64 * PERIOD_NS)
-    );
+    let (want, total_skipped) = expected_steps(STEPS, &jumps);
+    assert_eq!(steps, want);
+    assert_eq!(sut.guard().counters().missed_deadlines, total_skipped);
+    let recorded: Vec<(u32, u64)> = sut
+        .transitions()
+        .iter()
+        .map(|t| (t.step, t.t_step_ns - t0_ns))
+        .collect();
+    let want_recorded: Vec<(u32, u64)> = want.iter().map(|&(k, at, _)| (k, at)).collect();
+    assert_eq!(recorded, want_recorded);
+    let flags = sut.guard().episode_flags();
+    assert!(flags.contains(EpisodeFlags::DEADLINE_MISSED));
+    assert!(!flags.contains(EpisodeFlags::SAFETY_TRIP), "{flags:?}");
 }
 
 #[test]
