@@ -8,7 +8,8 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rt_controller::hand::protocol::{self, REPLY_V3_LEN, ReplyV3};
+
+use super::wire::{self, REPLY_LEN, Reply};
 
 /// Which faults to inject; 0 switches a fault off.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -71,13 +72,6 @@ fn every(n: u32, count: u64) -> bool {
     n > 0 && count.is_multiple_of(u64::from(n))
 }
 
-fn stuffed(body: &[u8]) -> Vec<u8> {
-    let mut out = vec![0u8; 2 + 2 * body.len()];
-    let n = protocol::stuff(body, &mut out).expect("buffer sized for the worst case");
-    out.truncate(n);
-    out
-}
-
 impl FaultInjector {
     /// An injector for `plan` with random stream `seed`.
     pub fn new(plan: FaultPlan, seed: u64) -> Self {
@@ -100,7 +94,7 @@ impl FaultInjector {
     }
 
     /// Shapes the next reply for the wire.
-    pub fn shape(&mut self, reply: &ReplyV3) -> Outgoing {
+    pub fn shape(&mut self, reply: &Reply) -> Outgoing {
         self.replies += 1;
         let n = self.replies;
         let plan = self.plan;
@@ -110,10 +104,10 @@ impl FaultInjector {
         if every(plan.drop_every, n) {
             fate = ReplyFate::Dropped;
         } else if every(plan.truncate_every, n) {
-            body.truncate(self.rng.random_range(3..REPLY_V3_LEN));
+            body.truncate(self.rng.random_range(3..REPLY_LEN));
             fate = ReplyFate::Truncated;
         } else if every(plan.flip_every, n) {
-            let byte = self.rng.random_range(0..REPLY_V3_LEN);
+            let byte = self.rng.random_range(0..REPLY_LEN);
             body[byte] ^= 1 << self.rng.random_range(0..8u32);
             fate = ReplyFate::Flipped;
         } else if every(plan.delay_every, n) {
@@ -125,7 +119,7 @@ impl FaultInjector {
             bytes.extend((0..plan.noise_len).map(|_| self.rng.random::<u8>()));
         }
         if fate != ReplyFate::Dropped {
-            bytes.extend(stuffed(&body));
+            bytes.extend(wire::stuff(&body));
         }
         Outgoing {
             bytes,
@@ -139,10 +133,21 @@ impl FaultInjector {
 
 #[cfg(test)]
 mod tests {
+    // The replies are read back by the driver's decoder (`rt_controller::hand::protocol`), so
+    // these tests also check that the two independent codecs agree.
     use super::*;
-    use rt_controller::hand::protocol::{FrameError, UnstuffEvent, Unstuffer};
+    use rt_controller::hand::protocol::{FrameError, ReplyV3, UnstuffEvent, Unstuffer};
 
-    fn reply() -> ReplyV3 {
+    fn reply() -> Reply {
+        Reply {
+            header: 0x12,
+            positions_counts: [6258, 3276, 3276, 3276, 3276, -3276],
+            ..Reply::default()
+        }
+    }
+
+    /// What the driver decodes from `reply()`.
+    fn decoded() -> ReplyV3 {
         ReplyV3 {
             header: 0x12,
             positions_counts: [6258, 3276, 3276, 3276, 3276, -3276],
@@ -203,12 +208,12 @@ mod tests {
             let bodies = frames(&out.bytes);
             if n % 3 == 0 {
                 assert_eq!(out.fate, ReplyFate::Truncated);
-                assert!(bodies[0].len() < REPLY_V3_LEN);
+                assert!(bodies[0].len() < REPLY_LEN);
             } else if n % 2 == 0 {
                 assert_eq!(out.fate, ReplyFate::Flipped);
                 assert!(ReplyV3::decode(&bodies[0]).is_err());
             } else {
-                assert_eq!(ReplyV3::decode(&bodies[0]), Ok(reply()));
+                assert_eq!(ReplyV3::decode(&bodies[0]), Ok(decoded()));
             }
         }
     }

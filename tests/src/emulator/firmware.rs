@@ -1,6 +1,7 @@
 //! The hand's firmware as a pure state machine: [`Firmware`] turns unstuffed host frames into
 //! variant-3 replies, tracks API mode and its 300 ms watchdog, and moves six [`FingerModel`]s.
-//! [`FirmwareStats`] counts what it saw.
+//! [`FirmwareStats`] counts what it saw. Frames are read and replies built by the emulator's own
+//! codec ([`super::wire`]), not the driver's.
 //!
 //! | Host frame | Firmware |
 //! |---|---|
@@ -13,11 +14,8 @@
 //! Outside API mode the fingers hold where they are. Currents are synthetic (a holding current
 //! plus a share proportional to the commanded speed); status bits are always 0.
 
-use rt_controller::hand::protocol::{
-    self, FINGER_COUNT, FrameError, HostFrame, ICD_VELOCITY_COUNTS_PER_RAD_S, ReplyV3, ReplyVariant,
-};
-
 use super::finger::{FingerModel, FingerParams};
+use super::wire::{self, Command, MOTORS, Rejection, Reply};
 
 /// The API-mode watchdog (ns).
 pub const API_WATCHDOG_NS: u64 = 300_000_000;
@@ -25,8 +23,6 @@ pub const API_WATCHDOG_NS: u64 = 300_000_000;
 const FLEXOR_RANGE_RAD: [f64; 2] = [0.0, 1.745_329_251_994_329_5];
 /// Joint range of the thumb rotator: -100°..0 (rad).
 const ROTATOR_RANGE_RAD: [f64; 2] = [-1.745_329_251_994_329_5, 0.0];
-/// Rotor-velocity counts per joint rad/s of the thumb rotator (gear 162.45:1, rotor rad/s × 4).
-const ROTATOR_VELOCITY_COUNTS_PER_RAD_S: f32 = 4.0 * 162.45;
 /// Synthetic current: held (A) and added at full commanded speed (A).
 const HOLD_CURRENT_A: f64 = 0.02;
 const SPEED_CURRENT_A: f64 = 0.3;
@@ -60,7 +56,7 @@ pub struct FirmwareStats {
 #[derive(Debug, Clone)]
 pub struct Firmware {
     address: u8,
-    fingers: [FingerModel; FINGER_COUNT],
+    fingers: [FingerModel; MOTORS],
     api_mode: bool,
     last_valid_ns: u64,
     stats: FirmwareStats,
@@ -68,15 +64,10 @@ pub struct Firmware {
 
 impl Firmware {
     /// Firmware at `address` with the fingers at `pose_rad` (index first) at time `t_ns`.
-    pub fn new(
-        address: u8,
-        pose_rad: [f32; FINGER_COUNT],
-        params: FingerParams,
-        t_ns: u64,
-    ) -> Self {
+    pub fn new(address: u8, pose_rad: [f32; MOTORS], params: FingerParams, t_ns: u64) -> Self {
         let mut index = 0;
         let fingers = pose_rad.map(|angle_rad| {
-            let range = if index == FINGER_COUNT - 1 {
+            let range = if index == MOTORS - 1 {
                 ROTATOR_RANGE_RAD
             } else {
                 FLEXOR_RANGE_RAD
@@ -112,74 +103,69 @@ impl Firmware {
     }
 
     /// Handles one unstuffed frame received at `now_ns`; returns the reply to send, if any.
-    pub fn handle(&mut self, now_ns: u64, body: &[u8]) -> Option<ReplyV3> {
+    pub fn handle(&mut self, now_ns: u64, body: &[u8]) -> Option<Reply> {
         self.tick(now_ns);
         self.stats.frames += 1;
-        let frame = match protocol::decode_host_frame(body, self.address) {
+        let frame = match wire::decode_command(body, self.address) {
             Ok(frame) => frame,
-            Err(FrameError::Checksum) => {
+            Err(Rejection::Checksum) => {
                 self.stats.bad_checksums += 1;
                 return None;
             }
-            Err(FrameError::ForeignAddress { .. }) => {
+            Err(Rejection::ForeignAddress) => {
                 self.stats.foreign_frames += 1;
                 return None;
             }
-            Err(_) => {
+            Err(Rejection::TooShort | Rejection::Length) => {
                 self.stats.malformed_frames += 1;
                 return None;
             }
         };
         self.last_valid_ns = now_ns;
         match frame {
-            HostFrame::Position {
+            Command::Position {
                 header,
                 targets_counts,
-            } if is_variant_3(header) => {
+            } if wire::asks_for_variant_3(header) => {
                 self.stats.position_commands += 1;
                 if !self.api_mode {
                     self.api_mode = true;
                     self.stats.api_entries += 1;
                 }
                 for (finger, counts) in self.fingers.iter_mut().zip(targets_counts) {
-                    finger.set_target(f64::from(protocol::counts_to_angle(counts)));
+                    finger.set_target(wire::counts_to_angle(counts));
                 }
                 Some(self.reply(header))
             }
-            HostFrame::ReadOnly { header } if is_variant_3(header) => {
+            Command::ReadOnly { header } if wire::asks_for_variant_3(header) => {
                 self.stats.read_only_requests += 1;
                 Some(self.reply(header))
             }
-            HostFrame::ExitApi => {
+            Command::ExitApi => {
                 self.stats.exits += 1;
                 self.api_mode = false;
                 self.hold_all();
                 None
             }
-            HostFrame::Position { .. } | HostFrame::ReadOnly { .. } | HostFrame::Other { .. } => {
+            Command::Position { .. } | Command::ReadOnly { .. } | Command::Other { .. } => {
                 self.stats.unsupported_frames += 1;
                 None
             }
         }
     }
 
-    fn reply(&self, header: u8) -> ReplyV3 {
-        let mut reply = ReplyV3 {
+    fn reply(&self, header: u8) -> Reply {
+        let mut reply = Reply {
             header,
-            ..ReplyV3::default()
+            ..Reply::default()
         };
         for (i, finger) in self.fingers.iter().enumerate() {
-            let scale = if i == FINGER_COUNT - 1 {
-                ROTATOR_VELOCITY_COUNTS_PER_RAD_S
-            } else {
-                ICD_VELOCITY_COUNTS_PER_RAD_S
-            };
             let share = finger.commanded_speed_rad_s().abs() / 8.07;
             let current_a = HOLD_CURRENT_A + SPEED_CURRENT_A * share;
-            reply.positions_counts[i] = protocol::angle_to_counts(finger.angle_rad() as f32);
-            reply.currents_counts[i] = protocol::amps_to_counts(current_a as f32);
+            reply.positions_counts[i] = wire::angle_to_counts(finger.angle_rad());
+            reply.currents_counts[i] = wire::amps_to_counts(current_a);
             reply.rotor_velocities_counts[i] =
-                protocol::velocity_to_counts(finger.velocity_rad_s() as f32, scale);
+                wire::joint_velocity_to_counts(i, finger.velocity_rad_s());
         }
         reply
     }
@@ -205,14 +191,14 @@ impl Firmware {
     }
 }
 
-fn is_variant_3(header: u8) -> bool {
-    ReplyVariant::from_header(header) == Some(ReplyVariant::PositionCurrentVelocity)
-}
-
 #[cfg(test)]
 mod tests {
+    // Commands here are built by the driver's encoder (`rt_controller::hand::protocol`), so
+    // these tests also check that the two independent codecs agree.
     use super::*;
-    use rt_controller::hand::protocol::{PositionCommand, encode_short_command};
+    use rt_controller::hand::protocol::{
+        self, ICD_VELOCITY_COUNTS_PER_RAD_S, PositionCommand, encode_short_command,
+    };
 
     const MS: u64 = 1_000_000;
 

@@ -1,7 +1,8 @@
 //! An Ability Hand firmware emulator on a pseudo-terminal: [`Emulator`] (a running emulator and
 //! its controls), [`EmulatorConfig`], [`EmulatorStatus`], and the parts it is made of:
-//! [`firmware`] (protocol state machine and watchdog), [`finger`] (joint dynamics) and
-//! [`faults`] (line faults).
+//! [`firmware`] (protocol state machine and watchdog), [`finger`] (joint dynamics), [`faults`]
+//! (line faults) and [`wire`] (the hand's side of the serial protocol, written from the protocol
+//! notes and sharing no code with the driver's `rt_controller::hand::protocol`).
 //!
 //! The emulator opens a pty pair; the controller opens the slave path like a real UART
 //! (`SerialHand::open`). A thread reads the master, unstuffs, lets the firmware answer, applies
@@ -15,6 +16,7 @@
 pub mod faults;
 pub mod finger;
 pub mod firmware;
+pub mod wire;
 
 use std::io::{self, Read, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,13 +25,13 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use rt_controller::clock::{Clock, MonotonicClock};
-use rt_controller::hand::protocol::{self, FINGER_COUNT, UnstuffEvent, Unstuffer};
 use rt_controller::hand::serial::SerialHandSettings;
 use serialport::{SerialPort, TTYPort};
 
 use faults::{FaultInjector, FaultPlan, ReplyFate};
 use finger::FingerParams;
 use firmware::{Firmware, FirmwareStats};
+use wire::{Command, Deframer, MOTORS, Reply};
 
 /// How the emulated hand behaves.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,7 +43,7 @@ pub struct EmulatorConfig {
     /// Firmware processing time before a reply starts (ns).
     pub latency_ns: u64,
     /// Initial joint angles, index first (rad; the thumb rotator is negative).
-    pub initial_pose_rad: [f32; FINGER_COUNT],
+    pub initial_pose_rad: [f32; MOTORS],
     /// Joint dynamics.
     pub finger: FingerParams,
     /// Faults from the start.
@@ -57,7 +59,7 @@ impl Default for EmulatorConfig {
         let idle = 15f32.to_radians();
         Self {
             baud: 460_800,
-            address: protocol::DEFAULT_ADDRESS,
+            address: wire::DEFAULT_ADDRESS,
             latency_ns: 100_000,
             initial_pose_rad: [0.2, idle, idle, idle, idle, -idle],
             finger: FingerParams::default(),
@@ -211,7 +213,7 @@ struct Worker {
     shared: Arc<Shared>,
     firmware: Firmware,
     injector: FaultInjector,
-    unstuffer: Unstuffer,
+    deframer: Deframer,
     clock: MonotonicClock,
 }
 
@@ -230,7 +232,7 @@ impl Worker {
             shared,
             firmware,
             injector,
-            unstuffer: Unstuffer::new(),
+            deframer: Deframer::new(),
             clock,
         }
     }
@@ -257,11 +259,11 @@ impl Worker {
             // A plan set before the controller wrote this frame applies to its reply.
             let mut hang_up = self.take_requests();
             for &byte in &buf[..n] {
-                if self.unstuffer.push(byte) != UnstuffEvent::Frame {
+                let Some(body) = self.deframer.push(byte) else {
                     continue;
-                }
-                let body = self.unstuffer.frame().to_vec();
-                let command_done_ns = arrival_ns + self.wire_ns(stuffed_len(&body));
+                };
+                let body = body.to_vec();
+                let command_done_ns = arrival_ns + self.wire_ns(wire::stuff(&body).len());
                 if let Some(reply) = self.firmware.handle(arrival_ns, &body) {
                     if let Some(target) = accepted_index_target(&body, self.config.address) {
                         self.log(|s| s.accepted_index_targets.push(target));
@@ -299,12 +301,7 @@ impl Worker {
     }
 
     /// Paces and writes one reply; true when the plan says to hang up after it.
-    fn send(
-        &mut self,
-        master: &mut TTYPort,
-        command_done_ns: u64,
-        reply: &protocol::ReplyV3,
-    ) -> bool {
+    fn send(&mut self, master: &mut TTYPort, command_done_ns: u64, reply: &Reply) -> bool {
         let out = self.injector.shape(reply);
         {
             let mut status = lock(&self.shared.status);
@@ -351,19 +348,10 @@ impl Worker {
     }
 }
 
-/// Bytes `body` takes on the line once stuffed (two flags, escapes doubled).
-fn stuffed_len(body: &[u8]) -> usize {
-    let escapes = body
-        .iter()
-        .filter(|&&b| b == protocol::FLAG || b == protocol::ESCAPE)
-        .count();
-    2 + body.len() + escapes
-}
-
 /// The index target of a valid position command, for the log.
 fn accepted_index_target(body: &[u8], address: u8) -> Option<i16> {
-    match protocol::decode_host_frame(body, address) {
-        Ok(protocol::HostFrame::Position {
+    match wire::decode_command(body, address) {
+        Ok(Command::Position {
             targets_counts: [index, ..],
             ..
         }) => Some(index),
