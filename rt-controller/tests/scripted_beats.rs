@@ -8,6 +8,9 @@
 //!   (fewer impacts, and so fewer beats). Clips with an external sound in the room (a door, a
 //!   voice, a click, a phone buzz) are left out: such a sound is a real attack, often as loud as
 //!   a soft tap, and the count rightly sees it.
+//!
+//! A sweep of 320 episodes: part of the long suite (`scripts/learning-benchmark --long-suite`),
+//! not of CI.
 
 use rt_controller::script::TapKind;
 use rt_controller::sim::episode::record_scripted;
@@ -98,6 +101,7 @@ fn sweep(settings: &SimSettings) -> Vec<Clip> {
 }
 
 #[test]
+#[ignore = "long suite: scripts/learning-benchmark --long-suite"]
 fn nominal_world_counts_every_scripted_tap_beside_its_impact() {
     let clips = sweep(&SimSettings::paper());
     let wrong: Vec<&Clip> = clips
@@ -114,6 +118,7 @@ fn nominal_world_counts_every_scripted_tap_beside_its_impact() {
 }
 
 #[test]
+#[ignore = "long suite: scripts/learning-benchmark --long-suite"]
 fn randomised_world_counts_one_beat_per_audible_tap() {
     let clips = sweep(&SimSettings::drawn_rigs());
     let (external, judged): (Vec<&Clip>, Vec<&Clip>) = clips.iter().partition(|c| c.external_sound);

@@ -716,6 +716,7 @@ mod tests {
     }
 
     #[test]
+    #[ignore = "long suite: scripts/learning-benchmark --long-suite"]
     fn random_faults_follow_their_rates() {
         let mut settings = quiet();
         settings.faults.dropout_per_clip = Span::fixed(1.0);
