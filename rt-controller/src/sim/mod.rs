@@ -760,6 +760,7 @@ mod tests {
     }
 
     #[test]
+    #[ignore = "long suite: scripts/learning-benchmark --long-suite"]
     fn random_faults_follow_their_rates() {
         let mut settings = quiet();
         settings.faults.dropout_per_clip = Span::fixed(1.0);
@@ -796,7 +797,7 @@ mod tests {
             .map(|n| std::path::Path::new(dir).join(format!("{n}.wav")))
             .collect();
         if !paths.iter().all(|p| p.exists()) {
-            println!("SKIPPED: the human reference clips are not in {dir}");
+            test_support::skip(format_args!("the human reference clips are not in {dir}"));
             return;
         }
         let mut report = CalibrationReport::default();
