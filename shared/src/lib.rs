@@ -14,6 +14,7 @@
 //! - [`reward`]: the paper's reward, eq. 1-5, as pure functions (`RewardFunction`), in soundtap's and the
 //!   paper code's reading.
 //! - [`logging`]: the `tracing` subscriber of both binaries (stderr, `RUST_LOG`).
+//! - [`test_support`]: how a test that cannot run on a machine says so (stderr; a failure under CI).
 //! - [`alloc_count`]: the counting global allocator of the tests that prove code allocates nothing.
 //! - `plot` (cargo feature `plot`): PNG figures of clips, waveforms and onset-strength envelopes.
 
@@ -29,4 +30,5 @@ pub mod plot;
 pub mod policy;
 pub mod reference;
 pub mod reward;
+pub mod test_support;
 pub mod wav;

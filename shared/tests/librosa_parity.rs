@@ -1,6 +1,6 @@
 //! Parity with librosa 0.11 on the golden clips (`../shared/golden`) and the human reference
 //! taps (`../shared/refs`), with the tolerances of `librosa-features.md` §9. Without that
-//! folder each test skips through `test_support::skip`: on stderr, and as a failure under CI.
+//! folder each test skips through `shared::test_support::skip`: on stderr, and as a failure under CI.
 
 use std::path::{Path, PathBuf};
 
@@ -37,7 +37,7 @@ fn data_dir() -> Option<PathBuf> {
     if dir.join("golden").is_dir() && dir.join("refs").is_dir() {
         Some(dir.to_path_buf())
     } else {
-        test_support::skip(format_args!(
+        shared::test_support::skip(format_args!(
             "librosa golden data not found at {} (expected golden/ and refs/)",
             dir.display()
         ));

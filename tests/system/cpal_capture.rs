@@ -6,7 +6,7 @@
 //!
 //! The `file` plugin's `null` slave gives no real-time pacing, so these tests check content,
 //! format choice and timestamps, not timing. A machine without ALSA's configuration skips them
-//! through `test_support::skip` (a failure under CI, which always has it).
+//! through `shared::test_support::skip` (a failure under CI, which always has it).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -36,11 +36,11 @@ fn known_samples() -> Vec<i16> {
 }
 
 impl TapFileHome {
-    /// `None` when this machine has no ALSA configuration, after [`test_support::skip`] said
+    /// `None` when this machine has no ALSA configuration, after [`shared::test_support::skip`] said
     /// so (a failure under CI).
     fn prepare() -> Option<Self> {
         if !Path::new(ALSA_CONF).exists() {
-            test_support::skip(format_args!(
+            shared::test_support::skip(format_args!(
                 "{ALSA_CONF} is missing, so libasound cannot load any PCM here"
             ));
             return None;
@@ -217,7 +217,7 @@ fn the_default_input_without_a_sound_card_is_reported_as_no_device() {
         return;
     };
     if Path::new("/dev/snd").exists() {
-        test_support::skip("this machine has /dev/snd, so its default input may open");
+        shared::test_support::skip("this machine has /dev/snd, so its default input may open");
         return;
     }
     let output = home.probe(&["samples", "--count", "10"]);

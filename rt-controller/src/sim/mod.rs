@@ -797,7 +797,7 @@ mod tests {
             .map(|n| std::path::Path::new(dir).join(format!("{n}.wav")))
             .collect();
         if !paths.iter().all(|p| p.exists()) {
-            test_support::skip(format_args!("the human reference clips are not in {dir}"));
+            shared::test_support::skip(format_args!("the human reference clips are not in {dir}"));
             return;
         }
         let mut report = CalibrationReport::default();

@@ -1,4 +1,5 @@
-//! How a soundtap test that cannot run on this machine says so: [`skip`].
+//! How a soundtap test that cannot run on this machine says so: [`skip`] (used by the tests of
+//! every crate; no dependency).
 //!
 //! Some tests need what only some machines have: the golden and reference clips of
 //! `../shared` beside the clone, or ALSA's configuration. Elsewhere they skip, and a skipped
