@@ -28,7 +28,6 @@ enum Command {
     Record(cli::record::RecordArgs),
     /// Runs one scripted episode in the simulated world and writes its clip.
     Simulate(cli::simulate::SimulateArgs),
-    /// Compares simulated taps with real recordings.
     Calibrate(cli::calibrate::CalibrateArgs),
     /// Writes one of the project's synthesised human reference taps.
     SynthesizeReference(cli::synthesize::SynthesizeArgs),

@@ -1,19 +1,51 @@
-//! `rt-controller calibrate --real FILE.wav... [--sim-speed RAD_S] [--seed N]`: simulated single
-//! and double taps in the nominal world (at the reference session's recorder gain) against real recordings, figure by figure; simulated
-//! values outside the real range (widened by the documented tolerance) are marked `*`.
-//! `--sim-settings FILE` calibrates another world (a TOML of simulator settings).
+//! `rt-controller calibrate`: the simulator against a lab's recordings.
+//!
+//! Without `--fit`, simulated single and double taps are compared with the recordings figure
+//! by figure (values outside the real range, widened by the documented tolerance, marked `*`),
+//! then each recording of one or two taps with the simulated tap of its kind (residuals). The
+//! world is the nominal one at the reference session's recorder gain (`CALIBRATION_GAIN_DB`),
+//! or that of a settings file (`--config`, such as one `--fit` wrote).
+//! `--fit --out FILE` fits the recorder gain, the pad's T60 scale and its frequency scale to
+//! the recordings (`sim::calibration_fit`), prints the fit's residuals and those of held-out
+//! recordings (`--check`), and writes the fit as a settings file for `train --config`.
 
-use std::path::PathBuf;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
 
-use crate::sim::calibration::{CalibrationReport, FIGURE_NAMES, TOLERANCE, analyse};
-use crate::sim::episode::{CALIBRATION_SPEED_RAD_S, calibration_clips, calibration_world};
-use crate::sim::{SAMPLE_RATE_HZ, wav};
 use anyhow::Context;
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
 use shared::config::sim::SimSettings;
+
+use super::options::SettingsArgs;
+use crate::sim::calibration::{CalibrationReport, ClipFigures, FIGURE_NAMES, TOLERANCE, analyse};
+use crate::sim::calibration_fit::{
+    FitError, MAX_EVALUATIONS, Recording, TapFigures, TapOptions, fit, lab_world, render_residuals,
+    residuals, rms, score, settings_toml,
+};
+use crate::sim::episode::{CALIBRATION_SPEED_RAD_S, calibration_world};
+use crate::sim::wav;
 
 /// Arguments of `calibrate`.
 #[derive(Debug, Args)]
+#[command(
+    about = "Compare simulated taps with real recordings, or fit the simulator to them",
+    long_about = "Compare simulated taps with real recordings, or fit the simulator to them.\n\n\
+        Without --fit: the scripted single and double taps, simulated in the nominal world at \
+        the reference session's recorder gain (3 dB over nominal) or in the world of --config, \
+        against the recordings' figures (band shares, centroid, fall 20 dB, decay T60, peak, \
+        level, floor); values outside the real range widened by the tolerance are marked *. \
+        Each recording of one or two taps is then compared with the simulated tap of its kind.\n\n\
+        With --fit --out FILE: least squares over the figures that identify them fits the \
+        recorder gain (from the level; written as sim.reference_gain_db), the pad's T60 scale \
+        (from the decay T60; sim.pad.t60_scale) and its frequency scale (from the centroid; \
+        sim.pad.freq_scale), from the default preset's values and within its spans, and writes them as a settings \
+        file for `train --config`. Everything else keeps the default preset's value: the band \
+        shares mix the contact pulse, attack noise and mode levels; a hot recording's peak is \
+        clipped; the floor is set after the gain; the room's tail is too far under the tap to \
+        be told from the pad's decay; the finger leaves no figure. --check FILE... reports the \
+        fitted world's residuals on held-out recordings."
+)]
 pub struct CalibrateArgs {
     /// Real recordings of taps on the pad (WAV).
     #[arg(long, num_args = 1.., required = true)]
@@ -24,53 +56,266 @@ pub struct CalibrateArgs {
     /// Seed of the simulated world.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// A TOML file of simulator settings (`sim` section contents) instead of the nominal world.
-    #[arg(long)]
-    sim_settings: Option<PathBuf>,
+    /// A settings file (as `train --config` takes) whose simulated world is compared instead of
+    /// the nominal one.
+    #[arg(long, value_name = "FILE", conflicts_with = "fit")]
+    config: Option<PathBuf>,
+    /// Fits the recorder gain, T60 scale and frequency scale to the recordings (needs --out).
+    #[arg(long, requires = "out")]
+    fit: bool,
+    /// Where --fit writes its settings file.
+    #[arg(long, value_name = "FILE.toml", requires = "fit")]
+    out: Option<PathBuf>,
+    /// Held-out recordings the fitted world is checked on (not fitted to).
+    #[arg(long, value_name = "FILE", num_args = 1.., requires = "fit")]
+    check: Vec<PathBuf>,
 }
 
 /// Runs `calibrate`.
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
-    let mut report = CalibrationReport::default();
-    for path in &args.real {
-        let (samples, rate) = wav::read_mono(path)?;
-        let figures =
-            analyse(&samples, rate).with_context(|| format!("analysing {}", path.display()))?;
-        let label = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        report.real.push((label, figures));
-    }
-    let settings = match &args.sim_settings {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            let settings: SimSettings =
-                toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-            settings.validate()?;
-            settings
-        }
-        None => calibration_world(),
+    let taps = TapOptions {
+        speed_rad_s: args.sim_speed,
+        seed: args.seed,
     };
-    for (label, samples) in
-        calibration_clips(&settings, args.sim_speed, args.seed).context("simulating taps")?
-    {
-        let figures =
-            analyse(&samples, SAMPLE_RATE_HZ).with_context(|| format!("analysing {label}"))?;
-        report.sim.push((label, figures));
+    match &args.out {
+        Some(out) if args.fit => run_fit(args, taps, out),
+        _ => run_compare(args, taps),
     }
-    println!("{}", report.render(&TOLERANCE));
+}
+
+fn label(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+fn read(path: &Path) -> anyhow::Result<(Vec<f32>, u32)> {
+    Ok(wav::read_mono(path)?)
+}
+
+fn recordings(paths: &[PathBuf]) -> anyhow::Result<Vec<Recording>> {
+    paths
+        .iter()
+        .map(|path| {
+            let (samples, rate) = read(path)?;
+            Ok(Recording::new(&label(path), &samples, rate)?)
+        })
+        .collect()
+}
+
+fn report(sim: &TapFigures, real: &[(String, ClipFigures)]) -> String {
+    let report = CalibrationReport {
+        sim: vec![
+            ("sim single".to_owned(), sim.single),
+            ("sim double".to_owned(), sim.double),
+        ],
+        real: real.to_vec(),
+    };
+    let mut lines = vec![report.render(&TOLERANCE)];
     let deviations = report.deviations(&TOLERANCE);
     if deviations.is_empty() {
-        println!("every simulated figure lies inside the real range (tolerance included)");
+        lines.push("every simulated figure lies inside the real range (tolerance included)".into());
     }
     for d in deviations {
         let name = FIGURE_NAMES.get(d.figure).copied().unwrap_or("?");
-        println!(
+        lines.push(format!(
             "* {}: {} = {:.1}, real {:.1}..{:.1}",
             d.clip, name, d.value, d.range.0, d.range.1
-        );
+        ));
+    }
+    lines.join("\n")
+}
+
+fn run_compare(args: &CalibrateArgs, taps: TapOptions) -> anyhow::Result<()> {
+    let world = match &args.config {
+        Some(path) => {
+            let settings = SettingsArgs {
+                config: Some(path.clone()),
+                ..SettingsArgs::default()
+            }
+            .load()?;
+            lab_world(&settings.sim)
+        }
+        None => calibration_world(),
+    };
+    let sim = TapFigures::simulate(&world, taps.speed_rad_s, taps.seed)?;
+    let mut real = Vec::new();
+    let mut comparable = Vec::new();
+    for path in &args.real {
+        let (samples, rate) = read(path)?;
+        match Recording::new(&label(path), &samples, rate) {
+            Ok(recording) => {
+                real.push((recording.label.clone(), recording.figures));
+                comparable.push(recording);
+            }
+            Err(FitError::Kind { label, beats }) => {
+                let figures = analyse(&samples, rate)
+                    .with_context(|| format!("analysing {}", path.display()))?;
+                println!("{label}: {beats} taps, so only in the table, without residuals");
+                real.push((label, figures));
+            }
+            Err(err) => return Err(err.into()),
+        }
+    }
+    println!("{}", report(&sim, &real));
+    if !comparable.is_empty() {
+        println!("\nresiduals, simulated - recorded (in tolerances):");
+        println!("{}", render_residuals(&residuals(&sim, &comparable)));
     }
     Ok(())
+}
+
+fn run_fit(args: &CalibrateArgs, taps: TapOptions, out: &Path) -> anyhow::Result<()> {
+    let fit_set = recordings(&args.real)?;
+    let held_out = recordings(&args.check)?;
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = ProgressBar::new(MAX_EVALUATIONS as u64 + 1);
+        if let Ok(style) =
+            ProgressStyle::with_template("[{elapsed}] fitting: {pos} simulations (at most {len})")
+        {
+            bar.set_style(style);
+        }
+        bar
+    });
+    let fitted = fit(&SimSettings::default(), &fit_set, taps, &mut || {
+        if let Some(bar) = &bar {
+            bar.inc(1);
+        }
+    })
+    .context("fitting the simulator")?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    println!(
+        "{:<20} {:>8} {:>8} {:>15}  settings key",
+        "parameter", "start", "fitted", "searched in"
+    );
+    let names = [
+        ("recorder gain (dB)", "sim.reference_gain_db"),
+        ("T60 scale", "sim.pad.t60_scale.nominal"),
+        ("frequency scale", "sim.pad.freq_scale.nominal"),
+    ];
+    let values = fitted
+        .start
+        .to_array()
+        .into_iter()
+        .zip(fitted.params.to_array());
+    for (((name, key), (start, value)), (lo, hi)) in names.iter().zip(values).zip(fitted.bounds) {
+        let at_bound = if value <= lo || value >= hi {
+            "  (at the end of its range)"
+        } else {
+            ""
+        };
+        println!(
+            "{name:<20} {start:>8.3} {value:>8.3} {:>15}  {key}{at_bound}",
+            format!("{lo:.2}..{hi:.2}")
+        );
+    }
+    println!(
+        "{} simulations; every other parameter keeps the default preset's value (see --help)",
+        fitted.evaluations
+    );
+    println!(
+        "\nfit set, simulated - recorded (in tolerances); rms at the start {:.2}:",
+        fitted.start_rms
+    );
+    println!("{}", render_residuals(&fitted.residuals));
+    if !held_out.is_empty() {
+        let (_, checked) = score(&fitted.settings, &held_out, taps)?;
+        println!("\nheld out, simulated - recorded (in tolerances):");
+        println!("{}", render_residuals(&checked));
+    }
+    let real: Vec<_> = fit_set
+        .iter()
+        .chain(&held_out)
+        .map(|r| (r.label.clone(), r.figures))
+        .collect();
+    println!(
+        "\nevery figure in the fitted world:\n{}",
+        report(&fitted.sim, &real)
+    );
+    let sources: Vec<String> = fit_set.iter().map(|r| r.label.clone()).collect();
+    let header = [
+        "soundtap settings: the simulator fitted to a lab's recordings by `rt-controller \
+         calibrate --fit`"
+            .to_owned(),
+        format!(
+            "fitted to {} (scripted taps at {} rad/s, seed {}); rms of the residuals {:.2} \
+             tolerances",
+            sources.join(", "),
+            taps.speed_rad_s,
+            taps.seed,
+            rms(&fitted.residuals)
+        ),
+        "keys left out take the default preset's values: `rt-controller train --config FILE`"
+            .to_owned(),
+    ];
+    let text = settings_toml(&fitted.settings, &header)?;
+    std::fs::write(out, text).with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "\nwrote {0}: train with `rt-controller train --config {0}`, compare again with \
+         `rt-controller calibrate --config {0} --real FILE...`",
+        out.display()
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::script::TapKind;
+    use crate::sim::calibration_fit::FitParams;
+    use crate::sim::episode::{record_scripted, to_i16};
+
+    #[test]
+    fn a_fit_writes_a_settings_file_that_train_config_loads_with_the_fitted_values() {
+        let dir = tempfile::tempdir().unwrap();
+        let truth = FitParams {
+            gain_db: 2.5,
+            t60_scale: 1.5,
+            freq_scale: 0.95,
+        };
+        let world = lab_world(&truth.applied_to(&SimSettings::default()));
+        let real: Vec<PathBuf> = [(TapKind::Single, "single"), (TapKind::Double, "double")]
+            .into_iter()
+            .map(|(kind, name)| {
+                let (clip, _) = record_scripted(&world, 1, kind, CALIBRATION_SPEED_RAD_S).unwrap();
+                let path = dir.path().join(format!("{name}.wav"));
+                wav::write_mono_i16(&path, &to_i16(&clip.samples), 44_100).unwrap();
+                path
+            })
+            .collect();
+        let out = dir.path().join("fitted.toml");
+        let args = CalibrateArgs {
+            real: real.clone(),
+            sim_speed: CALIBRATION_SPEED_RAD_S,
+            seed: 1,
+            config: None,
+            fit: true,
+            out: Some(out.clone()),
+            check: real,
+        };
+        run(&args).unwrap();
+        let sut = SettingsArgs {
+            config: Some(out),
+            ..SettingsArgs::default()
+        }
+        .load()
+        .unwrap();
+        let fitted = FitParams::of(&sut.sim);
+        assert!((fitted.gain_db - truth.gain_db).abs() < 0.75, "{fitted:?}");
+        assert!(
+            (fitted.t60_scale / truth.t60_scale - 1.0).abs() < 0.2,
+            "{fitted:?}"
+        );
+        assert!(
+            (fitted.freq_scale / truth.freq_scale - 1.0).abs() < 0.03,
+            "{fitted:?}"
+        );
+        let untouched = shared::config::Settings {
+            sim: fitted.applied_to(&SimSettings::default()),
+            ..shared::config::Settings::default()
+        };
+        assert_eq!(sut, untouched);
+    }
 }

@@ -10,7 +10,8 @@
 //! - [`devices`]: what is plugged in (audio inputs, serial ports).
 //! - [`record`]: a reference tap from the microphone.
 //! - [`simulate`]: one scripted episode in the simulated world, written to a WAV.
-//! - [`calibrate`]: simulated taps against real recordings, as a table.
+//! - [`calibrate`]: simulated taps against real recordings, as a table, or the simulator fitted
+//!   to them (`--fit`).
 //! - [`synthesize`]: the project's bundled human reference taps.
 
 pub mod calibrate;

@@ -145,7 +145,8 @@ pub fn to_i16(samples: &[f32]) -> Vec<i16> {
 pub const CALIBRATION_SPEED_RAD_S: f64 = 8.0;
 /// Recorder gain of the calibration world (dB over nominal): the reference session was recorded
 /// hot (its taps peak at 0 dBFS and three of eight clips clip), which lies inside the ±8 dB the
-/// randomisation draws from.
+/// randomisation draws from. Matched by peak; plain `calibrate` compares at it, while
+/// `calibrate --fit` fits the gain to the taps' 10 ms level ([`super::calibration_fit`]).
 pub const CALIBRATION_GAIN_DB: f64 = 3.0;
 
 /// The nominal world (`SimSettings::paper()`) at the reference session's recorder gain.
