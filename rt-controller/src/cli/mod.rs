@@ -11,7 +11,8 @@
 //! - [`record`]: a reference tap from the microphone (the clip cut by [`crate::audio::take`]).
 //! - [`progress`]: what `train` shows while it runs.
 //! - [`simulate`]: one scripted episode in the simulated world, written to a WAV.
-//! - [`calibrate`]: simulated taps against real recordings, as a table.
+//! - [`calibrate`]: simulated taps against real recordings, as a table, or the simulator fitted
+//!   to them (`--fit`).
 //! - [`synthesize`]: the project's bundled human reference taps.
 
 pub mod calibrate;
