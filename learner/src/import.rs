@@ -124,15 +124,13 @@ fn normalizer_of(
 
 #[cfg(test)]
 mod tests {
-    use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
     use shared::config::ppo::PpoSettings;
     use shared::policy::Activation;
 
     use super::*;
     use crate::export::export;
     use crate::rollout::Rollout;
-    use crate::synthetic::TargetTask;
+    use crate::synthetic::zero_policy_rollout;
 
     fn small(normalize_obs: bool) -> PpoSettings {
         PpoSettings {
@@ -146,16 +144,7 @@ mod tests {
     }
 
     fn rollout(seed: u64) -> Rollout {
-        let task = TargetTask {
-            target: 0.6,
-            n_steps: 50,
-            obs_dim: 6,
-        };
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let episodes: Vec<_> = (0..2)
-            .map(|e| task.play(e, 1, &mut |_| 0.0, 0.0, &mut rng))
-            .collect();
-        Rollout::from_episodes(6, episodes).unwrap()
+        zero_policy_rollout(0.6, seed)
     }
 
     /// A trainer after one update, so its actor and statistics are no longer initial.

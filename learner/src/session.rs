@@ -301,9 +301,7 @@ fn write_settings(settings: &PpoSettings, path: &Path) -> Result<(), SessionErro
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::synthetic::TargetTask;
-    use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
+    use crate::synthetic::zero_policy_rollout;
 
     /// Small settings: rollouts of two 50-step episodes, one epoch, a checkpoint every 2 updates.
     pub(crate) fn settings() -> PpoSettings {
@@ -328,16 +326,7 @@ pub(crate) mod tests {
     }
 
     fn rollout(seed: u64) -> Rollout {
-        let task = TargetTask {
-            target: 0.5,
-            n_steps: 50,
-            obs_dim: 6,
-        };
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let episodes: Vec<_> = (0..2)
-            .map(|e| task.play(e, 1, &mut |_| 0.0, 0.0, &mut rng))
-            .collect();
-        Rollout::from_episodes(6, episodes).unwrap()
+        zero_policy_rollout(0.5, seed)
     }
 
     #[test]

@@ -67,6 +67,23 @@ impl TargetTask {
     }
 }
 
+/// Two episodes of a 50-step task of 6 observations aiming at `target`, played at policy version
+/// 1 by a zero-mean, unit-std policy with noise seeded by `seed`: a rollout for the learner's tests.
+#[cfg(test)]
+pub(crate) fn zero_policy_rollout(target: f32, seed: u64) -> crate::rollout::Rollout {
+    use rand::SeedableRng;
+    let task = TargetTask {
+        target,
+        n_steps: 50,
+        obs_dim: 6,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let episodes: Vec<_> = (0..2)
+        .map(|e| task.play(e, 1, &mut |_| 0.0, 0.0, &mut rng))
+        .collect();
+    crate::rollout::Rollout::from_episodes(6, episodes).expect("two complete episodes")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
