@@ -5,9 +5,8 @@
 //! the first 20.
 //!
 //! The bound: the untrained policy earns about 15 per episode (the amplitude term of fifty
-//! mostly silent steps). This run (seed 1) measured 14.9 for its first 20 policy episodes and
-//! 26.1 for its last 20; longer runs of the preset at seeds 1 and 2 were at 25 and 31 by their
-//! hundredth episode. A rise of 5 is well inside those and well outside the spread of an
+//! mostly silent steps). This run (seed 1) measured 15.1 for its first 20 policy episodes and
+//! 34.2 for its last 20. A rise of 5 is well inside those and well outside the spread of an
 //! unchanged policy's 20-episode means (about 1).
 
 use std::path::Path;

@@ -136,11 +136,13 @@ impl Default for PpoSettings {
 }
 
 impl PpoSettings {
-    /// PPO from random weights (the `from-scratch` preset): a constant step size, many small
-    /// rollouts, and exploration that narrows from 0.15 rad to 18 mrad over 200 episodes.
+    /// PPO from random weights (the `from-scratch` preset): a step size held near an approximate
+    /// KL of 0.02 per epoch, many small rollouts, and exploration that narrows from 0.15 rad to
+    /// 18 mrad over 200 episodes.
     pub fn from_scratch() -> Self {
         Self {
-            lr_schedule: LrSchedule::Constant,
+            lr_schedule: LrSchedule::KlAdaptive,
+            kl_adaptive_target: 0.02,
             n_steps: 250,
             minibatch_size: 50,
             ..Self::default()
