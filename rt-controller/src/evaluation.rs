@@ -380,7 +380,7 @@ mod tests {
         let settings = Settings::default();
         let reference = single_tap(&settings);
         let weights = PolicyWeights::initial(
-            crate::cli::train::initial_layout(&settings),
+            crate::training::setup::initial_layout(&settings),
             settings.ppo.seed,
         )
         .unwrap();

@@ -28,7 +28,8 @@ pub fn policy_only_config(dir: &Path) -> PathBuf {
 /// tests of the transport and the logs.
 pub fn initial_policy_file(dir: &Path) -> PathBuf {
     let path = dir.join("initial-policy.bin");
-    let layout = rt_controller::cli::train::initial_layout(&shared::config::Settings::default());
+    let layout =
+        rt_controller::training::setup::initial_layout(&shared::config::Settings::default());
     shared::policy::PolicyFile {
         weights_version: 0,
         weights: shared::policy::PolicyWeights::initial(layout, 1).expect("initial weights"),

@@ -5,7 +5,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 use integration_tests::{controller_binary, unique_prefix};
-use rt_controller::cli::train::initial_layout;
+use rt_controller::training::setup::initial_layout;
 use shared::config::Settings;
 use shared::policy::{PolicyFile, PolicyWeights};
 

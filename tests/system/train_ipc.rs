@@ -12,8 +12,8 @@ use integration_tests::learner::{Received, TestLearner};
 use integration_tests::{
     controller_binary, initial_policy_file, policy_only_config, unique_prefix,
 };
-use rt_controller::cli::train::initial_layout;
 use rt_controller::clock::{Clock, MonotonicClock};
+use rt_controller::training::setup::initial_layout;
 use shared::config::Settings;
 use shared::episode_log::{EpisodeLogReader, LogRecord};
 use shared::msg::Transition;

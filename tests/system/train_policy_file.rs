@@ -12,8 +12,8 @@ use std::process::Command;
 
 use integration_tests::child::{Finished, Running};
 use integration_tests::{controller_binary, learner_binary, unique_prefix};
-use rt_controller::cli::train::initial_layout;
 use rt_controller::clock::{Clock, MonotonicClock};
+use rt_controller::training::setup::initial_layout;
 use shared::config::Settings;
 use shared::episode_log::{EpisodeLogReader, LogRecord};
 use shared::policy::{PolicyFile, PolicyWeights};

@@ -2,7 +2,8 @@
 //!
 //! - [`train`]: training episodes published for the learner ([`crate::training`]); [`tap`]: a
 //!   trained policy judged against a reference. Both run a [`crate::training::Session`] on a
-//!   [`crate::rig::Rig`], share [`options`] and keep their files in a [`run_dir::RunDir`].
+//!   [`crate::rig::Rig`] and share [`options`]; `train` keeps its files in a
+//!   [`crate::training::run_dir::RunDir`].
 //! - [`inspect`]: a WAV's sound features as text, JSON or a PNG plot; [`dtw`]: the normalised
 //!   DTW distance between two WAVs' onset envelopes. Both read files through
 //!   [`AnalysedClip::from_file`], which loads a WAV as mono 44.1 kHz (saying what it downmixed or
@@ -22,7 +23,6 @@ pub mod inspect;
 pub mod options;
 pub mod progress;
 pub mod record;
-pub mod run_dir;
 pub mod simulate;
 pub mod synthesize;
 pub mod tap;

@@ -4,10 +4,10 @@
 //! # What happens
 //! 1. The settings are resolved (`--config` or `--preset`, then `--prefix`) and written to the
 //!    run directory with the reference WAV (`--reference`, or the bundled single tap); see
-//!    [`super::run_dir`].
+//!    [`crate::training::run_dir`].
 //! 2. The rig is opened (`--hand`, `--audio`; the simulator by default, seeded by `--seed`),
 //!    the publisher thread starts (iceoryx2 services under the prefix, episode log in the run
-//!    directory) and the weights subscriber opens.
+//!    directory) and the weights subscriber opens ([`crate::training::launch`]).
 //! 3. The run itself is [`crate::training::train`]: the warm start, the policy's episodes, the
 //!    waits for the learner and the refresh, forever or `--episodes` times. Between episodes
 //!    the newest valid weights from the learner are swapped in.
@@ -23,46 +23,21 @@
 //! layouts; the learner continues from it with `learner serve --policy FILE`. Otherwise the
 //! controller plays only what the learner trained: the warm start's script until the clone
 //! arrives, or nothing (the finger at rest) until the learner's first policy does. Its slot is
-//! sized by [`initial_layout`]: the observation the settings build and the learner's actor.
+//! sized by [`initial_layout`](crate::training::setup::initial_layout): the observation the
+//! settings build and the learner's actor.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
-use iceoryx2::prelude::{LogLevel, ipc, set_log_level};
 use shared::config::Settings;
-use shared::msg::WeightsOrigin;
-use shared::policy::{ActionMode, PolicyFile, PolicyLayout, PolicyWeights};
-use shared::reference::ReferenceTap;
 
 use super::options::{DeviceArgs, SettingsArgs, load_reference};
 use super::progress::Progress;
-use super::run_dir::RunDir;
-use crate::clock::{MonotonicClock, unix_time_s};
-use crate::control::LoopConfig;
-use crate::ipc::publisher::{PublisherConfig, TransitionPublisher};
-use crate::ipc::weights::WeightsSubscriber;
-use crate::policy_slot::PolicySlot;
-use crate::realtime::{lock_memory, set_fifo_priority};
-use crate::rig::{Rig, RigClock};
-use crate::score::aim::ReferenceAim;
 use crate::shutdown::{StopFlag, install_signal_handler};
+use crate::training::TrainSummary;
+use crate::training::launch::PreparedRun;
 use crate::training::session::heard_offset_note;
-use crate::training::warm_start::WarmStart;
-use crate::training::{
-    LearnerPace, Session, TrainSummary, TrainingObserver, TrainingPlan, reference_heard_on,
-};
-use crate::warm_start::{CalibrationError, Calibrator};
-
-/// The reference played when `--reference` is not given: the project's synthesised human
-/// single tap (`references/single_tap.wav`).
-pub const BUNDLED_REFERENCE: &[u8] = include_bytes!("../../../references/single_tap.wav");
-
-/// `SCHED_FIFO` priority of the loop thread with `--realtime`.
-pub const REALTIME_PRIORITY: i32 = 80;
-
-/// Longest wait for the learner's next policy (ns): an update or a clone takes seconds here,
-/// so a minute means the learner is gone.
-pub const LEARNER_TIMEOUT_NS: u64 = 60_000_000_000;
+use crate::training::setup::{TrainOptions, enter_realtime};
 
 /// Options of `train`.
 #[derive(Debug, Clone, clap::Args)]
@@ -106,13 +81,21 @@ pub struct TrainArgs {
     pub lockstep: bool,
 }
 
-/// The policy layout of the controller's slot: the settings' observation and the learner's
-/// actor (`ppo.hidden`, `ppo.activation`), so the learner's weights fit it.
-pub fn initial_layout(settings: &Settings) -> PolicyLayout {
-    PolicyLayout {
-        obs_dim: settings.observation.layout().dim(),
-        hidden: settings.ppo.hidden,
-        activation: settings.ppo.activation,
+impl TrainArgs {
+    /// The run these arguments ask for, with the settings resolved ([`resolve_settings`]).
+    pub fn options(&self) -> anyhow::Result<TrainOptions> {
+        Ok(TrainOptions {
+            settings: resolve_settings(self)?,
+            episodes: self.episodes,
+            reference: self.reference.clone(),
+            seed: self.seed,
+            run_dir: self.run_dir.clone(),
+            hand: self.devices.hand.clone(),
+            audio: self.devices.audio.clone(),
+            pace: self.devices.pace,
+            policy: self.policy.clone(),
+            lockstep: self.lockstep,
+        })
     }
 }
 
@@ -126,35 +109,6 @@ pub fn resolve_settings(args: &TrainArgs) -> anyhow::Result<Settings> {
     Ok(settings)
 }
 
-/// The policy slot to start from: the policy file's weights and version, or untrained weights
-/// of the settings' layout at version 0, which are never played (the run waits for the
-/// learner's).
-fn initial_policy(args: &TrainArgs, settings: &Settings) -> anyhow::Result<PolicySlot> {
-    match &args.policy {
-        Some(path) => {
-            let file =
-                PolicyFile::load_expecting(path, &initial_layout(settings)).with_context(|| {
-                    format!(
-                        "loading the policy {}: the learner trains the settings' actor \
-                         (`ppo.hidden`, `ppo.activation`, the observation) and the controller \
-                         would refuse its weights; give the settings the policy was trained with",
-                        path.display()
-                    )
-                })?;
-            Ok(PolicySlot::new(
-                file.weights,
-                file.weights_version,
-                WeightsOrigin::Update,
-            ))
-        }
-        None => Ok(PolicySlot::new(
-            PolicyWeights::initial(initial_layout(settings), args.seed)?,
-            0,
-            WeightsOrigin::Initial,
-        )),
-    }
-}
-
 /// Runs `train`; returns once the episodes are done or a stop was requested.
 pub fn run(args: &TrainArgs) -> anyhow::Result<TrainSummary> {
     let stop = StopFlag::new();
@@ -162,195 +116,37 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<TrainSummary> {
     run_until(args, stop)
 }
 
-/// The run directory with its settings and reference written, and the reference loaded.
-fn prepare_run_dir(
-    args: &TrainArgs,
-    settings: &Settings,
-) -> anyhow::Result<(RunDir, ReferenceTap, PathBuf)> {
-    let run_dir = RunDir::create(
-        &args
-            .run_dir
-            .clone()
-            .unwrap_or_else(|| RunDir::default_path(unix_time_s(), "train")),
-    )?;
-    run_dir.write_settings(settings)?;
-    let (reference, path) = match &args.reference {
-        Some(path) => {
-            let tap = load_reference(path, settings)?;
-            let bytes =
-                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-            run_dir.write_reference(&bytes)?;
-            (tap, path.clone())
-        }
-        None => {
-            let path = run_dir.write_reference(BUNDLED_REFERENCE)?;
-            (load_reference(&path, settings)?, path)
-        }
-    };
-    Ok((run_dir, reference, path))
-}
-
 /// [`run`] with a caller's stop flag and no signal handler.
 pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummary> {
-    let settings = resolve_settings(args)?;
-    let (run_dir, reference, reference_path) = prepare_run_dir(args, &settings)?;
-    let policy = initial_policy(args, &settings)?;
-    let devices = &args.devices;
-    let rig = Rig::build(
-        &devices.hand,
-        &devices.audio,
-        devices.pace,
-        &settings,
-        args.seed,
-    )?;
-    let (reference, heard_offset_db) = reference_heard_on(&rig, &settings, reference)?;
-    if let Some(offset_db) = heard_offset_db {
-        run_dir.write_reference_samples(reference.samples())?;
+    let prepared = PreparedRun::prepare(args.options()?, &load_reference)?;
+    if let Some(offset_db) = prepared.heard_offset_db() {
         println!("{}", heard_offset_note(offset_db));
     }
-    // iceoryx2 warns on stdout when it runs without a config file, which is the normal case.
-    set_log_level(LogLevel::Error);
-    let prefix = settings.ipc.service_prefix.clone();
-    let episode_log = run_dir.fresh_episode_log();
-    let publisher = TransitionPublisher::spawn::<ipc::Service, _>(
-        publisher_config(&settings, Some(episode_log.clone())),
-        rig.clock.clone(),
-    )
-    .with_context(|| format!("publishing under the service prefix {prefix:?}"))?;
-    let mut weights = WeightsSubscriber::<ipc::Service>::open(
-        "rt-controller-weights",
-        &prefix,
-        u64::from(settings.ipc.peer_timeout_ms) * 1_000_000,
-    )
-    .with_context(|| format!("subscribing to {prefix}/weights"))?;
-    let config = LoopConfig::from_settings(
-        &settings,
-        &reference,
-        MonotonicClock::read_ns(),
-        args.seed,
-        ActionMode::Stochastic,
-    )?
-    .with_rig_seed(rig.world.as_ref().map(|_| args.seed));
+    let connected = prepared.connect()?;
     println!(
-        "training on the {}: reference {}, run directory {}, services {prefix}/*, episode log {}",
-        rig.description,
-        reference_path.display(),
-        run_dir.path().display(),
-        episode_log.display()
+        "training on the {}: reference {}, run directory {}, services {}/*, episode log {}",
+        connected.rig_description(),
+        connected.reference_path().display(),
+        connected.run_dir().display(),
+        connected.prefix(),
+        connected.episode_log().display()
     );
     if args.realtime {
-        enter_realtime(&rig.clock);
-    }
-    let outbox = publisher.outbox();
-    let started = Session::start(
-        rig,
-        &settings,
-        &reference,
-        config,
-        policy,
-        outbox.clone(),
-        stop,
-    );
-    let mut session = match started {
-        Ok(session) => session,
-        Err(e) => {
-            let _ = publisher.finish();
-            return Err(e);
+        if connected.clock().is_simulated() {
+            eprintln!(
+                "note: the simulated rig runs on simulated time, as fast as it can; --realtime \
+                 changes only its scheduling"
+            );
         }
-    };
-    let progress = Progress::new(args.episodes, &prefix, outbox);
-    let plan = plan_of(
-        args,
-        &settings,
-        &reference,
-        session.reference_aim(),
-        &progress,
-    );
-    let trained =
-        plan.and_then(|plan| crate::training::train(&mut session, &mut weights, plan, &progress));
-    let shutdown = session.shutdown();
-    let stats = publisher.finish().context("stopping the publisher")?;
-    let mut summary = trained?;
-    shutdown?;
-    summary.policy_version = session.control.policy().version();
-    summary.transitions_sent = stats.transitions_sent;
-    summary.episodes_dropped = stats.dropped.episodes;
+        for warning in enter_realtime() {
+            eprintln!("warning: {warning}");
+        }
+    }
+    let started = connected.start(stop)?;
+    let progress = Progress::new(args.episodes, started.prefix(), started.outbox());
+    let summary = started.train(&progress)?;
     progress.finish(&summary);
     Ok(summary)
-}
-
-/// The publisher thread's configuration for `settings`, writing `episode_log` if given.
-fn publisher_config(settings: &Settings, episode_log: Option<PathBuf>) -> PublisherConfig {
-    let ipc_settings = &settings.ipc;
-    let n_steps = settings.control.steps_per_episode() as usize;
-    let buffer = ipc_settings.transitions_buffer_len as usize;
-    PublisherConfig {
-        prefix: ipc_settings.service_prefix.clone(),
-        node_name: "rt-controller".to_owned(),
-        queue_capacity: 2 * (buffer + buffer / n_steps.max(1) + 2),
-        transitions_buffer: buffer,
-        heartbeat_period_ns: u64::from(ipc_settings.heartbeat_period_ms) * 1_000_000,
-        episode_log,
-    }
-}
-
-/// The run's plan: its budget, its pace with the learner and its warm start
-/// (`warm_start.enabled`, unless `--policy` gives weights to start from; a reference the
-/// script cannot be fitted to is said and skipped).
-fn plan_of(
-    args: &TrainArgs,
-    settings: &Settings,
-    reference: &ReferenceTap,
-    aim: &ReferenceAim,
-    progress: &Progress,
-) -> anyhow::Result<TrainingPlan> {
-    let warm_start = if !settings.warm_start.enabled || args.policy.is_some() {
-        None
-    } else {
-        let criterion = settings.success.criterion();
-        match Calibrator::new(reference, aim, &settings.control, criterion) {
-            Ok(calibrator) => Some(WarmStart {
-                calibrator,
-                settings: settings.warm_start.clone(),
-            }),
-            Err(CalibrationError::Features(e)) => {
-                return Err(e).context("analysing the reference for the warm start");
-            }
-            Err(reason) => {
-                progress.note(&format!("warm start skipped: {reason}"));
-                None
-            }
-        }
-    };
-    Ok(TrainingPlan {
-        episodes: args.episodes,
-        pace: if args.lockstep {
-            LearnerPace::Lockstep {
-                rollout_steps: settings.ppo.n_steps as u64,
-            }
-        } else {
-            LearnerPace::Free
-        },
-        warm_start,
-        starts_from_policy_file: args.policy.is_some(),
-        learner_timeout_ns: LEARNER_TIMEOUT_NS,
-    })
-}
-
-/// Asks for SCHED_FIFO and locked memory; says what the system refused.
-fn enter_realtime(clock: &RigClock) {
-    if clock.is_simulated() {
-        eprintln!(
-            "note: the simulated rig runs on simulated time, as fast as it can; --realtime \
-             changes only its scheduling"
-        );
-    }
-    if let Err(warning) = set_fifo_priority(REALTIME_PRIORITY) {
-        eprintln!("warning: {warning}");
-    }
-    if let Err(warning) = lock_memory() {
-        eprintln!("warning: {warning}");
-    }
 }
 
 #[cfg(test)]
@@ -408,49 +204,11 @@ mod tests {
     }
 
     #[test]
-    fn a_second_run_in_the_same_directory_keeps_the_first_episode_log() {
-        let dir = tempfile::tempdir().unwrap();
-        for _ in 0..2 {
-            run_until(
-                &args(dir.path(), "again", &["--episodes", "1"]),
-                StopFlag::new(),
-            )
-            .unwrap();
-        }
-        assert!(dir.path().join("episodes.log").exists());
-        assert!(dir.path().join("episodes-2.log").exists());
-    }
-
-    #[test]
     fn an_invalid_prefix_is_refused_naming_the_key() {
         let dir = tempfile::tempdir().unwrap();
         let run_dir = dir.path().display().to_string();
         let parsed = Command::parse_from(["train", "--prefix", "", "--run-dir", &run_dir]).args;
         let message = format!("{:#}", resolve_settings(&parsed).unwrap_err());
         assert!(message.contains("ipc.service_prefix"), "{message}");
-    }
-
-    #[test]
-    fn a_policy_file_is_started_from_with_its_version() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("policy.bin");
-        PolicyFile {
-            weights_version: 9,
-            weights: PolicyWeights::initial(initial_layout(&Settings::default()), 2).unwrap(),
-            training_rig_seed: None,
-        }
-        .save(&path)
-        .unwrap();
-        let path_arg = path.display().to_string();
-        let sut = run_until(
-            &args(
-                dir.path(),
-                "policy",
-                &["--episodes", "1", "--policy", &path_arg],
-            ),
-            StopFlag::new(),
-        )
-        .unwrap();
-        assert_eq!(sut.policy_version, 9);
     }
 }

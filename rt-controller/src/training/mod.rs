@@ -6,6 +6,9 @@
 //! - [`warm_start`]: the warm start's probes ([`warm_start::calibrate`]) and demonstrations
 //!   ([`warm_start::demonstrate`]).
 //! - [`refresh`]: [`refresh::MatchWindow`], whether the policy still matches.
+//! - [`setup`], [`launch`] and [`run_dir`]: a run from a command's [`setup::TrainOptions`],
+//!   launched in steps the command prints between ([`launch::PreparedRun`]), its files in a
+//!   [`run_dir::RunDir`].
 //!
 //! # The run
 //! 1. **The first policy.** The controller never plays weights nobody trained. With the warm
@@ -24,9 +27,12 @@
 //!
 //! A wait gives up with an error after [`TrainingPlan::learner_timeout_ns`] of wall time.
 
+pub mod launch;
 pub mod player;
 pub mod refresh;
+pub mod run_dir;
 pub mod session;
+pub mod setup;
 pub mod warm_start;
 
 use anyhow::bail;

@@ -1,0 +1,339 @@
+//! A training run launched from [`TrainOptions`], in steps, so a command can say what the run
+//! does between them (the rig it opened, the services it publishes on):
+//!
+//! | step | gives | does |
+//! | --- | --- | --- |
+//! | [`PreparedRun::prepare`] | [`PreparedRun`] | creates the run directory, writes the settings and the reference into it ([`RunDir`]), loads the reference, the first policy ([`initial_policy`]) and the rig, and moves the reference to the level the rig hears it at ([`reference_heard_on`], written over the run's copy) |
+//! | [`PreparedRun::connect`] | [`ConnectedRun`] | starts the publisher thread (iceoryx2 services under the prefix, the episode log in the run directory), opens the weights subscriber, builds the loop configuration |
+//! | [`ConnectedRun::start`] | [`StartedRun`] | starts the loop on the rig ([`Session::start`]) |
+//! | [`StartedRun::train`] | [`TrainSummary`] | plays the run ([`super::train`], by [`training_plan`]), shuts the hand down and stops the publisher |
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use iceoryx2::prelude::{LogLevel, ipc, set_log_level};
+use shared::config::Settings;
+use shared::policy::ActionMode;
+use shared::reference::ReferenceTap;
+
+use super::run_dir::RunDir;
+use super::setup::{
+    BUNDLED_REFERENCE, TrainOptions, initial_policy, publisher_config, training_plan,
+};
+use super::{Session, TrainSummary, TrainingObserver, reference_heard_on};
+use crate::clock::{MonotonicClock, unix_time_s};
+use crate::control::LoopConfig;
+use crate::ipc::publisher::{Outbox, TransitionPublisher};
+use crate::ipc::weights::WeightsSubscriber;
+use crate::policy_slot::PolicySlot;
+use crate::rig::{Rig, RigClock};
+use crate::shutdown::StopFlag;
+
+/// How a run loads a reference WAV for its settings' episode (the command's loader, which says
+/// what it changed).
+pub type LoadReference = dyn Fn(&Path, &Settings) -> anyhow::Result<ReferenceTap>;
+
+/// A run with its files written, its first policy loaded and its rig open.
+#[derive(Debug)]
+pub struct PreparedRun {
+    options: TrainOptions,
+    run_dir: RunDir,
+    reference: ReferenceTap,
+    reference_path: PathBuf,
+    heard_offset_db: Option<f64>,
+    policy: PolicySlot,
+    rig: Rig,
+}
+
+impl PreparedRun {
+    /// Creates the run directory of `options`, writes the settings and the reference (loaded
+    /// by `load_reference`) into it, loads the first policy and opens the rig.
+    pub fn prepare(options: TrainOptions, load_reference: &LoadReference) -> anyhow::Result<Self> {
+        let settings = &options.settings;
+        let run_dir = RunDir::create(
+            &options
+                .run_dir
+                .clone()
+                .unwrap_or_else(|| RunDir::default_path(unix_time_s(), "train")),
+        )?;
+        run_dir.write_settings(settings)?;
+        let (reference, reference_path) = match &options.reference {
+            Some(path) => {
+                let tap = load_reference(path, settings)?;
+                let bytes =
+                    std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+                run_dir.write_reference(&bytes)?;
+                (tap, path.clone())
+            }
+            None => {
+                let path = run_dir.write_reference(BUNDLED_REFERENCE)?;
+                (load_reference(&path, settings)?, path)
+            }
+        };
+        let policy = initial_policy(options.policy.as_deref(), settings, options.seed)?;
+        let rig = Rig::build(
+            &options.hand,
+            &options.audio,
+            options.pace,
+            settings,
+            options.seed,
+        )?;
+        let (reference, heard_offset_db) = reference_heard_on(&rig, settings, reference)?;
+        if heard_offset_db.is_some() {
+            run_dir.write_reference_samples(reference.samples())?;
+        }
+        Ok(Self {
+            options,
+            run_dir,
+            reference,
+            reference_path,
+            heard_offset_db,
+            policy,
+            rig,
+        })
+    }
+
+    /// How far the reference's level was moved to the level the rig hears it at (dB), if it
+    /// was ([`reference_heard_on`]).
+    pub fn heard_offset_db(&self) -> Option<f64> {
+        self.heard_offset_db
+    }
+
+    /// Starts the publisher thread, opens the weights subscriber and builds the loop
+    /// configuration.
+    pub fn connect(self) -> anyhow::Result<ConnectedRun> {
+        let settings = &self.options.settings;
+        // iceoryx2 warns on stdout when it runs without a config file, which is the normal case.
+        set_log_level(LogLevel::Error);
+        let prefix = settings.ipc.service_prefix.clone();
+        let episode_log = self.run_dir.fresh_episode_log();
+        let publisher = TransitionPublisher::spawn::<ipc::Service, _>(
+            publisher_config(settings, Some(episode_log.clone())),
+            self.rig.clock.clone(),
+        )
+        .with_context(|| format!("publishing under the service prefix {prefix:?}"))?;
+        let weights = WeightsSubscriber::<ipc::Service>::open(
+            "rt-controller-weights",
+            &prefix,
+            u64::from(settings.ipc.peer_timeout_ms) * 1_000_000,
+        )
+        .with_context(|| format!("subscribing to {prefix}/weights"))?;
+        let config = LoopConfig::from_settings(
+            settings,
+            &self.reference,
+            MonotonicClock::read_ns(),
+            self.options.seed,
+            ActionMode::Stochastic,
+        )?
+        .with_rig_seed(self.rig.world.as_ref().map(|_| self.options.seed));
+        Ok(ConnectedRun {
+            prepared: self,
+            episode_log,
+            publisher,
+            weights,
+            config,
+        })
+    }
+}
+
+/// A prepared run with its publisher thread, weights subscriber and loop configuration.
+#[derive(Debug)]
+pub struct ConnectedRun {
+    prepared: PreparedRun,
+    episode_log: PathBuf,
+    publisher: TransitionPublisher,
+    weights: WeightsSubscriber<ipc::Service>,
+    config: LoopConfig,
+}
+
+impl ConnectedRun {
+    /// What the rig is, in words.
+    pub fn rig_description(&self) -> &str {
+        &self.prepared.rig.description
+    }
+
+    /// The clock the loop will run on.
+    pub fn clock(&self) -> &RigClock {
+        &self.prepared.rig.clock
+    }
+
+    /// The reference WAV the run imitates: as given, or the run directory's copy of the
+    /// bundled one.
+    pub fn reference_path(&self) -> &Path {
+        &self.prepared.reference_path
+    }
+
+    /// The run directory.
+    pub fn run_dir(&self) -> &Path {
+        self.prepared.run_dir.path()
+    }
+
+    /// The iceoryx2 service prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prepared.options.settings.ipc.service_prefix
+    }
+
+    /// The episode log the publisher writes.
+    pub fn episode_log(&self) -> &Path {
+        &self.episode_log
+    }
+
+    /// Starts the loop on the rig (hand connected and active, microphone running), stopping
+    /// at `stop`; a loop that does not start stops the publisher.
+    pub fn start(self, stop: StopFlag) -> anyhow::Result<StartedRun> {
+        let Self {
+            prepared,
+            publisher,
+            weights,
+            config,
+            ..
+        } = self;
+        let started = Session::start(
+            prepared.rig,
+            &prepared.options.settings,
+            &prepared.reference,
+            config,
+            prepared.policy,
+            publisher.outbox(),
+            stop,
+        );
+        match started {
+            Ok(session) => Ok(StartedRun {
+                options: prepared.options,
+                reference: prepared.reference,
+                session,
+                publisher,
+                weights,
+            }),
+            Err(e) => {
+                let _ = publisher.finish();
+                Err(e)
+            }
+        }
+    }
+}
+
+/// A run whose loop has started, ready to train.
+#[derive(Debug)]
+pub struct StartedRun {
+    options: TrainOptions,
+    reference: ReferenceTap,
+    session: Session,
+    publisher: TransitionPublisher,
+    weights: WeightsSubscriber<ipc::Service>,
+}
+
+impl StartedRun {
+    /// The iceoryx2 service prefix.
+    pub fn prefix(&self) -> &str {
+        &self.options.settings.ipc.service_prefix
+    }
+
+    /// The publisher thread's queue: what it sent, who listens.
+    pub fn outbox(&self) -> Outbox {
+        self.publisher.outbox()
+    }
+
+    /// Plays the run, telling `observer`; then walks the finger to rest, leaves API mode,
+    /// publishes what is queued and stops the publisher. The summary counts what the
+    /// publisher sent and dropped.
+    pub fn train(mut self, observer: &dyn TrainingObserver) -> anyhow::Result<TrainSummary> {
+        let plan = training_plan(
+            &self.options,
+            &self.reference,
+            self.session.reference_aim(),
+            observer,
+        );
+        let trained = plan
+            .and_then(|plan| super::train(&mut self.session, &mut self.weights, plan, observer));
+        let shutdown = self.session.shutdown();
+        let stats = self.publisher.finish().context("stopping the publisher")?;
+        let mut summary = trained?;
+        shutdown?;
+        summary.policy_version = self.session.control.policy().version();
+        summary.transitions_sent = stats.transitions_sent;
+        summary.episodes_dropped = stats.dropped.episodes;
+        Ok(summary)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use shared::msg::SuccessCriterion;
+    use shared::policy::{PolicyFile, PolicyWeights};
+
+    use super::*;
+    use crate::control::EpisodeReport;
+    use crate::rig::{AudioSpec, HandSpec, Pace};
+    use crate::training::setup::initial_layout;
+
+    /// An observer that keeps nothing.
+    struct Unobserved;
+
+    impl TrainingObserver for Unobserved {
+        fn note(&self, _line: &str) {}
+        fn episode(&self, _report: &EpisodeReport, _criterion: &SuccessCriterion) {}
+    }
+
+    fn load(path: &Path, settings: &Settings) -> anyhow::Result<ReferenceTap> {
+        let control = &settings.control;
+        Ok(ReferenceTap::load(path, control.control_hz, control.episode_duration_s)?.0)
+    }
+
+    /// One episode of the default settings on the simulated rig, under a prefix of its own.
+    fn options(run_dir: &Path, test: &str) -> TrainOptions {
+        let mut settings = Settings::default();
+        settings.ipc.service_prefix = format!("test-{}-launch-{test}", std::process::id());
+        TrainOptions {
+            settings,
+            episodes: Some(1),
+            reference: None,
+            seed: 1,
+            run_dir: Some(run_dir.to_owned()),
+            hand: HandSpec::Sim,
+            audio: AudioSpec::Sim,
+            pace: Pace::Fast,
+            policy: None,
+            lockstep: false,
+        }
+    }
+
+    fn train(options: TrainOptions) -> TrainSummary {
+        PreparedRun::prepare(options, &load)
+            .unwrap()
+            .connect()
+            .unwrap()
+            .start(StopFlag::new())
+            .unwrap()
+            .train(&Unobserved)
+            .unwrap()
+    }
+
+    #[test]
+    fn a_second_run_in_the_same_directory_keeps_the_first_episode_log() {
+        let dir = tempfile::tempdir().unwrap();
+        for _ in 0..2 {
+            train(options(dir.path(), "again"));
+        }
+        assert!(dir.path().join("episodes.log").exists());
+        assert!(dir.path().join("episodes-2.log").exists());
+    }
+
+    #[test]
+    fn a_policy_file_is_started_from_with_its_version() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("policy.bin");
+        PolicyFile {
+            weights_version: 9,
+            weights: PolicyWeights::initial(initial_layout(&Settings::default()), 2).unwrap(),
+            training_rig_seed: None,
+        }
+        .save(&path)
+        .unwrap();
+        let sut = train(TrainOptions {
+            policy: Some(path),
+            ..options(dir.path(), "policy")
+        });
+        assert_eq!(sut.policy_version, 9);
+    }
+}

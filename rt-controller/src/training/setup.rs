@@ -1,0 +1,179 @@
+//! What a training run is set up from: [`TrainOptions`] (the command's options, resolved) and
+//! the pieces [`super::launch`] wires from them: the controller's first policy
+//! ([`initial_policy`], in a slot of [`initial_layout`]), the publisher thread's configuration
+//! ([`publisher_config`]), the run's [`TrainingPlan`] ([`training_plan`]) and the real-time
+//! request ([`enter_realtime`]).
+//!
+//! # The initial policy
+//! A policy file is played from the first episode. Its layout must be the settings' (the
+//! learner's weights follow the settings), else the run is refused naming both layouts.
+//! Otherwise the slot holds untrained weights of [`initial_layout`] at version 0, which are
+//! never played: the controller plays the warm start's script until the clone arrives, or
+//! nothing (the finger at rest) until the learner's first policy does.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use shared::config::Settings;
+use shared::msg::WeightsOrigin;
+use shared::policy::{PolicyFile, PolicyLayout, PolicyWeights};
+use shared::reference::ReferenceTap;
+
+use super::warm_start::WarmStart;
+use super::{LearnerPace, TrainingObserver, TrainingPlan};
+use crate::ipc::publisher::PublisherConfig;
+use crate::policy_slot::PolicySlot;
+use crate::realtime::{RealtimeWarning, lock_memory, set_fifo_priority};
+use crate::rig::{AudioSpec, HandSpec, Pace};
+use crate::score::aim::ReferenceAim;
+use crate::warm_start::{CalibrationError, Calibrator};
+
+/// The reference played when none is given: the project's synthesised human single tap
+/// (`references/single_tap.wav`).
+pub const BUNDLED_REFERENCE: &[u8] = include_bytes!("../../../references/single_tap.wav");
+
+/// `SCHED_FIFO` priority of the loop thread in real-time mode ([`enter_realtime`]).
+pub const REALTIME_PRIORITY: i32 = 80;
+
+/// Longest wait for the learner's next policy (ns): an update or a clone takes seconds here,
+/// so a minute means the learner is gone.
+pub const LEARNER_TIMEOUT_NS: u64 = 60_000_000_000;
+
+/// What a training run is asked for.
+#[derive(Debug, Clone)]
+pub struct TrainOptions {
+    /// The run's settings, validated.
+    pub settings: Settings,
+    /// Episodes to play, probes and demonstrations included (none: until stopped).
+    pub episodes: Option<u64>,
+    /// The reference tap to imitate (WAV; none: [`BUNDLED_REFERENCE`]).
+    pub reference: Option<PathBuf>,
+    /// Seed of the simulated world and the action sampling.
+    pub seed: u64,
+    /// Run directory for the settings, the reference and the episode log (none:
+    /// `runs/<UTC date-time>-train`).
+    pub run_dir: Option<PathBuf>,
+    /// The hand.
+    pub hand: HandSpec,
+    /// The microphone.
+    pub audio: AudioSpec,
+    /// How fast a simulated rig runs.
+    pub pace: Pace,
+    /// A policy file to start from, played from the first episode (no warm start).
+    pub policy: Option<PathBuf>,
+    /// Wait for the learner between rollouts ([`LearnerPace::Lockstep`]).
+    pub lockstep: bool,
+}
+
+/// The policy layout of the controller's slot: the settings' observation and the learner's
+/// actor (`ppo.hidden`, `ppo.activation`), so the learner's weights fit it.
+pub fn initial_layout(settings: &Settings) -> PolicyLayout {
+    PolicyLayout {
+        obs_dim: settings.observation.layout().dim(),
+        hidden: settings.ppo.hidden,
+        activation: settings.ppo.activation,
+    }
+}
+
+/// The policy slot to start from: the policy file's weights and version, or untrained weights
+/// of the settings' layout drawn from `seed` at version 0, which are never played (the run
+/// waits for the learner's).
+pub fn initial_policy(
+    policy_file: Option<&Path>,
+    settings: &Settings,
+    seed: u64,
+) -> anyhow::Result<PolicySlot> {
+    match policy_file {
+        Some(path) => {
+            let file =
+                PolicyFile::load_expecting(path, &initial_layout(settings)).with_context(|| {
+                    format!(
+                        "loading the policy {}: the learner trains the settings' actor \
+                         (`ppo.hidden`, `ppo.activation`, the observation) and the controller \
+                         would refuse its weights; give the settings the policy was trained with",
+                        path.display()
+                    )
+                })?;
+            Ok(PolicySlot::new(
+                file.weights,
+                file.weights_version,
+                WeightsOrigin::Update,
+            ))
+        }
+        None => Ok(PolicySlot::new(
+            PolicyWeights::initial(initial_layout(settings), seed)?,
+            0,
+            WeightsOrigin::Initial,
+        )),
+    }
+}
+
+/// The publisher thread's configuration for `settings`, writing `episode_log` if given.
+pub fn publisher_config(settings: &Settings, episode_log: Option<PathBuf>) -> PublisherConfig {
+    let ipc_settings = &settings.ipc;
+    let n_steps = settings.control.steps_per_episode() as usize;
+    let buffer = ipc_settings.transitions_buffer_len as usize;
+    PublisherConfig {
+        prefix: ipc_settings.service_prefix.clone(),
+        node_name: "rt-controller".to_owned(),
+        queue_capacity: 2 * (buffer + buffer / n_steps.max(1) + 2),
+        transitions_buffer: buffer,
+        heartbeat_period_ns: u64::from(ipc_settings.heartbeat_period_ms) * 1_000_000,
+        episode_log,
+    }
+}
+
+/// The run's plan: its budget, its pace with the learner and its warm start
+/// (`warm_start.enabled`, unless a policy file gives weights to start from; a reference the
+/// script cannot be fitted to is told to `observer` and skipped).
+pub fn training_plan(
+    options: &TrainOptions,
+    reference: &ReferenceTap,
+    aim: &ReferenceAim,
+    observer: &dyn TrainingObserver,
+) -> anyhow::Result<TrainingPlan> {
+    let settings = &options.settings;
+    let warm_start = if !settings.warm_start.enabled || options.policy.is_some() {
+        None
+    } else {
+        let criterion = settings.success.criterion();
+        match Calibrator::new(reference, aim, &settings.control, criterion) {
+            Ok(calibrator) => Some(WarmStart {
+                calibrator,
+                settings: settings.warm_start.clone(),
+            }),
+            Err(CalibrationError::Features(e)) => {
+                return Err(e).context("analysing the reference for the warm start");
+            }
+            Err(reason) => {
+                observer.note(&format!("warm start skipped: {reason}"));
+                None
+            }
+        }
+    };
+    Ok(TrainingPlan {
+        episodes: options.episodes,
+        pace: if options.lockstep {
+            LearnerPace::Lockstep {
+                rollout_steps: settings.ppo.n_steps as u64,
+            }
+        } else {
+            LearnerPace::Free
+        },
+        warm_start,
+        starts_from_policy_file: options.policy.is_some(),
+        learner_timeout_ns: LEARNER_TIMEOUT_NS,
+    })
+}
+
+/// Asks for `SCHED_FIFO` at [`REALTIME_PRIORITY`] for the calling thread and for locked
+/// memory; returns what the system refused.
+pub fn enter_realtime() -> Vec<RealtimeWarning> {
+    [
+        set_fifo_priority(REALTIME_PRIORITY).err(),
+        lock_memory().err(),
+    ]
+    .into_iter()
+    .flatten()
+    .collect()
+}
