@@ -7,7 +7,7 @@
 //! - [`control`]: [`control::ControlLoop`], the fixed-rate loop and the episode lifecycle.
 //! - [`safety`]: [`safety::SafetyGuard`], the clamp, velocity limit and watchdogs.
 //! - [`score`]: the scoring hooks built on `shared` ([`score::AmplitudeScorer`],
-//!   [`score::ClipScorer`]).
+//!   [`score::ModeScorer`]: [`score::SoundtapScorer`] or [`score::PaperScorer`]).
 //! - [`policy_slot`]: [`policy_slot::PolicySlot`], the policy double buffer.
 //! - [`ipc`]: the publisher thread (which also writes the episode log, `shared::episode_log`) and
 //!   the weights subscriber (iceoryx2).

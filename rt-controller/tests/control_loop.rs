@@ -21,7 +21,7 @@ use rt_controller::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher
 use rt_controller::ipc::weights::{WeightsPoll, WeightsSubscriber};
 use rt_controller::policy_slot::PolicySlot;
 use rt_controller::safety::{SafetyLimits, TripReason, WatchdogLimits};
-use rt_controller::score::{AmplitudeScorer, ClipScorer};
+use rt_controller::score::{AmplitudeScorer, ModeScorer};
 use rt_controller::shutdown::StopFlag;
 use rt_controller::sim::{SimMicrophone, sample_at_or_after_ns};
 use shared::config::ObservationSettings;
@@ -37,7 +37,7 @@ use support::*;
 /// Runs one whole episode (reset, steps, scoring, publication, weights poll).
 fn run_episode<H: Hand>(
     sut: &mut SimLoop<H>,
-    scorers: &mut (AmplitudeScorer, ClipScorer),
+    scorers: &mut (AmplitudeScorer, ModeScorer),
     weights: Option<&mut dyn WeightsSource>,
 ) -> EpisodeReport {
     let mut hooks = Hooks {
@@ -52,7 +52,7 @@ fn run_episode<H: Hand>(
 }
 
 /// Runs the steps of one episode without a reset and finishes it; returns `t0`.
-fn run_steps<H: Hand>(sut: &mut SimLoop<H>, scorers: &mut (AmplitudeScorer, ClipScorer)) -> u64 {
+fn run_steps<H: Hand>(sut: &mut SimLoop<H>, scorers: &mut (AmplitudeScorer, ModeScorer)) -> u64 {
     let t0_ns = sut.begin_episode();
     while sut.step(&mut scorers.0).is_some() {}
     sut.finish_episode(&mut scorers.0, &mut scorers.1, false);

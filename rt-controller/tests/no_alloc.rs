@@ -1,6 +1,6 @@
 //! The control loop allocates nothing on its thread: a counting global allocator watches the
 //! loop thread while it runs on the simulator (`SimRig`) with the real scorers
-//! (`AmplitudeScorer`, `ClipScorer`) against the bundled reference:
+//! (`AmplitudeScorer`, `ModeScorer`) against the bundled reference:
 //!
 //! - 1000 control steps after a warm-up episode, counted one step at a time;
 //! - whole episodes (the simulated world's next episode, reset, steps, the tail wait, episode
@@ -18,7 +18,7 @@ use rt_controller::control::Hooks;
 use rt_controller::control::scoring::WeightsSource;
 use rt_controller::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
 use rt_controller::ipc::weights::{WeightsPoll, WeightsSubscriber};
-use rt_controller::score::{AmplitudeScorer, ClipScorer};
+use rt_controller::score::{AmplitudeScorer, ModeScorer};
 use rt_controller::shutdown::StopFlag;
 use shared::alloc_count::{CountingAllocator, allocations_in};
 use shared::config::Settings;
@@ -32,7 +32,7 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 /// One whole episode through `run_episode`.
 fn episode(
     sut: &mut SimLoop,
-    scorers: &mut (AmplitudeScorer, ClipScorer),
+    scorers: &mut (AmplitudeScorer, ModeScorer),
     weights: Option<&mut dyn WeightsSource>,
     stop: &StopFlag,
 ) -> rt_controller::control::EpisodeReport {

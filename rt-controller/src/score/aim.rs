@@ -53,7 +53,7 @@ impl ShiftWindow {
 }
 
 /// The reference's strokes and where each should sound. Measured once per reference (by
-/// [`super::ClipScorer`], which aims eq. 3 with it) and handed to the warm start's calibrator,
+/// [`super::clip::ClipAnalysis`], with which [`super::SoundtapScorer`] aims eq. 3) and handed to the warm start's calibrator,
 /// which aims the script with it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReferenceAim {

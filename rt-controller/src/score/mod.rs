@@ -1,17 +1,22 @@
 //! The loop's scoring hooks implemented with `shared`: [`AmplitudeScorer`] (the step level and
-//! eq. 1, a [`StepScorer`](crate::control::scoring::StepScorer)) and [`ClipScorer`] (eq. 2-4,
-//! eq. 5 and the episode metrics, an [`EpisodeScorer`](crate::control::scoring::EpisodeScorer)),
-//! both built against one [`ReferenceTap`] by [`tap_scorers`].
+//! eq. 1, a [`StepScorer`](crate::control::scoring::StepScorer)) and [`ModeScorer`] (eq. 2-4,
+//! eq. 5 and the episode metrics, an [`EpisodeScorer`](crate::control::scoring::EpisodeScorer):
+//! the [`SoundtapScorer`] or the [`PaperScorer`], as `reward.mode` says), both built against one
+//! [`ReferenceTap`] by [`tap_scorers`].
 //!
 //! - [`amplitude`]: the step level (`shared::features::window_rms_dbfs`) and eq. 1 against the
 //!   reference's per-step level (dBFS RMS in soundtap mode, `100 mean|x|` in paper mode).
-//! - [`clip`]: the whole-clip analysis at the episode end (`shared::features::ClipAnalyzer`:
-//!   onset envelope, onsets, beats, peak), DTW against the reference envelope, the end terms of
-//!   `shared::reward::RewardFunction` and the metrics of the episode summary.
+//! - [`clip`]: what both episode scorers share, [`clip::ClipScoring`]: the whole-clip analysis
+//!   at the episode end (`shared::features::ClipAnalyzer`: onset envelope, onsets, beats, peak),
+//!   DTW against the reference envelope, the metrics of the episode summary and the end terms of
+//!   `shared::reward::RewardFunction` from what the mode compares.
+//! - [`soundtap`]: eq. 2 on the DTW, eq. 3 on the beats' attacks against the reference's aimed
+//!   ones.
+//! - [`paper`]: eq. 2-3 on the clips after the paper code's preprocessing (samples under the
+//!   threshold zeroed, clips and envelopes max-normalised).
+//! - [`mode`]: [`ModeScorer`], the scorer `reward.mode` picks.
 //! - [`attack`]: each beat's attack timed to the sample, and its level.
 //! - [`aim`]: where inside its onset frame each reference beat's attack is best matched.
-//! - [`paper`]: the paper code's preprocessing for eq. 2-3 (samples under the threshold zeroed,
-//!   clips and envelopes max-normalised).
 //! - [`dropout`]: recorder dropouts (runs of digital zeros inside the clip).
 //!
 //! # Allocation
@@ -23,7 +28,9 @@ pub mod amplitude;
 pub mod attack;
 pub mod clip;
 pub mod dropout;
+pub mod mode;
 pub mod paper;
+pub mod soundtap;
 
 use shared::config::RewardSettings;
 use shared::features::{FeatureError, SAMPLE_RATE_HZ};
@@ -32,7 +39,9 @@ use shared::reference::ReferenceTap;
 use thiserror::Error;
 
 pub use amplitude::AmplitudeScorer;
-pub use clip::ClipScorer;
+pub use mode::ModeScorer;
+pub use paper::PaperScorer;
+pub use soundtap::SoundtapScorer;
 
 /// Scorers that cannot be built for this reference and audio source.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
@@ -66,7 +75,7 @@ pub fn tap_scorers(
     reference: &ReferenceTap,
     audio_hz: u32,
     n_steps: usize,
-) -> Result<(AmplitudeScorer, ClipScorer), ScorerError> {
+) -> Result<(AmplitudeScorer, ModeScorer), ScorerError> {
     if audio_hz != SAMPLE_RATE_HZ {
         return Err(ScorerError::SampleRate {
             audio_hz,
@@ -81,8 +90,36 @@ pub fn tap_scorers(
     }
     Ok((
         AmplitudeScorer::new(settings, reference),
-        ClipScorer::new(settings, criterion, reference)?,
+        ModeScorer::new(settings, criterion, reference)?,
     ))
+}
+
+#[cfg(test)]
+pub(crate) mod test_clips {
+    //! Clips for the scorers' tests.
+
+    use shared::reference::ReferenceTap;
+
+    /// 1 s of faint noise with a decaying 400 Hz burst of peak `amplitude` at each of `at_s`.
+    pub fn clip(amplitude: f32, at_s: &[f64]) -> Vec<f32> {
+        let mut clip: Vec<f32> = (0..44_100)
+            .map(|n| 1e-3 * (((n * 7919) % 17) as f32 / 8.0 - 1.0))
+            .collect();
+        for &t0 in at_s {
+            let start = (t0 * 44_100.0) as usize;
+            for (n, s) in clip[start..].iter_mut().take(4_000).enumerate() {
+                let t = n as f32 / 44_100.0;
+                *s +=
+                    amplitude * (-t / 0.01).exp() * (2.0 * std::f32::consts::PI * 400.0 * t).sin();
+            }
+        }
+        clip
+    }
+
+    /// The reference of the scorers' tests: a burst of 0.5 at 0.3 s, cut for 1 s episodes at 50 Hz.
+    pub fn reference() -> ReferenceTap {
+        ReferenceTap::from_samples(&clip(0.5, &[0.3]), 50, 1.0).unwrap()
+    }
 }
 
 #[cfg(test)]

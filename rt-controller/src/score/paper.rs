@@ -1,12 +1,99 @@
-//! The paper code's preprocessing for eq. 2 and 3: [`PaperPreprocess`].
+//! The episode scorer of the paper reward mode, [`PaperScorer`], and the paper code's
+//! preprocessing for eq. 2 and 3, [`PaperPreprocess`].
 //!
 //! Before its DTW and onset detection the paper's code zeroed every sample under the "did not
 //! touch" threshold (`reward.hit_threshold_dbfs`, 0.0155 full scale), divided the clip by its
 //! peak, computed librosa's onset envelope and divided that by its maximum. Eq. 2 is then the
 //! DTW cost of the two normalised envelopes, eq. 3 uses the onsets detected in the processed
-//! clips. The same processing serves the generated clip and the reference.
+//! clips. The same processing serves the generated clip and the reference. The analysis and
+//! the metrics are [`ClipScoring`]'s, as in soundtap mode.
 
+use shared::config::RewardSettings;
 use shared::features::{ClipAnalyzer, ClipFeatures, FeatureError};
+use shared::msg::SuccessCriterion;
+use shared::reference::ReferenceTap;
+
+use super::aim::ReferenceAim;
+use super::clip::{
+    ClipAnalysis, ClipMetrics, ClipScoring, Comparison, ModeComparison, clip_capacity_samples,
+};
+use crate::control::scoring::{EpisodeScore, EpisodeScorer, RewardParts};
+
+/// The reference after the paper's preprocessing, and scratch for the clip's.
+#[derive(Debug, Clone)]
+struct PaperReference {
+    generated: PaperPreprocess,
+    envelope: Vec<f64>,
+    onsets_s: Vec<f64>,
+}
+
+impl ModeComparison for PaperReference {
+    fn compare<'a>(
+        &'a mut self,
+        analysis: &'a mut ClipAnalysis,
+        clip: &[f32],
+        _metrics: &ClipMetrics,
+    ) -> Result<Comparison<'a>, FeatureError> {
+        self.generated.process(analysis.analyzer_mut(), clip)?;
+        let cost = analysis
+            .dtw_mut()
+            .align(self.generated.envelope(), &self.envelope)?
+            .cost_end;
+        Ok(Comparison {
+            generated_onsets_s: self.generated.onset_times_s(),
+            reference_onsets_s: &self.onsets_s,
+            dtw_distance: cost,
+        })
+    }
+}
+
+/// Eq. 2-5 and the episode metrics of the paper mode against one reference; allocates nothing
+/// after construction for clips up to the reference's length plus one step.
+#[derive(Debug)]
+pub struct PaperScorer {
+    scoring: ClipScoring,
+    reference: PaperReference,
+}
+
+impl PaperScorer {
+    /// A scorer for clips of about `reference`'s length under `settings`, with the metrics'
+    /// attacks aimed inside `criterion`'s attack bound.
+    pub fn new(
+        settings: &RewardSettings,
+        criterion: &SuccessCriterion,
+        reference: &ReferenceTap,
+    ) -> Result<Self, FeatureError> {
+        let mut scoring = ClipScoring::new(settings, criterion, reference)?;
+        let mut processed = PaperPreprocess::new(
+            settings.hit_threshold_dbfs,
+            clip_capacity_samples(reference),
+        );
+        processed.process(scoring.analysis_mut().analyzer_mut(), reference.samples())?;
+        Ok(Self {
+            scoring,
+            reference: PaperReference {
+                envelope: processed.envelope().to_vec(),
+                onsets_s: processed.onset_times_s().to_vec(),
+                generated: processed,
+            },
+        })
+    }
+
+    /// The reference's strokes and where inside its onset frames they are aimed.
+    pub fn reference_aim(&self) -> &ReferenceAim {
+        self.scoring.analysis().reference_aim()
+    }
+}
+
+impl EpisodeScorer for PaperScorer {
+    fn score_episode(&mut self, clip: &[f32]) -> EpisodeScore {
+        self.scoring.score(clip, &mut self.reference)
+    }
+
+    fn total_reward(&self, parts: RewardParts) -> f32 {
+        self.scoring.total_reward(parts)
+    }
+}
 
 /// Scratch for the paper preprocessing of clips up to a fixed length; allocates nothing after
 /// construction.
@@ -82,18 +169,34 @@ fn normalise_max(values: &mut [f64]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::score::test_clips::{clip, reference};
 
-    /// A 400 Hz decaying burst of peak `amplitude` at `at_s` in 1 s of faint noise.
-    fn tap(amplitude: f32, at_s: f64) -> Vec<f32> {
-        let mut clip: Vec<f32> = (0..44_100)
-            .map(|n| 1e-3 * (((n * 7919) % 17) as f32 / 8.0 - 1.0))
-            .collect();
-        let start = (at_s * 44_100.0) as usize;
-        for (n, s) in clip[start..].iter_mut().take(4_000).enumerate() {
-            let t = n as f32 / 44_100.0;
-            *s += amplitude * (-t / 0.01).exp() * (2.0 * std::f32::consts::PI * 400.0 * t).sin();
-        }
-        clip
+    #[test]
+    fn paper_mode_scores_the_normalised_clips_and_keeps_the_metrics() {
+        let mut sut = PaperScorer::new(
+            &RewardSettings::paper(),
+            &SuccessCriterion::SOUNDTAP,
+            &reference(),
+        )
+        .unwrap();
+        let same = sut.score_episode(&clip(0.5, &[0.3]));
+        assert_eq!(same.reward_onset, 0.0);
+        assert_eq!(same.reward_hit, 1.0);
+        assert_eq!(same.reward_timing, 1.0);
+        // Half as loud: the normalised envelope barely changes, the peak metric does.
+        let quieter = sut.score_episode(&clip(0.25, &[0.3]));
+        assert!(quieter.reward_onset > -2.0, "{}", quieter.reward_onset);
+        assert!((quieter.peak_error_db + 6.0).abs() < 0.5);
+        // Under the 0.0155 threshold the paper earns no end terms at all.
+        let untouched = sut.score_episode(&clip(0.01, &[0.3]));
+        assert_eq!(
+            (
+                untouched.reward_onset,
+                untouched.reward_timing,
+                untouched.reward_hit
+            ),
+            (0.0, 0.0, 0.0)
+        );
     }
 
     #[test]
@@ -101,8 +204,8 @@ mod tests {
         let mut analyzer = ClipAnalyzer::new(44_100, 44_100).unwrap();
         let mut quiet = PaperPreprocess::new(-36.2, 44_100);
         let mut loud = PaperPreprocess::new(-36.2, 44_100);
-        quiet.process(&mut analyzer, &tap(0.2, 0.3)).unwrap();
-        loud.process(&mut analyzer, &tap(0.8, 0.3)).unwrap();
+        quiet.process(&mut analyzer, &clip(0.2, &[0.3])).unwrap();
+        loud.process(&mut analyzer, &clip(0.8, &[0.3])).unwrap();
         let max = quiet.envelope().iter().copied().fold(0.0, f64::max);
         assert!((max - 1.0).abs() < 1e-12);
         assert_eq!(quiet.envelope().len(), 87);
@@ -122,7 +225,7 @@ mod tests {
     fn noise_under_the_threshold_is_zeroed_to_silence() {
         let mut analyzer = ClipAnalyzer::new(44_100, 44_100).unwrap();
         let mut sut = PaperPreprocess::new(-36.2, 44_100);
-        let faint: Vec<f32> = tap(0.0, 0.3);
+        let faint: Vec<f32> = clip(0.0, &[0.3]);
         sut.process(&mut analyzer, &faint).unwrap();
         assert!(sut.envelope().iter().all(|&v| v == 0.0));
         assert!(sut.onset_times_s().is_empty());
@@ -132,7 +235,7 @@ mod tests {
     fn a_non_finite_sample_is_an_error() {
         let mut analyzer = ClipAnalyzer::new(44_100, 44_100).unwrap();
         let mut sut = PaperPreprocess::new(-36.2, 44_100);
-        let mut clip = tap(0.5, 0.3);
+        let mut clip = clip(0.5, &[0.3]);
         clip[100] = f32::NAN;
         assert!(matches!(
             sut.process(&mut analyzer, &clip),

@@ -17,7 +17,7 @@ use crate::ipc::publisher::Outbox;
 use crate::policy_slot::PolicySlot;
 use crate::rig::{Rig, RigClock};
 use crate::score::aim::ReferenceAim;
-use crate::score::{AmplitudeScorer, ClipScorer, tap_scorers};
+use crate::score::{AmplitudeScorer, ModeScorer, tap_scorers};
 use crate::shutdown::StopFlag;
 use crate::sim::SimEpisodes;
 
@@ -89,7 +89,7 @@ pub struct Session {
     /// The simulated world, when part of the rig is simulated.
     pub world: Option<SimEpisodes>,
     step_scorer: AmplitudeScorer,
-    clip_scorer: ClipScorer,
+    episode_scorer: ModeScorer,
     criterion: SuccessCriterion,
     stop: StopFlag,
     reset_failures: u32,
@@ -119,7 +119,7 @@ impl Session {
     ) -> anyhow::Result<Self> {
         let n_steps = config.n_steps as usize;
         let criterion = settings.success.criterion();
-        let (step_scorer, clip_scorer) = tap_scorers(
+        let (step_scorer, episode_scorer) = tap_scorers(
             &settings.reward,
             &criterion,
             reference,
@@ -128,7 +128,7 @@ impl Session {
         )
         .context("scoring against the reference")?;
         config.reference =
-            std::mem::take(&mut config.reference).with_strokes(clip_scorer.reference_aim());
+            std::mem::take(&mut config.reference).with_strokes(episode_scorer.reference_aim());
         let audio_hz = rig.audio.sample_rate_hz();
         if audio_hz != settings.control.sample_rate_hz {
             bail!(
@@ -145,7 +145,7 @@ impl Session {
             control,
             world: rig.world,
             step_scorer,
-            clip_scorer,
+            episode_scorer,
             criterion,
             stop,
             reset_failures: 0,
@@ -154,13 +154,13 @@ impl Session {
 
     /// The reference's strokes and where they are aimed, as the episode scorer measured them.
     pub fn reference_aim(&self) -> &ReferenceAim {
-        self.clip_scorer.reference_aim()
+        self.episode_scorer.reference_aim()
     }
 
     /// Aims eq. 3 at `attacks_s`, where the warm start found the rig's own tap best placed
-    /// ([`ClipScorer::aim_at`]).
+    /// ([`ModeScorer::aim_at`]).
     pub fn aim_attacks(&mut self, attacks_s: &[f64]) {
-        self.clip_scorer.aim_at(attacks_s);
+        self.episode_scorer.aim_at(attacks_s);
     }
 
     /// When an episode matches the reference (`[success]`).
@@ -185,7 +185,7 @@ impl Session {
         }
         let mut hooks = Hooks {
             step_scorer: &mut self.step_scorer,
-            episode_scorer: &mut self.clip_scorer,
+            episode_scorer: &mut self.episode_scorer,
             weights: match weights {
                 Some(source) => Some(&mut *source),
                 None => None,

@@ -407,7 +407,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     use super::*;
-    use crate::score::ClipScorer;
+    use crate::score::SoundtapScorer;
     use shared::config::RewardSettings;
 
     /// One second of low noise with a decaying 600 Hz tap of `amplitude` at `at_s`.
@@ -430,7 +430,7 @@ mod tests {
 
     /// A calibrator for `reference`, aimed as the episode scorer aims it.
     fn calibrator_for(reference: &ReferenceTap) -> Result<Calibrator, CalibrationError> {
-        let scorer = ClipScorer::new(
+        let scorer = SoundtapScorer::new(
             &RewardSettings::default(),
             &SuccessCriterion::SOUNDTAP,
             reference,

@@ -13,7 +13,7 @@ use rt_controller::hand::{FingerState, Hand, HandError};
 use rt_controller::ipc::publisher::Outbox;
 use rt_controller::ipc::queue::Outgoing;
 use rt_controller::policy_slot::PolicySlot;
-use rt_controller::score::{AmplitudeScorer, ClipScorer, tap_scorers};
+use rt_controller::score::{AmplitudeScorer, ModeScorer, tap_scorers};
 use rt_controller::sim::{SimHand, SimMicrophone, SimRig, SimWorld};
 use shared::config::Settings;
 use shared::config::sim::SimSettings;
@@ -88,7 +88,7 @@ impl Fixture {
     }
 
     /// The step and episode scorers for the reference.
-    pub fn scorers(&self) -> (AmplitudeScorer, ClipScorer) {
+    pub fn scorers(&self) -> (AmplitudeScorer, ModeScorer) {
         tap_scorers(
             &self.settings.reward,
             &self.settings.success.criterion(),
