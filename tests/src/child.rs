@@ -1,5 +1,6 @@
 //! Child processes of the tests: [`Running`], a spawned process whose stdout lines arrive on a
-//! channel and whose stderr is kept, with bounded waits and signals.
+//! channel and whose stderr is kept, with bounded waits and signals, and [`Finished`], one that
+//! exited ([`Finished::assert_exited_zero`]).
 
 use std::io::{BufRead, BufReader, Read};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -30,6 +31,19 @@ pub struct Finished {
     pub stdout: Vec<String>,
     /// Everything it wrote to stderr.
     pub stderr: String,
+}
+
+impl Finished {
+    /// Asserts that the child, called `name` in the message, exited with status 0; the
+    /// message holds its status and stderr.
+    pub fn assert_exited_zero(&self, name: &str) {
+        assert!(
+            self.status.success(),
+            "the {name} exited with {}; stderr:\n{}",
+            self.status,
+            self.stderr
+        );
+    }
 }
 
 impl Running {

@@ -1,7 +1,8 @@
 //! Helpers for soundtap's whole-system tests: unique service prefixes, the built
 //! `rt-controller` and `learner` binaries ([`controller_binary`], [`learner_binary`]), a
-//! learner's end of the services ([`learner::TestLearner`]), a third party on a run's services
-//! that also lists their iceoryx2 resources ([`observer::Observer`]), child processes
+//! one-episode `train` run ([`train_one_episode`]), a learner's end of the services
+//! ([`learner::TestLearner`]), a third party on a run's services that also lists their
+//! iceoryx2 resources ([`observer::Observer`]), child processes and their exit checks
 //! ([`child`]), and the Ability Hand firmware [`emulator`] (also runnable as the
 //! `hand-emulator` binary).
 
@@ -11,7 +12,7 @@ pub mod learner;
 pub mod observer;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 /// Writes `dir/policy-only.toml`, the default settings with the warm start off, and returns
@@ -38,6 +39,21 @@ pub fn initial_policy_file(dir: &Path) -> PathBuf {
     .save(&path)
     .expect("writing initial-policy.bin");
     path
+}
+
+/// Runs `rt-controller train --config CONFIG --run-dir RUN_DIR --episodes 1` with `extra` to
+/// its end: one episode, for the tests of what `train` makes of its files and flags.
+pub fn train_one_episode(config: &Path, run_dir: &Path, extra: &[&str]) -> Output {
+    Command::new(controller_binary())
+        .arg("train")
+        .arg("--config")
+        .arg(config)
+        .arg("--run-dir")
+        .arg(run_dir)
+        .args(["--episodes", "1"])
+        .args(extra)
+        .output()
+        .expect("running rt-controller train")
 }
 
 /// A service prefix no other test process uses: `test-<pid>-<name>`.

@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use integration_tests::{controller_binary, unique_prefix};
+use integration_tests::{controller_binary, train_one_episode, unique_prefix};
 use rt_controller::training::setup::initial_layout;
 use shared::config::Settings;
 use shared::policy::{PolicyFile, PolicyWeights};
@@ -198,17 +198,7 @@ fn a_settings_file_with_a_bad_value_names_the_file_and_the_key() {
     let dir = tempfile::tempdir().unwrap();
     let config = dir.path().join("bad.toml");
     std::fs::write(&config, "[control]\ncontrol_hz = 0\n").unwrap();
-    let config_arg = config.display().to_string();
-    let run_dir = dir.path().join("run").display().to_string();
-    let output = run(&[
-        "train",
-        "--config",
-        &config_arg,
-        "--run-dir",
-        &run_dir,
-        "--episodes",
-        "1",
-    ]);
+    let output = train_one_episode(&config, &dir.path().join("run"), &[]);
     assert_eq!(output.status.code(), Some(1));
     let message = stderr(&output);
     assert!(message.contains("bad.toml"), "{message}");
@@ -220,19 +210,7 @@ fn a_settings_file_whose_base_is_not_the_preset_given_is_refused_naming_both() {
     let dir = tempfile::tempdir().unwrap();
     let config = dir.path().join("mine.toml");
     std::fs::write(&config, "base = \"paper\"\n[control]\ncontrol_hz = 50\n").unwrap();
-    let config_arg = config.display().to_string();
-    let run_dir = dir.path().join("run").display().to_string();
-    let output = run(&[
-        "train",
-        "--config",
-        &config_arg,
-        "--preset",
-        "default",
-        "--run-dir",
-        &run_dir,
-        "--episodes",
-        "1",
-    ]);
+    let output = train_one_episode(&config, &dir.path().join("run"), &["--preset", "default"]);
     assert_eq!(output.status.code(), Some(1), "{}", stderr(&output));
     let message = stderr(&output);
     assert!(message.contains("mine.toml"), "{message}");
@@ -257,21 +235,11 @@ fn train_from_a_policy_of_another_hidden_size_or_activation_is_refused_naming_bo
         .unwrap();
         let settings = Settings::load(&config).unwrap();
         let prefix = unique_prefix(&format!("layout-{name}"));
-        let config_arg = config.display().to_string();
-        let run_dir = dir.path().join(format!("run-{name}")).display().to_string();
-        let output = run(&[
-            "train",
-            "--config",
-            &config_arg,
-            "--policy",
-            &policy,
-            "--prefix",
-            &prefix,
-            "--run-dir",
-            &run_dir,
-            "--episodes",
-            "1",
-        ]);
+        let output = train_one_episode(
+            &config,
+            &dir.path().join(format!("run-{name}")),
+            &["--policy", &policy, "--prefix", &prefix],
+        );
         let message = stderr(&output);
         assert_eq!(output.status.code(), Some(1), "{name}: {message}");
         assert!(message.contains(&trained.to_string()), "{name}: {message}");

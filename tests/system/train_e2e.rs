@@ -8,7 +8,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use integration_tests::child::{Finished, Running};
+use integration_tests::child::Running;
 use integration_tests::learner::Received;
 use integration_tests::observer::{Observer, files_naming, nodes_still_listed, services_under};
 use integration_tests::{controller_binary, learner_binary, unique_prefix};
@@ -84,15 +84,6 @@ fn episode_versions(transitions: &[Transition]) -> Vec<(u32, u64)> {
         .collect()
 }
 
-fn assert_exited_zero(name: &str, finished: &Finished) {
-    assert!(
-        finished.status.success(),
-        "the {name} exited with {}; stderr:\n{}",
-        finished.status,
-        finished.stderr
-    );
-}
-
 #[test]
 fn learner_and_controller_train_in_lockstep_stop_on_ctrl_c_and_leave_nothing_behind() {
     let prefix = unique_prefix("train-e2e");
@@ -139,8 +130,8 @@ fn learner_and_controller_train_in_lockstep_stop_on_ctrl_c_and_leave_nothing_beh
     }
     let controller = controller.finish(60 * S);
     let learner = learner.finish(60 * S);
-    assert_exited_zero("controller", &controller);
-    assert_exited_zero("learner", &learner);
+    controller.assert_exited_zero("controller");
+    learner.assert_exited_zero("learner");
     assert!(
         reached,
         "no episode of policy version {STOP_AT_VERSION} arrived; episodes and versions {:?}",

@@ -10,7 +10,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use integration_tests::child::{Finished, Running};
+use integration_tests::child::Running;
 use integration_tests::{controller_binary, learner_binary, unique_prefix};
 use rt_controller::clock::{Clock, MonotonicClock};
 use rt_controller::training::setup::initial_layout;
@@ -84,15 +84,6 @@ fn controller(prefix: &str, config: &Path, policy: &Path, run_dir: &Path) -> Run
     )
 }
 
-fn assert_exited_zero(name: &str, finished: &Finished) {
-    assert!(
-        finished.status.success(),
-        "the {name} exited with {}; stderr:\n{}",
-        finished.status,
-        finished.stderr
-    );
-}
-
 /// The policy version of every episode the controller logged, in order.
 fn played_versions(run_dir: &Path) -> Vec<u64> {
     EpisodeLogReader::read(&run_dir.join("episodes.log"))
@@ -120,8 +111,8 @@ fn a_learner_given_the_controllers_policy_file_trains_on_from_its_version() {
     let controller = controller(&prefix, &config, &policy, &controller_dir).finish(TIMEOUT_NS);
     learner.signal(libc::SIGINT);
     let learner = learner.finish(60 * S);
-    assert_exited_zero("controller", &controller);
-    assert_exited_zero("learner", &learner);
+    controller.assert_exited_zero("controller");
+    learner.assert_exited_zero("learner");
 
     // Episodes were played at the file's version, then at each newer one the learner sent.
     let played = played_versions(&controller_dir);
@@ -166,5 +157,5 @@ fn a_fresh_learner_beside_a_policy_file_refuses_naming_the_fix() {
         "{message}"
     );
     assert!(message.contains("learner serve --policy FILE"), "{message}");
-    assert_exited_zero("controller", &controller);
+    controller.assert_exited_zero("controller");
 }
