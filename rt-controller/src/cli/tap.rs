@@ -21,19 +21,18 @@
 //! episode's clip as `DIR/episode-NNN.wav`; `--jsonl FILE` writes one
 //! [`EpisodeRow`] per episode as a line of JSON (what `learner report` tabulates).
 
-use std::collections::BTreeMap;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use shared::msg::EpisodeSummary;
 use shared::policy::PolicyFile;
 
 use super::options::{DeviceArgs, SettingsArgs, describe, load_reference};
-use crate::evaluation::{EpisodeRow, Evaluation, RigSession, TapSummary, held_out_seeds};
-use crate::evaluation::{HELD_OUT_MAX_TRIES, play_one};
+use crate::control::EpisodeReport;
+use crate::evaluation::{
+    EpisodeRow, Evaluation, EvaluationObserver, RigSession, TapReport, TapSummary,
+};
 use crate::shutdown::{StopFlag, install_signal_handler};
-use crate::training::session::heard_offset_note;
 
 /// Options of `tap`.
 #[derive(Debug, Clone, clap::Args)]
@@ -81,40 +80,6 @@ pub struct TapArgs {
     pub devices: DeviceArgs,
 }
 
-/// One held-out rig's figures.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct HeldOutRig {
-    /// Peak of the full-speed probe minus the reference's (dB).
-    pub full_speed_peak_error_db: f32,
-    /// The means over its episodes.
-    #[serde(flatten)]
-    pub summary: TapSummary,
-}
-
-/// The held-out rigs together.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct HeldOut {
-    /// The means over every held-out episode.
-    #[serde(flatten)]
-    pub summary: TapSummary,
-    /// Each rig that reached the reference's level, by seed.
-    pub rigs: BTreeMap<u64, HeldOutRig>,
-    /// Seeds skipped because their full-speed tap fell short of the reference's level, with
-    /// how far short (dB).
-    pub unreachable: BTreeMap<u64, f32>,
-}
-
-/// What `tap` reports: the training rig, and the held-out rigs when asked for.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct TapReport {
-    /// The means on the training rig.
-    #[serde(flatten)]
-    pub training_rig: TapSummary,
-    /// The held-out rigs.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub held_out: Option<HeldOut>,
-}
-
 /// Runs `tap`; returns what it reported (fewer episodes on Ctrl-C).
 pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
     let stop = StopFlag::new();
@@ -150,35 +115,30 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
         pace: args.devices.pace,
         reference: &reference,
         policy: (&file.weights, file.weights_version),
+        episodes: args.episodes,
         stop,
     };
-    let criterion = settings.success.criterion();
+    let output = EpisodeOutput {
+        args,
+        save_wav: args.save_wav.as_deref(),
+    };
     let mut rows = Vec::new();
-    let mut rig = evaluation.session_on(args.seed, false, args.after_episodes)?;
-    say_heard_offset(&rig);
-    // The full-speed probe finds the pad, as a lab touches it once before playing, and says
-    // how loud the rig can tap.
-    if let Some(reach) = evaluation.reach(&mut rig)? {
-        eprintln!(
-            "training rig: its full-speed tap peaks {:+.1} dB from the reference",
-            reach.full_speed_peak_error_db
-        );
-    }
-    let played = play(&mut rig, args, args.save_wav.as_deref());
-    let shutdown = rig.session.shutdown();
-    let episodes = played?;
-    shutdown?;
-    rows.extend(
-        episodes
-            .iter()
-            .map(|e| EpisodeRow::of(e, args.seed, &criterion)),
-    );
+    let episodes = evaluation.training_rig(args.seed, args.after_episodes, &output, &mut rows)?;
     let mut report = TapReport {
-        training_rig: TapSummary::of(&episodes, &criterion),
+        training_rig: TapSummary::of(&episodes, &settings.success.criterion()),
         held_out: None,
     };
     if args.held_out_rigs > 0 {
-        let held_out = held_out_rigs(&evaluation, args, file.training_rig_seed, &mut rows)?;
+        let output = EpisodeOutput {
+            save_wav: None,
+            ..output
+        };
+        let held_out = evaluation.held_out_rigs(
+            args.held_out_rigs,
+            file.training_rig_seed,
+            &output,
+            &mut rows,
+        )?;
         report.held_out = Some(held_out);
     }
     if let Some(path) = &args.jsonl {
@@ -188,135 +148,44 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
     Ok(report)
 }
 
-/// Plays the policy on `args.held_out_rigs` held-out rigs that reach the reference's level,
-/// adding their episodes' rows to `rows`.
-fn held_out_rigs(
-    evaluation: &Evaluation<'_>,
-    args: &TapArgs,
-    training_seed: Option<u64>,
-    rows: &mut Vec<EpisodeRow>,
-) -> anyhow::Result<HeldOut> {
-    let criterion = evaluation.settings.success.criterion();
-    let mut rigs = BTreeMap::new();
-    let mut unreachable = BTreeMap::new();
-    let mut all = Vec::new();
-    let tries = args.held_out_rigs.saturating_mul(HELD_OUT_MAX_TRIES);
-    for seed in held_out_seeds(training_seed).take(tries as usize) {
-        if rigs.len() as u64 >= args.held_out_rigs || evaluation.stop.is_stop_requested() {
-            break;
+/// Where `tap` shows its episodes: each one's line (stderr with `--json`, else stdout), its
+/// clip in `save_wav`, the waits for Enter (`--wait-key`), the notes on stderr.
+#[derive(Debug, Clone, Copy)]
+struct EpisodeOutput<'a> {
+    args: &'a TapArgs,
+    save_wav: Option<&'a Path>,
+}
+
+impl EvaluationObserver for EpisodeOutput<'_> {
+    fn before_episode(&self, index: usize) -> anyhow::Result<bool> {
+        if !self.args.wait_key {
+            return Ok(true);
         }
-        let mut rig = evaluation.session_on(seed, true, 0)?;
-        let outcome = held_out_rig(evaluation, &mut rig, args, seed);
-        let shutdown = rig.session.shutdown();
-        let outcome = outcome?;
-        shutdown?;
-        match outcome {
-            RigOutcome::Unreachable(short_db) => {
-                eprintln!(
-                    "held-out rig {seed}: its full-speed tap peaks {short_db:+.1} dB from the \
-                     reference; it cannot make the reference's level, trying the next seed"
-                );
-                unreachable.insert(seed, short_db);
-            }
-            RigOutcome::Played(reach_db, episodes) => {
-                rows.extend(episodes.iter().map(|e| EpisodeRow::of(e, seed, &criterion)));
-                let summary = TapSummary::of(&episodes, &criterion);
-                eprintln!(
-                    "held-out rig {seed}: success {:.0} % over {} episodes",
-                    100.0 * summary.success_rate,
-                    episodes.len()
-                );
-                rigs.insert(
-                    seed,
-                    HeldOutRig {
-                        full_speed_peak_error_db: reach_db,
-                        summary,
-                    },
-                );
-                all.extend(episodes);
-            }
-            RigOutcome::Stopped => break,
-        }
+        eprintln!("press Enter to play episode {index}");
+        let mut line = String::new();
+        let read = std::io::stdin()
+            .lock()
+            .read_line(&mut line)
+            .context("reading stdin")?;
+        Ok(read > 0)
     }
-    if (rigs.len() as u64) < args.held_out_rigs && !evaluation.stop.is_stop_requested() {
-        eprintln!(
-            "note: only {} of {} held-out rigs reached the reference's level within {tries} seeds",
-            rigs.len(),
-            args.held_out_rigs
-        );
-    }
-    Ok(HeldOut {
-        summary: TapSummary::of(&all, &criterion),
-        rigs,
-        unreachable,
-    })
-}
 
-/// What one held-out rig gave.
-enum RigOutcome {
-    /// The full-speed probe fell short by this much (dB).
-    Unreachable(f32),
-    /// The probe's peak error (dB) and the episodes played.
-    Played(f32, Vec<EpisodeSummary>),
-    /// A stop came first.
-    Stopped,
-}
-
-fn held_out_rig(
-    evaluation: &Evaluation<'_>,
-    rig: &mut RigSession,
-    args: &TapArgs,
-    seed: u64,
-) -> anyhow::Result<RigOutcome> {
-    say_heard_offset(rig);
-    let Some(reach) = evaluation.reach(rig)? else {
-        return Ok(RigOutcome::Stopped);
-    };
-    if !reach.reachable {
-        return Ok(RigOutcome::Unreachable(reach.full_speed_peak_error_db));
-    }
-    eprintln!("held-out rig {seed}: playing {} episodes", args.episodes);
-    let episodes = play(rig, args, None)?;
-    Ok(RigOutcome::Played(reach.full_speed_peak_error_db, episodes))
-}
-
-fn say_heard_offset(rig: &RigSession) {
-    if let Some(offset_db) = rig.heard_offset_db {
-        eprintln!("{}", heard_offset_note(offset_db));
-    }
-}
-
-/// Plays the episodes, reporting each; stops early on Ctrl-C or end of input.
-fn play(
-    rig: &mut RigSession,
-    args: &TapArgs,
-    save_wav: Option<&Path>,
-) -> anyhow::Result<Vec<EpisodeSummary>> {
-    let mut episodes = Vec::new();
-    let mut stdin = std::io::stdin().lock();
-    while (episodes.len() as u64) < args.episodes {
-        if args.wait_key {
-            eprintln!("press Enter to play episode {}", episodes.len());
-            let mut line = String::new();
-            if stdin.read_line(&mut line).context("reading stdin")? == 0 {
-                break;
-            }
-        }
-        let Some(report) = play_one(rig)? else {
-            break;
-        };
-        if let Some(dir) = save_wav {
+    fn episode(&self, rig: &RigSession, report: &EpisodeReport) -> anyhow::Result<()> {
+        if let Some(dir) = self.save_wav {
             save_clip(dir, report.summary.episode, rig)?;
         }
-        let line = describe(&report, rig.session.criterion());
-        if args.json {
+        let line = describe(report, rig.session.criterion());
+        if self.args.json {
             eprintln!("{line}");
         } else {
             println!("{line}");
         }
-        episodes.push(report.summary);
+        Ok(())
     }
-    Ok(episodes)
+
+    fn note(&self, line: &str) {
+        eprintln!("{line}");
+    }
 }
 
 /// Writes one JSON line per row to `path`.
@@ -380,68 +249,4 @@ fn print_report(args: &TapArgs, played: usize, report: &TapReport) -> anyhow::Re
         }
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use shared::msg::SuccessCriterion;
-
-    use super::*;
-
-    #[test]
-    fn the_json_line_holds_the_training_rigs_means_and_the_held_out_rigs_apart() {
-        let episode = EpisodeSummary {
-            beat_count: 1,
-            reference_beat_count: 1,
-            onset_error_ms: f32::NAN,
-            attack_error_ms: 2.0,
-            ..EpisodeSummary::default()
-        };
-        let summary = TapSummary::of(&[episode], &SuccessCriterion::SOUNDTAP);
-        let report = TapReport {
-            training_rig: summary,
-            held_out: None,
-        };
-        let value: serde_json::Value = serde_json::to_value(&report).unwrap();
-        let mut keys: Vec<&str> = value
-            .as_object()
-            .unwrap()
-            .keys()
-            .map(String::as_str)
-            .collect();
-        keys.sort_unstable();
-        assert_eq!(
-            keys,
-            [
-                "attack_error_ms",
-                "beat_count_accuracy",
-                "dtw_norm",
-                "onset_error_ms",
-                "peak_error_db",
-                "success_rate"
-            ]
-        );
-        assert!(value["onset_error_ms"].is_null());
-        let with_held_out = TapReport {
-            held_out: Some(HeldOut {
-                summary,
-                rigs: BTreeMap::from([(
-                    10_000,
-                    HeldOutRig {
-                        full_speed_peak_error_db: 3.0,
-                        summary,
-                    },
-                )]),
-                unreachable: BTreeMap::from([(10_001, -6.5)]),
-            }),
-            ..report
-        };
-        let value: serde_json::Value = serde_json::to_value(&with_held_out).unwrap();
-        assert_eq!(value["held_out"]["attack_error_ms"], 2.0);
-        assert_eq!(
-            value["held_out"]["rigs"]["10000"]["full_speed_peak_error_db"],
-            3.0
-        );
-        assert_eq!(value["held_out"]["unreachable"]["10001"], -6.5);
-    }
 }
