@@ -2,10 +2,14 @@
 //!
 //! Every block carries the capture time of its first sample on the controller's clock, so the
 //! loop can choose a step's window by capture time and input latency does not smear windows.
+//!
+//! [`recording`] records a take from a microphone (for `record`) and [`take`] cuts the
+//! reference clip from it.
 
 use thiserror::Error;
 
 pub mod cpal_source;
+pub mod recording;
 pub mod ring;
 pub mod take;
 

@@ -8,7 +8,8 @@
 //!   [`AnalysedClip::from_file`], which loads a WAV as mono 44.1 kHz (saying what it downmixed or
 //!   resampled) and analyses all of it.
 //! - [`devices`]: what is plugged in (audio inputs, serial ports).
-//! - [`record`]: a reference tap from the microphone (the clip cut by [`crate::audio::take`]).
+//! - [`record`]: a reference tap from the microphone (the take recorded by
+//!   [`crate::audio::recording`], the clip cut by [`crate::audio::take`]).
 //! - [`progress`]: what `train` shows while it runs.
 //! - [`simulate`]: one scripted episode in the simulated world, written to a WAV.
 //! - [`calibrate`]: simulated taps against real recordings, as a table, or the simulator fitted

@@ -5,9 +5,9 @@
 //!
 //! 1. The input opens at 44.1 kHz (see [`crate::audio::cpal_source`]) and starts at once, so
 //!    the countdown already shows the room's level.
-//! 2. After `--countdown-s`, the command listens for `--listen-s` (by default the clip length
-//!    plus 2 s with `--trim tap`, the clip length with `--trim start`), with a live peak meter and a
-//!    clipping warning on stderr.
+//! 2. After `--countdown-s`, the command listens ([`crate::audio::recording::record`]) for
+//!    `--listen-s` (by default the clip length plus 2 s with `--trim tap`, the clip length with
+//!    `--trim start`), with a live peak meter and a clipping warning on stderr.
 //! 3. The clip of `--duration-s` is cut out:
 //!    - `--trim tap` (default): it starts `--pre-roll-s` (0.25 s, like the human references whose
 //!      first onset lies at 0.255 s) before the tap's onset. The onset is the first sample
@@ -19,12 +19,12 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail, ensure};
+use anyhow::{Context, ensure};
 
-use crate::audio::AudioSource;
 use crate::audio::cpal_source::{CpalMicrophone, CpalSettings, SAMPLE_RATE_HZ};
-use crate::audio::take::{CLIP_LEVEL, Trim, meter_line, peak_dbfs, select_clip};
-use crate::clock::{Clock, MonotonicClock};
+use crate::audio::recording::{TakeObserver, TakeTiming, record};
+use crate::audio::take::{CLIP_LEVEL, Trim, meter_line, peak_dbfs};
+use crate::clock::MonotonicClock;
 
 /// Options of `record`.
 #[derive(Debug, Clone, clap::Args)]
@@ -74,18 +74,6 @@ pub struct RecordSummary {
 
 /// A peak below this suggests nothing was heard (dBFS).
 const QUIET_PEAK_DBFS: f32 = -40.0;
-/// Meter refresh and drain period (ns).
-const TICK_NS: u64 = 50_000_000;
-/// Listening gives up when no audio arrives for this long (ns).
-const SILENT_INPUT_NS: u64 = 3_000_000_000;
-
-fn seconds_to_samples(seconds: f64) -> usize {
-    (seconds * f64::from(SAMPLE_RATE_HZ)).round() as usize
-}
-
-fn seconds_to_ns(seconds: f64) -> u64 {
-    (seconds * 1e9).round() as u64
-}
 
 impl RecordArgs {
     /// The listening time after defaults (s).
@@ -135,22 +123,21 @@ fn show_meter(prefix: &str, samples: &[f32]) {
     eprint!("\r{prefix} {}   ", meter_line(peak_dbfs(samples), clipped));
 }
 
-/// Drains everything the microphone has, appending at most `room` samples to `keep` (when
-/// given); returns the samples of this tick for the meter.
-fn drain_tick(
-    mic: &mut CpalMicrophone,
-    now_ns: u64,
-    keep: Option<(&mut Vec<f32>, usize)>,
-    tick: &mut Vec<f32>,
-) -> anyhow::Result<()> {
-    tick.clear();
-    mic.drain(now_ns, &mut |block| tick.extend_from_slice(block.samples))
-        .context("reading the microphone")?;
-    if let Some((kept, limit)) = keep {
-        let room = limit.saturating_sub(kept.len());
-        kept.extend(tick.iter().take(room));
+/// The live meter on stderr: the countdown, then the listening level.
+struct Meter;
+
+impl TakeObserver for Meter {
+    fn countdown(&mut self, left_s: f64, tick: &[f32]) {
+        show_meter(&format!("tap in {:.0} s", left_s.ceil()), tick);
     }
-    Ok(())
+
+    fn listening_starts(&mut self) {
+        eprintln!("\nTap now!");
+    }
+
+    fn listening(&mut self, tick: &[f32]) {
+        show_meter("listening", tick);
+    }
 }
 
 /// Records, trims and writes the clip; prints progress on stderr and the summary on stdout.
@@ -163,67 +150,27 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<RecordSummary> {
     let mut mic = CpalMicrophone::open(&settings).context("opening the microphone")?;
     let device = mic.device_label().to_owned();
     eprintln!("Recording from {device}");
-    let mut clock = MonotonicClock;
-    mic.start(clock.now_ns())
-        .context("starting the microphone")?;
-
-    let mut tick = Vec::new();
-    let countdown_end_ns = clock
-        .now_ns()
-        .saturating_add(seconds_to_ns(args.countdown_s));
-    while clock.now_ns() < countdown_end_ns {
-        let now_ns = clock.now_ns();
-        let left_s = (countdown_end_ns - now_ns) as f64 * 1e-9;
-        drain_tick(&mut mic, now_ns, None, &mut tick)?;
-        show_meter(&format!("tap in {:.0} s", left_s.ceil()), &tick);
-        clock.sleep_until_ns(now_ns.saturating_add(TICK_NS).min(countdown_end_ns));
-    }
-
-    let listen_len = seconds_to_samples(args.listen_s());
-    let mut captured: Vec<f32> = Vec::with_capacity(listen_len);
-    let lost_before = mic.stats().overruns;
-    let mut last_audio_ns = clock.now_ns();
-    eprintln!("\nTap now!");
-    while captured.len() < listen_len {
-        let now_ns = clock.now_ns();
-        drain_tick(
-            &mut mic,
-            now_ns,
-            Some((&mut captured, listen_len)),
-            &mut tick,
-        )?;
-        if tick.is_empty() {
-            if now_ns.saturating_sub(last_audio_ns) > SILENT_INPUT_NS {
-                bail!("the microphone delivered no audio for 3 s");
-            }
-        } else {
-            last_audio_ns = now_ns;
-        }
-        show_meter("listening", &tick);
-        if captured.len() < listen_len {
-            clock.sleep_until_ns(now_ns.saturating_add(TICK_NS));
-        }
-    }
-    let lost_blocks = mic.stats().overruns.saturating_sub(lost_before);
-    mic.stop();
+    let timing = TakeTiming {
+        countdown_s: args.countdown_s,
+        listen_s: args.listen_s(),
+    };
+    let capture = record(&mut mic, &mut MonotonicClock, timing, &mut Meter)?;
     eprintln!();
-
-    let clip_len = seconds_to_samples(args.duration_s);
-    let pre_roll_len = seconds_to_samples(args.pre_roll_s);
-    let (start, onset) = select_clip(&captured, args.trim, clip_len, pre_roll_len)?;
-    let clip = captured
-        .get(start..start + clip_len)
-        .context("clip lies outside the capture")?;
-    shared::wav::write_mono_i16(&args.out, clip, SAMPLE_RATE_HZ)?;
+    let clip = capture.cut(args.trim, args.duration_s, args.pre_roll_s)?;
+    shared::wav::write_mono_i16(&args.out, clip.samples, capture.sample_rate_hz)?;
 
     let summary = RecordSummary {
         out: args.out.clone(),
         device,
-        length_s: clip.len() as f64 / f64::from(SAMPLE_RATE_HZ),
-        peak_dbfs: peak_dbfs(clip),
-        clipped_samples: clip.iter().filter(|s| s.abs() >= CLIP_LEVEL).count(),
-        onset_s: onset.map(|i| i as f64 / f64::from(SAMPLE_RATE_HZ)),
-        lost_blocks,
+        length_s: clip.samples.len() as f64 / f64::from(capture.sample_rate_hz),
+        peak_dbfs: peak_dbfs(clip.samples),
+        clipped_samples: clip
+            .samples
+            .iter()
+            .filter(|s| s.abs() >= CLIP_LEVEL)
+            .count(),
+        onset_s: clip.onset_s,
+        lost_blocks: capture.lost_blocks,
     };
     print_summary(&summary);
     Ok(summary)
@@ -284,44 +231,17 @@ mod tests {
 
     #[test]
     fn bad_options_are_rejected_naming_the_option() {
-        let cases = [
-            (
-                "--duration-s",
-                RecordArgs {
-                    duration_s: 0.0,
-                    ..args()
-                },
-            ),
-            (
-                "--duration-s",
-                RecordArgs {
-                    duration_s: f64::NAN,
-                    ..args()
-                },
-            ),
-            (
-                "--countdown-s",
-                RecordArgs {
-                    countdown_s: -1.0,
-                    ..args()
-                },
-            ),
-            (
-                "--listen-s",
-                RecordArgs {
-                    listen_s: Some(0.5),
-                    ..args()
-                },
-            ),
-            (
-                "--pre-roll-s",
-                RecordArgs {
-                    pre_roll_s: 1.0,
-                    ..args()
-                },
-            ),
+        type Spoil = fn(&mut RecordArgs);
+        let cases: [(&str, Spoil); 5] = [
+            ("--duration-s", |a| a.duration_s = 0.0),
+            ("--duration-s", |a| a.duration_s = f64::NAN),
+            ("--countdown-s", |a| a.countdown_s = -1.0),
+            ("--listen-s", |a| a.listen_s = Some(0.5)),
+            ("--pre-roll-s", |a| a.pre_roll_s = 1.0),
         ];
-        for (option, bad) in cases {
+        for (option, spoil) in cases {
+            let mut bad = args();
+            spoil(&mut bad);
             let err = bad.validate().unwrap_err();
             assert!(err.to_string().contains(option), "{option}: {err}");
         }
