@@ -9,21 +9,20 @@
 //! the recordings (`sim::calibration_fit`), prints the fit's residuals and those of held-out
 //! recordings (`--check`), and writes the fit as a settings file for `train --config`.
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use shared::config::sim::SimSettings;
 
 use super::options::SettingsArgs;
+use super::progress::terminal_bar;
 use crate::sim::SAMPLE_RATE_HZ;
-use crate::sim::calibration::{CalibrationReport, ClipFigures, FIGURE_NAMES, TOLERANCE, analyse};
+use crate::sim::calibration::analyse;
 use crate::sim::calibration_fit::{
-    FitError, MAX_EVALUATIONS, Recording, TapFigures, TapOptions, fit, lab_world, render_residuals,
-    residuals, rms, score, settings_toml,
+    FitError, MAX_EVALUATIONS, Recording, TapFigures, TapOptions, fit, lab_world,
 };
+use crate::sim::calibration_report::{comparison_report, fit_report, fitted_settings_file};
 use crate::sim::episode::{CALIBRATION_SPEED_RAD_S, calibration_world};
 
 /// Arguments of `calibrate`.
@@ -83,48 +82,21 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     }
 }
 
-fn label(path: &Path) -> String {
-    path.file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default()
-}
-
-/// A recording through the loader every command uses (validated, mono, 44.1 kHz).
-fn read(path: &Path) -> anyhow::Result<(Vec<f32>, u32)> {
-    Ok((shared::wav::load_wav(path)?.samples, SAMPLE_RATE_HZ))
+/// A recording's label (its file stem) and samples at [`SAMPLE_RATE_HZ`], through the loader
+/// every command uses (validated, mono, 44.1 kHz).
+fn read(path: &Path) -> anyhow::Result<(String, Vec<f32>)> {
+    let label = path.file_stem().unwrap_or_default().to_string_lossy();
+    Ok((label.into_owned(), shared::wav::load_wav(path)?.samples))
 }
 
 fn recordings(paths: &[PathBuf]) -> anyhow::Result<Vec<Recording>> {
     paths
         .iter()
         .map(|path| {
-            let (samples, rate) = read(path)?;
-            Ok(Recording::new(&label(path), &samples, rate)?)
+            let (label, samples) = read(path)?;
+            Ok(Recording::new(&label, &samples, SAMPLE_RATE_HZ)?)
         })
         .collect()
-}
-
-fn report(sim: &TapFigures, real: &[(String, ClipFigures)]) -> String {
-    let report = CalibrationReport {
-        sim: vec![
-            ("sim single".to_owned(), sim.single),
-            ("sim double".to_owned(), sim.double),
-        ],
-        real: real.to_vec(),
-    };
-    let mut lines = vec![report.render(&TOLERANCE)];
-    let deviations = report.deviations(&TOLERANCE);
-    if deviations.is_empty() {
-        lines.push("every simulated figure lies inside the real range (tolerance included)".into());
-    }
-    for d in deviations {
-        let name = FIGURE_NAMES.get(d.figure).copied().unwrap_or("?");
-        lines.push(format!(
-            "* {}: {} = {:.1}, real {:.1}..{:.1}",
-            d.clip, name, d.value, d.range.0, d.range.1
-        ));
-    }
-    lines.join("\n")
 }
 
 fn run_compare(args: &CalibrateArgs, taps: TapOptions) -> anyhow::Result<()> {
@@ -143,14 +115,14 @@ fn run_compare(args: &CalibrateArgs, taps: TapOptions) -> anyhow::Result<()> {
     let mut real = Vec::new();
     let mut comparable = Vec::new();
     for path in &args.real {
-        let (samples, rate) = read(path)?;
-        match Recording::new(&label(path), &samples, rate) {
+        let (label, samples) = read(path)?;
+        match Recording::new(&label, &samples, SAMPLE_RATE_HZ) {
             Ok(recording) => {
                 real.push((recording.label.clone(), recording.figures));
                 comparable.push(recording);
             }
             Err(FitError::Kind { label, beats }) => {
-                let figures = analyse(&samples, rate)
+                let figures = analyse(&samples, SAMPLE_RATE_HZ)
                     .with_context(|| format!("analysing {}", path.display()))?;
                 println!("{label}: {beats} taps, so only in the table, without residuals");
                 real.push((label, figures));
@@ -158,26 +130,17 @@ fn run_compare(args: &CalibrateArgs, taps: TapOptions) -> anyhow::Result<()> {
             Err(err) => return Err(err.into()),
         }
     }
-    println!("{}", report(&sim, &real));
-    if !comparable.is_empty() {
-        println!("\nresiduals, simulated - recorded (in tolerances):");
-        println!("{}", render_residuals(&residuals(&sim, &comparable)));
-    }
+    println!("{}", comparison_report(&sim, &real, &comparable));
     Ok(())
 }
 
 fn run_fit(args: &CalibrateArgs, taps: TapOptions, out: &Path) -> anyhow::Result<()> {
     let fit_set = recordings(&args.real)?;
     let held_out = recordings(&args.check)?;
-    let bar = std::io::stderr().is_terminal().then(|| {
-        let bar = ProgressBar::new(MAX_EVALUATIONS as u64 + 1);
-        if let Ok(style) =
-            ProgressStyle::with_template("[{elapsed}] fitting: {pos} simulations (at most {len})")
-        {
-            bar.set_style(style);
-        }
-        bar
-    });
+    let bar = terminal_bar(
+        Some(MAX_EVALUATIONS as u64 + 1),
+        "[{elapsed}] fitting: {pos} simulations (at most {len})",
+    );
     let fitted = fit(&SimSettings::default(), &fit_set, taps, &mut || {
         if let Some(bar) = &bar {
             bar.inc(1);
@@ -187,71 +150,8 @@ fn run_fit(args: &CalibrateArgs, taps: TapOptions, out: &Path) -> anyhow::Result
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    println!(
-        "{:<20} {:>8} {:>8} {:>15}  settings key",
-        "parameter", "start", "fitted", "searched in"
-    );
-    let names = [
-        ("recorder gain (dB)", "sim.reference_gain_db"),
-        ("T60 scale", "sim.pad.t60_scale.nominal"),
-        ("frequency scale", "sim.pad.freq_scale.nominal"),
-    ];
-    let values = fitted
-        .start
-        .to_array()
-        .into_iter()
-        .zip(fitted.params.to_array());
-    for (((name, key), (start, value)), (lo, hi)) in names.iter().zip(values).zip(fitted.bounds) {
-        let at_bound = if value <= lo || value >= hi {
-            "  (at the end of its range)"
-        } else {
-            ""
-        };
-        println!(
-            "{name:<20} {start:>8.3} {value:>8.3} {:>15}  {key}{at_bound}",
-            format!("{lo:.2}..{hi:.2}")
-        );
-    }
-    println!(
-        "{} simulations; every other parameter keeps the default preset's value (see --help)",
-        fitted.evaluations
-    );
-    println!(
-        "\nfit set, simulated - recorded (in tolerances); rms at the start {:.2}:",
-        fitted.start_rms
-    );
-    println!("{}", render_residuals(&fitted.residuals));
-    if !held_out.is_empty() {
-        let (_, checked) = score(&fitted.settings, &held_out, taps)?;
-        println!("\nheld out, simulated - recorded (in tolerances):");
-        println!("{}", render_residuals(&checked));
-    }
-    let real: Vec<_> = fit_set
-        .iter()
-        .chain(&held_out)
-        .map(|r| (r.label.clone(), r.figures))
-        .collect();
-    println!(
-        "\nevery figure in the fitted world:\n{}",
-        report(&fitted.sim, &real)
-    );
-    let sources: Vec<String> = fit_set.iter().map(|r| r.label.clone()).collect();
-    let header = [
-        "soundtap settings: the simulator fitted to a lab's recordings by `rt-controller \
-         calibrate --fit`"
-            .to_owned(),
-        format!(
-            "fitted to {} (scripted taps at {} rad/s, seed {}); rms of the residuals {:.2} \
-             tolerances",
-            sources.join(", "),
-            taps.speed_rad_s,
-            taps.seed,
-            rms(&fitted.residuals)
-        ),
-        "keys left out take the default preset's values: `rt-controller train --config FILE`"
-            .to_owned(),
-    ];
-    let text = settings_toml(&fitted.settings, &header)?;
+    println!("{}", fit_report(&fitted, &fit_set, &held_out));
+    let text = fitted_settings_file(&fitted, &fit_set, taps)?;
     std::fs::write(out, text).with_context(|| format!("writing {}", out.display()))?;
     println!(
         "\nwrote {0}: train with `rt-controller train --config {0}`, compare again with \
@@ -304,15 +204,10 @@ mod tests {
         .load()
         .unwrap();
         let fitted = FitParams::of(&sut.sim);
-        assert!((fitted.gain_db - truth.gain_db).abs() < 0.75, "{fitted:?}");
-        assert!(
-            (fitted.t60_scale / truth.t60_scale - 1.0).abs() < 0.2,
-            "{fitted:?}"
-        );
-        assert!(
-            (fitted.freq_scale / truth.freq_scale - 1.0).abs() < 0.03,
-            "{fitted:?}"
-        );
+        let recovered = (fitted.gain_db - truth.gain_db).abs() < 0.75
+            && (fitted.t60_scale / truth.t60_scale - 1.0).abs() < 0.2
+            && (fitted.freq_scale / truth.freq_scale - 1.0).abs() < 0.03;
+        assert!(recovered, "{fitted:?}");
         let untouched = shared::config::Settings {
             sim: fitted.applied_to(&SimSettings::default()),
             ..shared::config::Settings::default()

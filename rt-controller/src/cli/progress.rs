@@ -1,5 +1,6 @@
 //! [`Progress`]: what `train` shows while it runs: a bar on a terminal, else one line per
-//! episode on stdout, and a note when no learner listens.
+//! episode on stdout, and a note when no learner listens. [`terminal_bar`] is the bar, also
+//! `calibrate --fit`'s count of simulations.
 
 use std::io::IsTerminal;
 
@@ -10,6 +11,18 @@ use super::options::describe;
 use crate::control::EpisodeReport;
 use crate::ipc::publisher::Outbox;
 use crate::training::{TrainSummary, TrainingObserver};
+
+/// A bar of `len` steps (`None`: unknown) drawn by `template` on stderr when it is a terminal;
+/// none elsewhere.
+pub fn terminal_bar(len: Option<u64>, template: &str) -> Option<ProgressBar> {
+    std::io::stderr().is_terminal().then(|| {
+        let bar = len.map_or_else(ProgressBar::no_length, ProgressBar::new);
+        if let Ok(style) = ProgressStyle::with_template(template) {
+            bar.set_style(style);
+        }
+        bar
+    })
+}
 
 /// Progress output: a bar on a terminal, else plain lines on stdout.
 pub struct Progress {
@@ -23,21 +36,12 @@ impl Progress {
     /// Progress of a run of `episodes` episodes (`None`: until stopped) published under
     /// `prefix` through `outbox`.
     pub fn new(episodes: Option<u64>, prefix: &str, outbox: Outbox) -> Self {
-        let bar = std::io::stderr().is_terminal().then(|| {
-            let (bar, template) = match episodes {
-                Some(n) => (
-                    ProgressBar::new(n),
-                    "[{elapsed}] {pos}/{len} episodes {msg}",
-                ),
-                None => (ProgressBar::no_length(), "[{elapsed}] {pos} episodes {msg}"),
-            };
-            if let Ok(style) = ProgressStyle::with_template(template) {
-                bar.set_style(style);
-            }
-            bar
-        });
+        let template = match episodes {
+            Some(_) => "[{elapsed}] {pos}/{len} episodes {msg}",
+            None => "[{elapsed}] {pos} episodes {msg}",
+        };
         Self {
-            bar,
+            bar: terminal_bar(episodes, template),
             prefix: prefix.to_owned(),
             outbox,
             told_no_listener: std::cell::Cell::new(false),

@@ -24,12 +24,14 @@
 //! and faults), `fault` (the log), `acoustics` (the chain), [`crate::script`] (the open-loop baseline),
 //! [`episode`] (a simple episode runner), [`reference`] (human reference synthesis),
 //! [`calibration`] (comparison with real recordings), [`calibration_fit`] (the simulator
-//! fitted to a lab's recordings) and `coordinate_search` (the fit's search).
+//! fitted to a lab's recordings), [`calibration_report`] (both as `calibrate` prints them) and
+//! `coordinate_search` (the fit's search).
 
 mod acoustics;
 mod ambience;
 pub mod calibration;
 pub mod calibration_fit;
+pub mod calibration_report;
 mod coordinate_search;
 pub mod episode;
 mod fault;
