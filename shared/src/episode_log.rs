@@ -475,4 +475,13 @@ mod tests {
             Err(LogError::Io(_))
         ));
     }
+
+    #[test]
+    fn arbitrary_and_damaged_logs_never_panic_the_reader() {
+        let dir = tempfile::tempdir().unwrap();
+        let (valid, _) = two_episode_log(dir.path());
+        crate::fuzz::never_panics(crate::fuzz::bytes_near(valid, 512), |bytes| {
+            let _ = EpisodeLogReader::parse(bytes);
+        });
+    }
 }

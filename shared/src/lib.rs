@@ -22,6 +22,8 @@ pub mod alloc_count;
 pub mod config;
 pub mod episode_log;
 pub mod features;
+#[cfg(test)]
+mod fuzz;
 pub mod logging;
 pub mod msg;
 pub mod obs;

@@ -622,4 +622,22 @@ mod tests {
         assert!(matches!(err, WavError::Write { .. }));
         assert!(err.to_string().contains("/nonexistent/dir/x.wav"), "{err}");
     }
+
+    #[test]
+    fn arbitrary_and_damaged_files_never_panic_the_loader() {
+        let dir = tempfile::tempdir().unwrap();
+        let valid = write_wav(&dir, "valid.wav", int16(2, 48_000), |w| {
+            for s in sine(MIN_CLIP_SAMPLES, 48_000.0, 440.0, 8000.0) {
+                w.write_sample(s as i16).unwrap();
+            }
+        });
+        let path = dir.path().join("fuzz.wav");
+        crate::fuzz::never_panics(
+            crate::fuzz::bytes_near(std::fs::read(valid).unwrap(), 256),
+            |bytes| {
+                std::fs::write(&path, bytes).unwrap();
+                let _ = load_wav(&path);
+            },
+        );
+    }
 }

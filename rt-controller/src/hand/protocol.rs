@@ -887,4 +887,37 @@ mod tests {
             prop_assert_eq!(ReplyV3::decode(&sut.encode()), Ok(sut));
         }
     }
+
+    proptest! {
+        #![proptest_config(ProptestConfig {
+            cases: 10_000,
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
+
+        /// Fuzz of the reply path (`cargo fuzz` needs a nightly toolchain): arbitrary line
+        /// bytes, with a stuffed reply among them half the time, through the receiver and the
+        /// decoder; nothing may panic.
+        #[test]
+        fn arbitrary_line_bytes_never_panic_the_reply_parser(
+            garbage in proptest::collection::vec(any::<u8>(), 0..200),
+            damage in proptest::collection::vec((0..REPLY_V3_LEN, any::<u8>()), 0..4),
+            with_reply in any::<bool>(),
+        ) {
+            let mut wire = garbage;
+            if with_reply {
+                let mut body = FRAME_8_4;
+                for (at, byte) in damage {
+                    body[at] = byte;
+                }
+                wire.extend(stuffed(&body));
+            }
+            let mut sut = Unstuffer::new();
+            for frame in unstuff_all(&mut sut, &wire).into_iter().flatten() {
+                let _ = ReplyV3::decode(&frame);
+                let _ = decode_host_frame(&frame, 0x50);
+            }
+            let _ = ReplyV3::decode(&wire);
+        }
+    }
 }

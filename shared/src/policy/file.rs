@@ -455,4 +455,12 @@ mod tests {
             ))
         ));
     }
+
+    #[test]
+    fn arbitrary_and_damaged_bytes_never_panic_the_reader() {
+        let valid = sut().to_bytes().unwrap();
+        crate::fuzz::never_panics(crate::fuzz::bytes_near(valid, 512), |bytes| {
+            let _ = PolicyFile::from_bytes(bytes);
+        });
+    }
 }
