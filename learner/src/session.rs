@@ -11,6 +11,7 @@
 //! | file | content |
 //! | --- | --- |
 //! | `settings.toml` | the resolved PPO settings (`[ppo]`) |
+//! | `provenance.toml` | one record per session and program: code version, git commit, settings hash, seed (`shared::provenance`) |
 //! | `updates.csv`, `episodes.csv` | metrics, appended to across sessions ([`crate::metrics`]) |
 //! | `policy.bin` | the latest deployable policy (`shared::policy::PolicyFile`) |
 //! | `checkpoints/update-NNNNNN/` | resumable training state ([`crate::checkpoint`]) |
@@ -21,6 +22,7 @@ use shared::config::ppo::PpoSettings;
 use shared::config::{ConfigError, WarmStartSettings};
 use shared::msg::{EpisodeSummary, SuccessCriterion, Transition};
 use shared::policy::{PolicyError, PolicyFile, PolicyFileError, PolicyWeights};
+use shared::provenance::Provenance;
 use thiserror::Error;
 
 use crate::bc::BcStats;
@@ -132,11 +134,13 @@ pub struct TrainingSession {
     t0_ns: u64,
     session_updates: u64,
     training_rig_seed: Option<u64>,
+    provenance: Provenance,
 }
 
 impl TrainingSession {
     /// Checks the settings, creates the run directory, builds or resumes the trainer, writes
-    /// `settings.toml` and opens the metrics files.
+    /// `settings.toml`, appends the session's provenance to `provenance.toml` and opens the
+    /// metrics files.
     pub fn open(options: &SessionOptions) -> Result<Self, SessionError> {
         if let Some(settings) = &options.settings {
             settings.validate()?;
@@ -154,7 +158,10 @@ impl TrainingSession {
                 options.obs_dim,
             ),
         };
-        write_settings(trainer.settings(), &run_dir.join(SETTINGS_FILE))?;
+        let settings_text = write_settings(trainer.settings(), &run_dir.join(SETTINGS_FILE))?;
+        let provenance =
+            Provenance::of_this_build("learner", &settings_text, trainer.settings().seed);
+        provenance.append_to_dir(run_dir).map_err(io(run_dir))?;
         let updates = run_dir.join(UPDATES_FILE);
         let update_log = UpdateLog::open(&updates).map_err(io(&updates))?;
         let episodes = run_dir.join(EPISODES_FILE);
@@ -167,6 +174,7 @@ impl TrainingSession {
             t0_ns: monotonic_ns(),
             session_updates: 0,
             training_rig_seed: None,
+            provenance,
         })
     }
 
@@ -187,6 +195,7 @@ impl TrainingSession {
             weights_version: self.trainer.counters().policy_version,
             weights: weights.clone(),
             training_rig_seed: self.training_rig_seed,
+            provenance: Some(self.provenance.clone()),
         }
         .save(self.run_dir.join(POLICY_FILE))?;
         Ok(weights)
@@ -291,11 +300,12 @@ fn resolve_checkpoint(dir: &Path) -> Result<PathBuf, SessionError> {
         .ok_or_else(|| SessionError::NoCheckpoint(dir.to_path_buf()))
 }
 
-/// Writes the resolved settings as a `[ppo]` table.
-fn write_settings(settings: &PpoSettings, path: &Path) -> Result<(), SessionError> {
+/// Writes the resolved settings as a `[ppo]` table; returns the text written.
+fn write_settings(settings: &PpoSettings, path: &Path) -> Result<String, SessionError> {
     let text =
         checkpoint::settings_toml(settings).map_err(|e| SessionError::Settings(e.to_string()))?;
-    std::fs::write(path, text).map_err(io(path))
+    std::fs::write(path, &text).map_err(io(path))?;
+    Ok(text)
 }
 
 #[cfg(test)]
@@ -367,6 +377,33 @@ pub(crate) mod tests {
         let episodes = std::fs::read_to_string(options.run_dir.join(EPISODES_FILE)).unwrap();
         assert_eq!(episodes.lines().count(), 2);
         assert!(options.run_dir.join(SETTINGS_FILE).is_file());
+    }
+
+    #[test]
+    fn the_policy_and_every_session_record_their_provenance() {
+        let dir = tempfile::tempdir().unwrap();
+        let options = options(dir.path());
+        let mut sut = TrainingSession::open(&options).unwrap();
+        sut.update(&rollout(1), DropCounts::default()).unwrap();
+        sut.update(&rollout(2), DropCounts::default()).unwrap();
+        sut.finish().unwrap();
+        let settings_text = std::fs::read_to_string(options.run_dir.join(SETTINGS_FILE)).unwrap();
+        let expected = Provenance::of_this_build("learner", &settings_text, settings().seed);
+        let policy = PolicyFile::load(options.run_dir.join(POLICY_FILE)).unwrap();
+        assert_eq!(policy.provenance.as_ref(), Some(&expected));
+        assert_eq!(
+            expected.settings_hash,
+            shared::provenance::settings_hash(&settings_text)
+        );
+        let resumed = SessionOptions {
+            resume: Some(options.run_dir.clone()),
+            ..options.clone()
+        };
+        TrainingSession::open(&resumed).unwrap();
+        assert_eq!(
+            Provenance::read_dir_records(&options.run_dir).unwrap(),
+            vec![expected.clone(), expected]
+        );
     }
 
     #[test]

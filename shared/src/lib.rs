@@ -9,6 +9,8 @@
 //! - [`obs`]: the observation layout (paper or extended) and its allocation-free builder.
 //! - [`policy`]: the actor's flat weights (`PolicyWeights`), its allocation-free forward pass,
 //!   Gaussian sampling, the policy file and the checks on a weights message.
+//! - [`provenance`]: which code (crate version, git commit), settings (hash) and seed made a run
+//!   directory or a policy file.
 //! - [`reference`]: a reference tap loaded from a WAV and precomputed for the rewards.
 //! - [`wav`]: WAV files read (validated, mono, 44.1 kHz) and written, for every command.
 //! - [`reward`]: the paper's reward, eq. 1-5, as pure functions (`RewardFunction`), in soundtap's and the
@@ -22,6 +24,7 @@ pub mod alloc_count;
 pub mod config;
 pub mod episode_log;
 pub mod features;
+mod fnv;
 #[cfg(test)]
 mod fuzz;
 pub mod logging;
@@ -30,6 +33,7 @@ pub mod obs;
 #[cfg(feature = "plot")]
 pub mod plot;
 pub mod policy;
+pub mod provenance;
 pub mod reference;
 pub mod reward;
 pub mod test_support;

@@ -35,6 +35,7 @@ pub fn initial_policy_file(dir: &Path) -> PathBuf {
         weights_version: 0,
         weights: shared::policy::PolicyWeights::initial(layout, 1).expect("initial weights"),
         training_rig_seed: None,
+        provenance: None,
     }
     .save(&path)
     .expect("writing initial-policy.bin");

@@ -8,6 +8,7 @@ use integration_tests::{controller_binary, train_one_episode, unique_prefix};
 use rt_controller::training::setup::initial_layout;
 use shared::config::Settings;
 use shared::policy::{PolicyFile, PolicyWeights};
+use shared::provenance::Provenance;
 
 const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../references/single_tap.wav");
 
@@ -22,13 +23,19 @@ fn stderr(output: &Output) -> String {
     String::from_utf8_lossy(&output.stderr).into_owned()
 }
 
-/// A policy file of fresh weights for the default settings.
+/// What [`policy_file`] records as its writer.
+fn provenance() -> Provenance {
+    Provenance::of_this_build("learner", "[ppo]\nseed = 11\n", 11)
+}
+
+/// A policy file of fresh weights for the default settings, written by [`provenance`].
 fn policy_file(dir: &Path) -> String {
     let path = dir.join("policy.bin");
     PolicyFile {
         weights_version: 3,
         weights: PolicyWeights::initial(initial_layout(&Settings::default()), 4).unwrap(),
         training_rig_seed: None,
+        provenance: Some(provenance()),
     }
     .save(&path)
     .unwrap();
@@ -84,6 +91,16 @@ fn tap_with_json_prints_the_six_means_as_its_last_line_and_saves_the_clips() {
         assert!((0.0..=1.0).contains(&share), "{key} = {share}");
     }
     assert!(value["dtw_norm"].as_f64().unwrap() >= 0.0);
+    // So did the policy's origin, naming the code, settings and seed that wrote it.
+    assert!(
+        stderr(&output).lines().any(|l| l
+            == format!(
+                "policy {policy}: version 3, trained on no simulated rig, written by {}",
+                provenance()
+            )),
+        "{}",
+        stderr(&output)
+    );
     // The episode lines went to stderr, one per episode.
     assert_eq!(
         stderr(&output)

@@ -15,6 +15,8 @@ use integration_tests::{controller_binary, learner_binary, unique_prefix};
 use rt_controller::clock::{Clock, MonotonicClock};
 use shared::episode_log::{EpisodeLogReader, LogRecord};
 use shared::msg::Transition;
+use shared::policy::PolicyFile;
+use shared::provenance::{Provenance, settings_hash};
 
 const S: u64 = 1_000_000_000;
 /// Settings both processes read: no warm start, a rollout of two 50-step episodes, a small
@@ -214,6 +216,29 @@ fn learner_and_controller_train_in_lockstep_stop_on_ctrl_c_and_leave_nothing_beh
         .collect();
     assert!(learned.len() >= 2 * (STOP_AT_VERSION as usize - 1));
     assert_eq!(learned[..], summarised[..learned.len()]);
+
+    // The directory names the code, settings and seed that made it: one record per program,
+    // and the policy file carries the learner's.
+    let records = Provenance::read_dir_records(&run_dir).unwrap();
+    let record = |program: &str| {
+        let mine: Vec<&Provenance> = records.iter().filter(|r| r.program == program).collect();
+        assert_eq!(mine.len(), 1, "{records:?}");
+        mine[0].clone()
+    };
+    let this_build = Provenance::of_this_build("learner", "", 0);
+    for (program, settings_file) in [
+        ("rt-controller", "controller.toml"),
+        ("learner", "settings.toml"),
+    ] {
+        let text = std::fs::read_to_string(run_dir.join(settings_file)).unwrap();
+        let found = record(program);
+        assert_eq!(found.settings_hash, settings_hash(&text), "{program}");
+        assert_eq!(found.git_commit, this_build.git_commit, "{program}");
+        assert_eq!(found.code_version, this_build.code_version, "{program}");
+    }
+    assert_eq!(record("rt-controller").seed, 3);
+    let policy = PolicyFile::load(run_dir.join("policy.bin")).unwrap();
+    assert_eq!(policy.provenance, Some(record("learner")));
 
     // Both processes removed their nodes and ports; once the observer has gone too, the
     // services and every file named after the run's ids are gone.

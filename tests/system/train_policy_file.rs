@@ -40,6 +40,7 @@ fn config_and_policy(dir: &Path) -> (PathBuf, PathBuf) {
         weights_version: FILE_VERSION,
         weights: PolicyWeights::initial(layout, 7).unwrap(),
         training_rig_seed: None,
+        provenance: None,
     }
     .save(&policy)
     .unwrap();

@@ -3,7 +3,7 @@
 //!
 //! | step | gives | does |
 //! | --- | --- | --- |
-//! | [`PreparedRun::prepare`] | [`PreparedRun`] | creates the run directory, writes the settings and the reference into it ([`RunDir`]), loads the reference, the first policy ([`initial_policy`]) and the rig, and moves the reference to the level the rig hears it at ([`reference_heard_on`], written over the run's copy) |
+//! | [`PreparedRun::prepare`] | [`PreparedRun`] | creates the run directory, writes the settings, the provenance and the reference into it ([`RunDir`]), loads the reference, the first policy ([`initial_policy`]) and the rig, and moves the reference to the level the rig hears it at ([`reference_heard_on`], written over the run's copy) |
 //! | [`PreparedRun::connect`] | [`ConnectedRun`] | starts the publisher thread (iceoryx2 services under the prefix, the episode log in the run directory), opens the weights subscriber, builds the loop configuration |
 //! | [`ConnectedRun::start`] | [`StartedRun`] | starts the loop on the rig ([`Session::start`]) |
 //! | [`StartedRun::train`] | [`TrainSummary`] | plays the run ([`super::train`], by [`training_plan`]), shuts the hand down and stops the publisher |
@@ -56,7 +56,7 @@ impl PreparedRun {
                 .clone()
                 .unwrap_or_else(|| RunDir::default_path(unix_time_s(), "train")),
         )?;
-        run_dir.write_settings(settings)?;
+        run_dir.write_settings(settings, options.seed)?;
         let (reference, reference_path) = match &options.reference {
             Some(path) => {
                 let tap = load_reference(path, settings)?;
@@ -327,6 +327,7 @@ mod tests {
             weights_version: 9,
             weights: PolicyWeights::initial(initial_layout(&Settings::default()), 2).unwrap(),
             training_rig_seed: None,
+            provenance: None,
         }
         .save(&path)
         .unwrap();

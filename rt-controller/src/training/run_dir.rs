@@ -3,6 +3,7 @@
 //! | file | content |
 //! | --- | --- |
 //! | `controller.toml` | the resolved settings the controller ran with, every key written out |
+//! | `provenance.toml` | one record per start: code version, git commit, hash of `controller.toml`, seed (`shared::provenance`, shared with the learner when it writes into the same directory) |
 //! | `reference.wav` | the reference tap the run imitates: as given (or the bundled one), or as the simulated rig hears it (`sim.reference_through_rig`) |
 //! | `episodes.log` | the episode log (`shared::episode_log`): every transition and summary |
 //!
@@ -16,6 +17,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use shared::config::Settings;
 use shared::features::SAMPLE_RATE_HZ;
+use shared::provenance::Provenance;
 
 /// File of the resolved settings.
 pub const SETTINGS_FILE: &str = "controller.toml";
@@ -48,12 +50,18 @@ impl RunDir {
         &self.path
     }
 
-    /// Writes the settings as TOML to [`SETTINGS_FILE`].
-    pub fn write_settings(&self, settings: &Settings) -> anyhow::Result<PathBuf> {
+    /// Writes the settings as TOML to [`SETTINGS_FILE`], then appends the record of this run
+    /// (this build, the hash of that file, `seed`) to the directory's provenance file; returns
+    /// the record.
+    pub fn write_settings(&self, settings: &Settings, seed: u64) -> anyhow::Result<Provenance> {
         let path = self.path.join(SETTINGS_FILE);
         let text = settings.to_toml_string()?;
-        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))?;
-        Ok(path)
+        std::fs::write(&path, &text).with_context(|| format!("writing {}", path.display()))?;
+        let provenance = Provenance::of_this_build("rt-controller", &text, seed);
+        provenance
+            .append_to_dir(&self.path)
+            .with_context(|| format!("recording the provenance in {}", self.path.display()))?;
+        Ok(provenance)
     }
 
     /// Writes the reference's bytes to [`REFERENCE_FILE`].
@@ -125,8 +133,18 @@ mod tests {
     fn settings_and_reference_are_written_into_the_directory() {
         let dir = tempfile::tempdir().unwrap();
         let sut = RunDir::create(dir.path()).unwrap();
-        let settings = sut.write_settings(&Settings::paper()).unwrap();
+        let provenance = sut.write_settings(&Settings::paper(), 4).unwrap();
+        let settings = dir.path().join(SETTINGS_FILE);
         assert_eq!(Settings::load(&settings).unwrap(), Settings::paper());
+        let text = std::fs::read_to_string(&settings).unwrap();
+        assert_eq!(
+            provenance,
+            Provenance::of_this_build("rt-controller", &text, 4)
+        );
+        assert_eq!(
+            Provenance::read_dir_records(dir.path()).unwrap(),
+            vec![provenance]
+        );
         let reference = sut.write_reference(b"RIFF").unwrap();
         assert_eq!(std::fs::read(reference).unwrap(), b"RIFF");
     }

@@ -1,16 +1,17 @@
 //! [`PolicyFile`]: the deployable policy on disk, and [`PolicyFileError`].
 //!
-//! # Format (version 2)
+//! # Format (version 3)
 //! | offset | bytes | field |
 //! |---|---|---|
 //! | 0 | 8 | magic [`POLICY_FILE_MAGIC`] = `STAPPOL\0` |
 //! | 8 | 2 | format version, u16 little-endian ([`POLICY_FILE_VERSION`]) |
 //! | 10 | 8 | body length `n`, u64 little-endian |
-//! | 18 | n | body, postcard: the [`PolicyLayout`], the weights version (u64), the params (`[f32]`), the seed of the simulated rig it was trained on (`Option<u64>`) |
+//! | 18 | n | body, postcard: the [`PolicyLayout`], the weights version (u64), the params (`[f32]`), the seed of the simulated rig it was trained on (`Option<u64>`), the [`Provenance`] of the program that wrote it (`Option`) |
 //! | 18 + n | 4 | CRC-32 (`crc32fast`) of bytes `[0, 18 + n)`, u32 little-endian |
 //!
 //! Reading checks, in order: magic, version, length, checksum, then the decoded layout and
-//! values, so a damaged file is always reported as damaged and never half-loaded.
+//! values, so a damaged file is always reported as damaged and never half-loaded. Version 2
+//! files (the same body without the provenance) still load, with no provenance.
 
 use std::io;
 use std::path::{Path, PathBuf};
@@ -19,11 +20,14 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use super::{PolicyError, PolicyLayout, PolicyWeights};
+use crate::provenance::Provenance;
 
 /// First bytes of every policy file.
 pub const POLICY_FILE_MAGIC: [u8; 8] = *b"STAPPOL\0";
-/// The format version this build writes and reads.
-pub const POLICY_FILE_VERSION: u16 = 2;
+/// The format version this build writes.
+pub const POLICY_FILE_VERSION: u16 = 3;
+/// The oldest format version this build reads (version 2: no provenance).
+pub const OLDEST_READABLE_POLICY_FILE_VERSION: u16 = 2;
 
 /// Magic, version and body length.
 const HEADER_LEN: usize = 8 + 2 + 8;
@@ -48,11 +52,14 @@ pub enum PolicyFileError {
     #[error("not a soundtap policy file (bad magic bytes)")]
     NotAPolicyFile,
     /// The file was written in a format this build does not read.
-    #[error("unsupported policy file version {found} (this build reads version {supported})")]
+    #[error(
+        "unsupported policy file version {found} (this build reads versions {} to {supported})",
+        OLDEST_READABLE_POLICY_FILE_VERSION
+    )]
     UnsupportedVersion {
         /// Version in the file.
         found: u16,
-        /// Version this build reads.
+        /// The newest version this build reads.
         supported: u16,
     },
     /// The file ends before its declared length.
@@ -108,6 +115,8 @@ pub struct PolicyFile {
     /// Seed of the simulated rig the policy was trained on (the newest episode's); `None` for
     /// hardware or when unknown. Held-out evaluations avoid it.
     pub training_rig_seed: Option<u64>,
+    /// The program, code, settings and seed that wrote the file; `None` in a version 2 file.
+    pub provenance: Option<Provenance>,
 }
 
 /// The body as written (borrowing).
@@ -117,6 +126,7 @@ struct BodyRef<'a> {
     weights_version: u64,
     params: &'a [f32],
     training_rig_seed: Option<u64>,
+    provenance: Option<&'a Provenance>,
 }
 
 /// The body as read.
@@ -126,6 +136,28 @@ struct Body {
     weights_version: u64,
     params: Vec<f32>,
     training_rig_seed: Option<u64>,
+    provenance: Option<Provenance>,
+}
+
+/// The body of a version 2 file, as read.
+#[derive(Deserialize)]
+struct BodyV2 {
+    layout: PolicyLayout,
+    weights_version: u64,
+    params: Vec<f32>,
+    training_rig_seed: Option<u64>,
+}
+
+impl From<BodyV2> for Body {
+    fn from(v2: BodyV2) -> Self {
+        Self {
+            layout: v2.layout,
+            weights_version: v2.weights_version,
+            params: v2.params,
+            training_rig_seed: v2.training_rig_seed,
+            provenance: None,
+        }
+    }
 }
 
 impl PolicyFile {
@@ -136,14 +168,19 @@ impl PolicyFile {
             weights_version: self.weights_version,
             params: self.weights.params(),
             training_rig_seed: self.training_rig_seed,
+            provenance: self.provenance.as_ref(),
         })
     }
 
     /// Reads a policy from the bytes of a file; every check of the format comes first.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, PolicyFileError> {
-        let body = checked_body(bytes)?;
-        let (decoded, rest) =
-            postcard::take_from_bytes::<Body>(body).map_err(PolicyFileError::Malformed)?;
+        let (version, body) = checked_body(bytes)?;
+        let (decoded, rest) = if version == OLDEST_READABLE_POLICY_FILE_VERSION {
+            postcard::take_from_bytes::<BodyV2>(body).map(|(v2, rest)| (Body::from(v2), rest))
+        } else {
+            postcard::take_from_bytes::<Body>(body)
+        }
+        .map_err(PolicyFileError::Malformed)?;
         if !rest.is_empty() {
             return Err(PolicyFileError::TrailingBytes { extra: rest.len() });
         }
@@ -153,6 +190,7 @@ impl PolicyFile {
             weights_version: decoded.weights_version,
             weights,
             training_rig_seed: decoded.training_rig_seed,
+            provenance: decoded.provenance,
         })
     }
 
@@ -206,18 +244,23 @@ impl PolicyFile {
 /// The bytes of a file holding these parts (not checked: the reader checks).
 fn encode(body: &BodyRef<'_>) -> Result<Vec<u8>, PolicyFileError> {
     let body = postcard::to_allocvec(body).map_err(PolicyFileError::Encode)?;
-    let mut bytes = Vec::with_capacity(HEADER_LEN + body.len() + TRAILER_LEN);
-    bytes.extend_from_slice(&POLICY_FILE_MAGIC);
-    bytes.extend_from_slice(&POLICY_FILE_VERSION.to_le_bytes());
-    bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    bytes.extend_from_slice(&body);
-    let crc = crc32fast::hash(&bytes);
-    bytes.extend_from_slice(&crc.to_le_bytes());
-    Ok(bytes)
+    Ok(frame(POLICY_FILE_VERSION, &body))
 }
 
-/// Checks magic, version, length and checksum; returns the body.
-fn checked_body(bytes: &[u8]) -> Result<&[u8], PolicyFileError> {
+/// Header, `body` and checksum of a file in format `version`.
+fn frame(version: u16, body: &[u8]) -> Vec<u8> {
+    let mut bytes = Vec::with_capacity(HEADER_LEN + body.len() + TRAILER_LEN);
+    bytes.extend_from_slice(&POLICY_FILE_MAGIC);
+    bytes.extend_from_slice(&version.to_le_bytes());
+    bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(body);
+    let crc = crc32fast::hash(&bytes);
+    bytes.extend_from_slice(&crc.to_le_bytes());
+    bytes
+}
+
+/// Checks magic, version, length and checksum; returns the format version and the body.
+fn checked_body(bytes: &[u8]) -> Result<(u16, &[u8]), PolicyFileError> {
     let magic_len = bytes.len().min(POLICY_FILE_MAGIC.len());
     if bytes.get(..magic_len) != POLICY_FILE_MAGIC.get(..magic_len) {
         return Err(PolicyFileError::NotAPolicyFile);
@@ -229,7 +272,7 @@ fn checked_body(bytes: &[u8]) -> Result<&[u8], PolicyFileError> {
         });
     };
     let version = u16::from_le_bytes(version.try_into().unwrap_or_default());
-    if version != POLICY_FILE_VERSION {
+    if !(OLDEST_READABLE_POLICY_FILE_VERSION..=POLICY_FILE_VERSION).contains(&version) {
         return Err(PolicyFileError::UnsupportedVersion {
             found: version,
             supported: POLICY_FILE_VERSION,
@@ -263,7 +306,7 @@ fn checked_body(bytes: &[u8]) -> Result<&[u8], PolicyFileError> {
     if stored != computed {
         return Err(PolicyFileError::ChecksumMismatch { stored, computed });
     }
-    Ok(covered.get(HEADER_LEN..).unwrap_or_default())
+    Ok((version, covered.get(HEADER_LEN..).unwrap_or_default()))
 }
 
 #[cfg(test)]
@@ -283,6 +326,7 @@ mod tests {
             weights_version: 42,
             weights: PolicyWeights::initial(SMALL, 7).unwrap(),
             training_rig_seed: Some(5),
+            provenance: Some(Provenance::of_this_build("learner", "[ppo]\n", 3)),
         }
     }
 
@@ -297,7 +341,7 @@ mod tests {
     fn file_starts_with_magic_and_version() {
         let bytes = sut().to_bytes().unwrap();
         assert_eq!(&bytes[..8], b"STAPPOL\0");
-        assert_eq!(&bytes[8..10], &[2, 0]);
+        assert_eq!(&bytes[8..10], &[3, 0]);
     }
 
     #[test]
@@ -308,6 +352,7 @@ mod tests {
             weights_version: 3,
             weights: PolicyWeights::initial(PolicyLayout::new(6, Activation::Relu), 1).unwrap(),
             training_rig_seed: None,
+            provenance: None,
         };
         file.save(&path).unwrap();
         assert_eq!(PolicyFile::load(&path).unwrap(), file);
@@ -372,9 +417,52 @@ mod tests {
             err,
             PolicyFileError::UnsupportedVersion {
                 found: 1,
-                supported: 2
+                supported: 3
             }
         ));
+        assert_eq!(
+            err.to_string(),
+            "unsupported policy file version 1 (this build reads versions 2 to 3)"
+        );
+    }
+
+    #[test]
+    fn the_provenance_is_kept() {
+        let file = PolicyFile::from_bytes(&sut().to_bytes().unwrap()).unwrap();
+        let provenance = file.provenance.unwrap();
+        assert_eq!(provenance.program, "learner");
+        assert_eq!(provenance.seed, 3);
+        assert_eq!(
+            provenance.settings_hash,
+            crate::provenance::settings_hash("[ppo]\n")
+        );
+    }
+
+    #[test]
+    fn a_version_2_file_loads_without_provenance() {
+        #[derive(Serialize)]
+        struct V2<'a> {
+            layout: &'a PolicyLayout,
+            weights_version: u64,
+            params: &'a [f32],
+            training_rig_seed: Option<u64>,
+        }
+        let file = sut();
+        let body = postcard::to_allocvec(&V2 {
+            layout: file.weights.layout(),
+            weights_version: file.weights_version,
+            params: file.weights.params(),
+            training_rig_seed: file.training_rig_seed,
+        })
+        .unwrap();
+        let loaded = PolicyFile::from_bytes(&frame(2, &body)).unwrap();
+        assert_eq!(
+            loaded,
+            PolicyFile {
+                provenance: None,
+                ..file
+            }
+        );
     }
 
     #[test]
@@ -428,6 +516,7 @@ mod tests {
             weights_version: 1,
             params,
             training_rig_seed: None,
+            provenance: None,
         }
     }
 

@@ -7,6 +7,7 @@ use std::ops::Range;
 use serde::{Deserialize, Serialize};
 
 use super::PolicyError;
+use crate::fnv::fnv1a_64;
 use crate::msg::OBS_MAX;
 
 /// Hidden layer widths of Table I (2 × 128).
@@ -25,10 +26,6 @@ pub const LAYOUT_HASH_VERSION: u32 = 1;
 
 /// Domain tag that opens the hashed description.
 const HASH_DOMAIN: &[u8] = b"soundtap.policy.layout";
-/// FNV-1a 64-bit offset basis.
-const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
-/// FNV-1a 64-bit prime.
-const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
 
 /// The hidden layers' non-linearity.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -231,12 +228,7 @@ impl PolicyLayout {
             &OBS_NORM_EPS.to_bits().to_le_bytes(),
             &OBS_CLIP.to_bits().to_le_bytes(),
         ];
-        parts
-            .iter()
-            .flat_map(|part| part.iter())
-            .fold(FNV_OFFSET, |hash, byte| {
-                (hash ^ u64::from(*byte)).wrapping_mul(FNV_PRIME)
-            })
+        fnv1a_64(&parts)
     }
 }
 
