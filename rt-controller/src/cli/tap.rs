@@ -103,7 +103,7 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
             layout.lookahead_steps
         );
     }
-    let origin = describe_origin(&args.policy, &file);
+    let origin = format!("policy {}: {}", args.policy.display(), file.origin());
     if args.json {
         eprintln!("{origin}");
     } else {
@@ -192,23 +192,6 @@ impl EvaluationObserver for EpisodeOutput<'_> {
     fn note(&self, line: &str) {
         eprintln!("{line}");
     }
-}
-
-/// Where the policy comes from: its version, the rig it was trained on and what wrote it.
-fn describe_origin(path: &Path, file: &PolicyFile) -> String {
-    let rig = file.training_rig_seed.map_or_else(
-        || "no simulated rig".to_owned(),
-        |seed| format!("rig seed {seed}"),
-    );
-    let made_by = file.provenance.as_ref().map_or_else(
-        || "unknown (a version 2 policy file)".to_owned(),
-        ToString::to_string,
-    );
-    format!(
-        "policy {}: version {}, trained on {rig}, written by {made_by}",
-        path.display(),
-        file.weights_version
-    )
 }
 
 /// Writes one JSON line per row to `path`.

@@ -224,6 +224,23 @@ impl PolicyFile {
         Self::from_bytes(&bytes)
     }
 
+    /// Where the policy comes from, in a line: its version, the rig it was trained on and the
+    /// program, code, settings and seed that wrote it.
+    pub fn origin(&self) -> String {
+        let rig = self.training_rig_seed.map_or_else(
+            || "no simulated rig".to_owned(),
+            |seed| format!("rig seed {seed}"),
+        );
+        let writer = self.provenance.as_ref().map_or_else(
+            || "unknown (a version 2 policy file)".to_owned(),
+            ToString::to_string,
+        );
+        format!(
+            "version {}, trained on {rig}, written by {writer}",
+            self.weights_version
+        )
+    }
+
     /// Reads a policy file and checks that it follows `expected`.
     pub fn load_expecting(
         path: impl AsRef<Path>,
@@ -435,6 +452,25 @@ mod tests {
         assert_eq!(
             provenance.settings_hash,
             crate::provenance::settings_hash("[ppo]\n")
+        );
+    }
+
+    #[test]
+    fn the_origin_names_version_rig_and_writer() {
+        let file = sut();
+        let writer = file.provenance.clone().unwrap();
+        assert_eq!(
+            file.origin(),
+            format!("version 42, trained on rig seed 5, written by {writer}")
+        );
+        let v2 = PolicyFile {
+            training_rig_seed: None,
+            provenance: None,
+            ..file
+        };
+        assert_eq!(
+            v2.origin(),
+            "version 42, trained on no simulated rig, written by unknown (a version 2 policy file)"
         );
     }
 
