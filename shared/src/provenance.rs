@@ -43,11 +43,12 @@ impl Provenance {
     /// The record of this build running as `program` with the settings file `settings_text`
     /// and `seed`.
     pub fn of_this_build(program: &str, settings_text: &str, seed: u64) -> Self {
+        let commit = build_commit();
         Self {
             program: program.to_owned(),
             code_version: CODE_VERSION.to_owned(),
-            git_commit: build_commit().map(str::to_owned),
-            uncommitted_changes: build_commit().is_some() && built_dirty(),
+            git_commit: commit.map(str::to_owned),
+            uncommitted_changes: commit.is_some() && built_dirty(),
             settings_hash: settings_hash(settings_text),
             seed,
         }

@@ -113,6 +113,15 @@ mod tests {
         format!("EpisodeScore {{ {fields}, flags: EpisodeFlags({flags}) }}")
     }
 
+    /// Asserts that `settings` score the test clips as `pinned` says (the sixth clip is flagged).
+    fn assert_scores_are(settings: &RewardSettings, pinned: &[&str]) {
+        let flags = [0, 0, 0, 0, 0, 1, 0];
+        let sut = scores(settings);
+        for (i, (score, (fields, flag))) in sut.iter().zip(pinned.iter().zip(flags)).enumerate() {
+            assert_eq!(*score, expected(fields, flag), "clip {i}");
+        }
+    }
+
     /// The scores the single `ClipScorer` gave these clips before it was split by mode.
     #[test]
     fn soundtap_scores_are_pinned() {
@@ -125,11 +134,7 @@ mod tests {
             "reward_onset: -0.0042158635, reward_timing: 0.63762814, reward_hit: 1.0, beat_count: 1, reference_beat_count: 1, onset_error_ms: 0.0, peak_error_db: 0.0, dtw_norm: 0.0042158635, attack_error_ms: 0.0",
             "reward_onset: -0.12756836, reward_timing: 0.0941551, reward_hit: 0.99654365, beat_count: 1, reference_beat_count: 1, onset_error_ms: 11.609978, peak_error_db: 0.006924727, dtw_norm: 0.12756836, attack_error_ms: 10.0",
         ];
-        let flags = [0, 0, 0, 0, 0, 1, 0];
-        let sut = scores(&RewardSettings::default());
-        for (i, (score, (fields, flag))) in sut.iter().zip(pinned.iter().zip(flags)).enumerate() {
-            assert_eq!(*score, expected(fields, flag), "clip {i}");
-        }
+        assert_scores_are(&RewardSettings::default(), &pinned);
         assert!(matches!(
             scorer(&RewardSettings::default()),
             ModeScorer::Soundtap(_)
@@ -148,11 +153,7 @@ mod tests {
             "reward_onset: -0.0, reward_timing: 1.0, reward_hit: 1.0, beat_count: 1, reference_beat_count: 1, onset_error_ms: 0.0, peak_error_db: 0.0, dtw_norm: 0.0042158635, attack_error_ms: 0.0",
             "reward_onset: -0.42714393, reward_timing: 0.98845714, reward_hit: 1.0, beat_count: 1, reference_beat_count: 1, onset_error_ms: 11.609978, peak_error_db: 0.006924727, dtw_norm: 0.12756836, attack_error_ms: 10.0",
         ];
-        let flags = [0, 0, 0, 0, 0, 1, 0];
-        let sut = scores(&RewardSettings::paper());
-        for (i, (score, (fields, flag))) in sut.iter().zip(pinned.iter().zip(flags)).enumerate() {
-            assert_eq!(*score, expected(fields, flag), "clip {i}");
-        }
+        assert_scores_are(&RewardSettings::paper(), &pinned);
         assert!(matches!(
             scorer(&RewardSettings::paper()),
             ModeScorer::Paper(_)
