@@ -192,6 +192,12 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         }
     }
 
+    /// Marks the loop as waiting between episodes without running a period: for a simulated
+    /// world that stands still while the learner works.
+    pub fn pause_at_rest(&mut self) {
+        self.outbox.status().set_phase(Phase::Waiting);
+    }
+
     /// Holds the finger at rest for `periods` control periods between episodes, on the loop's
     /// schedule, keeping the hand link alive and the microphone drained (its audio is not
     /// kept). For waits outside an episode, e.g. for the learner's next policy.

@@ -202,6 +202,8 @@ mod tests {
 
     use super::reach::full_speed_probe;
     use super::*;
+    use crate::control::scoring::WeightsSource;
+    use crate::ipc::weights::WeightsPoll;
     use crate::script::TapKind;
     use crate::sim::reference::synthesize;
 
@@ -218,13 +220,72 @@ mod tests {
 
     /// The samples the microphone heard in the full-speed probe, the first episode of `rig`.
     fn probe_clip(mut rig: RigSession, control: &ControlSettings) -> Vec<f32> {
+        let clip = play_probe(&mut rig, control);
+        rig.session.shutdown().unwrap();
+        clip
+    }
+
+    /// Plays the full-speed probe on `rig`; returns the samples the microphone heard.
+    fn play_probe(rig: &mut RigSession, control: &ControlSettings) -> Vec<f32> {
         rig.session
             .control
             .set_script(Some(full_speed_probe(control)));
-        play_one(&mut rig).unwrap().unwrap();
-        let clip = rig.session.control.clip().episode_samples().to_vec();
-        rig.session.shutdown().unwrap();
-        clip
+        play_one(rig).unwrap().unwrap();
+        rig.session.control.clip().episode_samples().to_vec()
+    }
+
+    /// A learner that never publishes.
+    struct SilentLearner;
+
+    impl WeightsSource for SilentLearner {
+        fn poll(&mut self, _now_ns: u64, _slot: &mut PolicySlot) -> WeightsPoll {
+            WeightsPoll::Nothing
+        }
+    }
+
+    /// The second probe of a session on a fast simulated rig, after `waits` periods of waiting
+    /// at rest for weights that never come.
+    fn probe_after_waiting(evaluation: &Evaluation, waits: u32) -> Vec<f32> {
+        let control = &evaluation.settings.control;
+        let mut rig = evaluation.session_on(1, false, 0).unwrap();
+        play_probe(&mut rig, control);
+        for _ in 0..waits {
+            rig.session.rest_one_period(&mut SilentLearner);
+        }
+        probe_clip(rig, control)
+    }
+
+    #[test]
+    fn a_wait_for_the_learner_does_not_move_a_fast_simulated_world() {
+        let settings = Settings::default();
+        let reference = single_tap(&settings);
+        let weights = PolicyWeights::initial(
+            crate::training::setup::initial_layout(&settings),
+            settings.ppo.seed,
+        )
+        .unwrap();
+        let evaluation = Evaluation {
+            settings: &settings,
+            hand: &HandSpec::Sim,
+            audio: &AudioSpec::Sim,
+            pace: Pace::Fast,
+            reference: &reference,
+            policy: (&weights, 1),
+            episodes: 1,
+            stop: StopFlag::new(),
+        };
+        // However long the learner takes, the next episode hears the same world: a lockstep run
+        // plays the same episodes for the same seed.
+        let after_short_wait = probe_after_waiting(&evaluation, 2);
+        let after_long_wait = probe_after_waiting(&evaluation, 37);
+        assert!(
+            after_short_wait.iter().any(|&x| x != 0.0),
+            "the probe is heard"
+        );
+        assert!(
+            after_short_wait == after_long_wait,
+            "the episode after a wait depends on its length"
+        );
     }
 
     #[test]

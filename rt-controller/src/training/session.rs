@@ -210,17 +210,21 @@ impl Session {
         }
     }
 
-    /// Holds the finger at rest for one control period, keeping the hand link alive, then
-    /// polls `weights` and swaps newer ones in. On a simulated rig running faster than real
-    /// time the wall clock also waits a little, so a wait for the learner does not spin.
+    /// Waits one control period between episodes, then polls `weights` and swaps newer ones in.
+    /// A hand on the wall clock's time is held at rest for the period, keeping its link alive. A
+    /// simulated rig running faster than real time pauses instead: its world stands still while
+    /// the wall clock waits a little, so a wait for the learner neither spins nor moves the
+    /// simulated time, and what the run plays next does not depend on how long the learner took.
     pub fn rest_one_period(&mut self, weights: &mut dyn WeightsSource) {
-        self.control.hold_rest(1);
-        self.control.swap_weights(Some(weights));
         if self.control.clock().is_simulated() {
+            self.control.pause_at_rest();
             let mut wall = MonotonicClock;
             let now_ns = MonotonicClock::read_ns();
             wall.sleep_until_ns(now_ns.saturating_add(SIMULATED_REST_WALL_NS));
+        } else {
+            self.control.hold_rest(1);
         }
+        self.control.swap_weights(Some(weights));
     }
 
     /// Walks the finger to rest, deactivates the hand (leaves API mode) and stops the
