@@ -234,6 +234,33 @@ mod tests {
         rig.session.control.clip().episode_samples().to_vec()
     }
 
+    /// The untrained weights of `settings`' layout.
+    fn initial_weights(settings: &Settings) -> PolicyWeights {
+        PolicyWeights::initial(
+            crate::training::setup::initial_layout(settings),
+            settings.ppo.seed,
+        )
+        .unwrap()
+    }
+
+    /// One episode of `weights` (version 1) per rig, on the fast simulated rig.
+    fn one_episode_on_the_simulator<'a>(
+        settings: &'a Settings,
+        reference: &'a ReferenceTap,
+        weights: &'a PolicyWeights,
+    ) -> Evaluation<'a> {
+        Evaluation {
+            settings,
+            hand: &HandSpec::Sim,
+            audio: &AudioSpec::Sim,
+            pace: Pace::Fast,
+            reference,
+            policy: (weights, 1),
+            episodes: 1,
+            stop: StopFlag::new(),
+        }
+    }
+
     /// A learner that never publishes.
     struct SilentLearner;
 
@@ -259,21 +286,8 @@ mod tests {
     fn a_wait_for_the_learner_does_not_move_a_fast_simulated_world() {
         let settings = Settings::default();
         let reference = single_tap(&settings);
-        let weights = PolicyWeights::initial(
-            crate::training::setup::initial_layout(&settings),
-            settings.ppo.seed,
-        )
-        .unwrap();
-        let evaluation = Evaluation {
-            settings: &settings,
-            hand: &HandSpec::Sim,
-            audio: &AudioSpec::Sim,
-            pace: Pace::Fast,
-            reference: &reference,
-            policy: (&weights, 1),
-            episodes: 1,
-            stop: StopFlag::new(),
-        };
+        let weights = initial_weights(&settings);
+        let evaluation = one_episode_on_the_simulator(&settings, &reference, &weights);
         // However long the learner takes, the next episode hears the same world: a lockstep run
         // plays the same episodes for the same seed.
         let after_short_wait = probe_after_waiting(&evaluation, 2);
@@ -292,21 +306,8 @@ mod tests {
     fn evaluation_episodes_hear_other_noise_than_the_training_episodes_of_the_same_rig() {
         let settings = Settings::default();
         let reference = single_tap(&settings);
-        let weights = PolicyWeights::initial(
-            crate::training::setup::initial_layout(&settings),
-            settings.ppo.seed,
-        )
-        .unwrap();
-        let evaluation = Evaluation {
-            settings: &settings,
-            hand: &HandSpec::Sim,
-            audio: &AudioSpec::Sim,
-            pace: Pace::Fast,
-            reference: &reference,
-            policy: (&weights, 1),
-            episodes: 1,
-            stop: StopFlag::new(),
-        };
+        let weights = initial_weights(&settings);
+        let evaluation = one_episode_on_the_simulator(&settings, &reference, &weights);
         let seed = 1;
         let evaluated = probe_clip(
             evaluation.session_on(seed, false, 0).unwrap(),
