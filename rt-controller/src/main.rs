@@ -29,7 +29,8 @@ enum Command {
     /// Runs one scripted episode in the simulated world and writes its clip.
     Simulate(cli::simulate::SimulateArgs),
     Calibrate(cli::calibrate::CalibrateArgs),
-    /// Writes one of the project's synthesised human reference taps.
+    /// Writes a synthesised human reference tap: the project's own, beats at given times and
+    /// levels, or beats drawn from the settings' `[generator]` spans.
     SynthesizeReference(cli::synthesize::SynthesizeArgs),
 }
 

@@ -23,6 +23,7 @@
 //! `room` (room and microphone), `ambience` and `transient` (background), `recorder` (converter
 //! and faults), `fault` (the log), `acoustics` (the chain), [`crate::script`] (the open-loop baseline),
 //! [`episode`] (a simple episode runner), [`reference`] (human reference synthesis),
+//! [`generated`] (the beats of a generated reference: drawn, or checked against the hand),
 //! [`calibration`] (comparison with real recordings), [`calibration_fit`] (the simulator
 //! fitted to a lab's recordings), [`calibration_report`] (both as `calibrate` prints them) and
 //! `coordinate_search` (the fit's search).
@@ -37,6 +38,7 @@ pub mod episode;
 mod fault;
 mod filter;
 mod finger;
+pub mod generated;
 mod link;
 mod motor;
 mod noise_bank;

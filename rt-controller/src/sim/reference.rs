@@ -7,12 +7,14 @@
 //! [`FIRST_ONSET_S`]; a double's second, slightly softer tap follows [`DOUBLE_SPACING_S`]
 //! later. Room, microphone, floor and the low bump follow the nominal world
 //! (`SimSettings::paper()`); there are no faults. The bundled `references/*.wav` are
-//! `rt-controller synthesize-reference --kind single|double --seed 1`.
+//! `rt-controller synthesize-reference --kind single|double --seed 1`; [`synthesize_beats`]
+//! plays any beats (`crate::sim::generated`) the same way.
 
 use shared::config::sim::{SimSettings, Span};
 
 use super::acoustics::{AcousticSession, Acoustics, SubstepDrive};
 use super::fault::FaultLog;
+use super::generated::GeneratedBeat;
 use super::recorder::{Recorder, RecorderParams};
 use super::stream::{Draw, Stream, stream_rng};
 use super::timebase::{FS, SAMPLE_RATE_HZ, SUBSTEP_SAMPLES};
@@ -38,6 +40,30 @@ pub const SECOND_TAP_SPEED: f64 = 0.9;
 
 /// One second of a synthesised human `kind` tap for `seed`, as int16 samples at 44.1 kHz.
 pub fn synthesize(kind: TapKind, seed: u64) -> Vec<i16> {
+    synthesize_impacts(&human_taps(kind), seed)
+}
+
+/// One second of human taps at `beats`' times and levels for `seed`, as int16 samples at
+/// 44.1 kHz. A beat's level is its peak against a firm tap's ([`HUMAN_SPEED_M_S`], the bundled
+/// single tap), each beat on its own; a level of 0 is the firm tap itself.
+pub fn synthesize_beats(beats: &[GeneratedBeat], seed: u64) -> Vec<i16> {
+    let impacts: Vec<(f64, f64)> = beats
+        .iter()
+        .map(|b| {
+            let speed = if b.level_db == 0.0 {
+                HUMAN_SPEED_M_S
+            } else {
+                speed_for_level(b.level_db, seed)
+            };
+            (b.onset_s, speed)
+        })
+        .collect();
+    synthesize_impacts(&impacts, seed)
+}
+
+/// One second of the fingertip `impacts` ((time (s), normal speed (m/s))) in the nominal world
+/// for `seed`, as int16 samples at 44.1 kHz.
+fn synthesize_impacts(impacts: &[(f64, f64)], seed: u64) -> Vec<i16> {
     let settings = SimSettings::paper();
     let session = human_session(&settings, seed);
     let mut acoustics = Acoustics::new(&settings, &session, seed, 0);
@@ -52,7 +78,7 @@ pub fn synthesize(kind: TapKind, seed: u64) -> Vec<i16> {
     let mut log = FaultLog::with_capacity(64);
     let len = SAMPLE_RATE_HZ as usize;
     let mut out = Vec::with_capacity(len + 1024);
-    render_human(&mut acoustics, &human_taps(kind), |first, block| {
+    render_human(&mut acoustics, impacts, |first, block| {
         recorder.push(first, block, &mut log);
         while recorder.ring().pop_available(u64::MAX, &mut |_, b| {
             out.extend(b.iter().map(|x| (x * 32_768.0).round() as i16));
@@ -84,16 +110,51 @@ pub fn human_tap_level_offset_db(settings: &SimSettings, seed: u64) -> f64 {
 
 /// Peak (dBFS, before the converter) of a human single tap through `settings`' session `seed`.
 fn human_tap_peak_db(settings: &SimSettings, seed: u64) -> f64 {
+    impacts_peak_db(settings, seed, &human_taps(TapKind::Single), 1.0)
+}
+
+/// Peak (dBFS, before the converter) of the fingertip `impacts` through `settings`' session
+/// `seed`, over the first `duration_s` seconds.
+fn impacts_peak_db(
+    settings: &SimSettings,
+    seed: u64,
+    impacts: &[(f64, f64)],
+    duration_s: f64,
+) -> f64 {
     let session = human_session(settings, seed);
     let mut acoustics = Acoustics::new(settings, &session, seed, 0);
     let mut peak = 0.0f32;
     let mut rendered = 0u64;
-    render_human(&mut acoustics, &human_taps(TapKind::Single), |_, block| {
+    let samples = (duration_s * FS) as u64;
+    render_human(&mut acoustics, impacts, |_, block| {
         peak = block.iter().fold(peak, |m, x| m.max(x.abs()));
         rendered += SUBSTEP_SAMPLES as u64;
-        rendered < u64::from(SAMPLE_RATE_HZ)
+        rendered < samples
     });
     20.0 * f64::from(peak.max(f32::MIN_POSITIVE)).log10()
+}
+
+/// The fingertip speed (m/s) whose tap in the nominal world for `seed` peaks `level_db` above
+/// the firm tap's ([`HUMAN_SPEED_M_S`]): bisection on the speed's logarithm, to well under
+/// 0.1 dB, as contact time and bumps make the peak grow a little faster than the speed's power.
+fn speed_for_level(level_db: f64, seed: u64) -> f64 {
+    const ITERATIONS: usize = 24;
+    let settings = SimSettings::paper();
+    let peak_at = |speed: f64| impacts_peak_db(&settings, seed, &[(0.05, speed)], 0.1);
+    let target_db = peak_at(HUMAN_SPEED_M_S) + level_db;
+    let (mut lo, mut hi) = (
+        (HUMAN_SPEED_M_S / 1000.0).ln(),
+        (HUMAN_SPEED_M_S * 4.0).ln(),
+    );
+    for _ in 0..ITERATIONS {
+        let mid = 0.5 * (lo + hi);
+        if peak_at(mid.exp()) < target_db {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    (0.5 * (lo + hi)).exp()
 }
 
 /// The session `seed` of `settings` with the human fingertip's contact in place of the robot's.
@@ -189,6 +250,51 @@ mod tests {
         let on = onsets(&synthesize(TapKind::Double, 1));
         assert_eq!(on.len(), 2, "{on:?}");
         assert!((0.28..=0.40).contains(&(on[1] - on[0])), "{on:?}");
+    }
+
+    fn peak_dbfs(x: &[i16]) -> f64 {
+        let peak = x
+            .iter()
+            .map(|v| f64::from(v.unsigned_abs()))
+            .fold(1.0, f64::max);
+        20.0 * (peak / 32_768.0).log10()
+    }
+
+    #[test]
+    fn a_generated_triple_sounds_its_three_beats_at_their_times() {
+        let beats = [0.2, 0.45, 0.7].map(|onset_s| GeneratedBeat {
+            onset_s,
+            level_db: -2.0,
+        });
+        let on = onsets(&synthesize_beats(&beats, 1));
+        assert_eq!(on.len(), 3, "{on:?}");
+        for (heard, beat) in on.iter().zip(&beats) {
+            assert!((heard - beat.onset_s).abs() <= 0.011, "{on:?}");
+        }
+    }
+
+    #[test]
+    fn a_beat_at_level_zero_is_the_bundled_single_tap() {
+        let beat = GeneratedBeat {
+            onset_s: FIRST_ONSET_S,
+            level_db: 0.0,
+        };
+        assert_eq!(synthesize_beats(&[beat], 2), synthesize(TapKind::Single, 2));
+    }
+
+    #[test]
+    fn a_beat_six_db_down_peaks_about_six_db_lower() {
+        let at = |level_db| {
+            peak_dbfs(&synthesize_beats(
+                &[GeneratedBeat {
+                    onset_s: 0.3,
+                    level_db,
+                }],
+                1,
+            ))
+        };
+        let drop_db = at(0.0) - at(-6.0);
+        assert!((drop_db - 6.0).abs() < 0.3, "{drop_db}");
     }
 
     #[test]

@@ -39,6 +39,8 @@ pub(crate) enum Stream {
     EpisodeMotor = 16,
     /// Dropouts and CRC clicks.
     EpisodeFaults = 17,
+    /// The beat times and levels of a generated reference.
+    GeneratedBeats = 21,
 }
 
 fn splitmix64(mut x: u64) -> u64 {

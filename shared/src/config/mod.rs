@@ -14,6 +14,7 @@
 //! - [`WarmStartSettings`] (`[warm_start]`): calibration probes, demonstrations and behaviour
 //!   cloning before PPO.
 //! - [`SuccessSettings`] (`[success]`): when an episode matches its reference.
+//! - [`GeneratorSettings`] (`[generator]`): the spans generated reference taps are drawn from.
 //! - [`Preset`]: the built-in trees, and the base a settings file is layered over.
 //! - [`ConfigError`] and [`check_range`], the one range check every section uses.
 //!
@@ -26,6 +27,7 @@
 //! else the default preset. A `base` and a caller's preset that differ are refused.
 
 mod control;
+mod generator;
 mod ipc;
 mod observation;
 pub mod ppo;
@@ -44,6 +46,7 @@ pub use control::{
     ActionMode, ControlSettings, HAND_API_WATCHDOG_MS, SAFE_ANGLE_MAX_RAD, SAFE_ANGLE_MIN_RAD,
     SAFE_VELOCITY_LIMIT_RAD_S,
 };
+pub use generator::{GENERATED_BEATS_MAX, GeneratorSettings};
 pub use ipc::IpcSettings;
 pub use observation::{AngleSource, LOOKAHEAD_STEPS_MAX, ObservationMode, ObservationSettings};
 pub use preset::{BASE_KEY, Preset};
@@ -149,6 +152,8 @@ pub struct Settings {
     pub warm_start: WarmStartSettings,
     /// `[success]`: when an episode matches its reference.
     pub success: SuccessSettings,
+    /// `[generator]`: the spans generated reference taps are drawn from.
+    pub generator: GeneratorSettings,
 }
 
 impl Settings {
@@ -170,6 +175,7 @@ impl Settings {
             sim: sim::SimSettings::paper(),
             warm_start: WarmStartSettings::paper(),
             success: SuccessSettings::paper(),
+            generator: GeneratorSettings::default(),
         }
     }
 
@@ -239,6 +245,7 @@ impl Settings {
         self.sim.validate()?;
         self.warm_start.validate()?;
         self.success.validate()?;
+        self.generator.validate()?;
         if self.warm_start.enabled && self.control.action_mode == ActionMode::Delta {
             return Err(ConfigError::Inconsistent(
                 "`warm_start.enabled` = true needs `control.action_mode` = \"absolute\" or \
