@@ -480,6 +480,31 @@ mod tests {
     }
 
     #[test]
+    fn a_generated_triple_gets_one_stroke_per_beat_each_led_to_its_attack() {
+        use crate::sim::generated::GeneratedBeat;
+        use crate::sim::reference::synthesize_beats;
+        let beats = [0.2, 0.45, 0.7].map(|onset_s| GeneratedBeat {
+            onset_s,
+            level_db: -3.0,
+        });
+        let samples: Vec<f32> = synthesize_beats(&beats, 3)
+            .iter()
+            .map(|&x| f32::from(x) / 32_768.0)
+            .collect();
+        let reference = ReferenceTap::from_samples(&samples, 50, 1.0).unwrap();
+        let sut = calibrator_for(&reference).unwrap();
+        let script = sut.script();
+        assert_eq!(script.strokes, 3);
+        let control = ControlSettings::default();
+        let lead_s =
+            (control.angle_max_rad - control.rest_angle_rad) / control.velocity_limit_rad_s;
+        for (k, beat) in beats.iter().enumerate() {
+            let aimed_s = script.starts_s[k] + lead_s;
+            assert!((aimed_s - beat.onset_s).abs() < 0.012, "stroke {k}: {script:?}");
+        }
+    }
+
+    #[test]
     fn two_slope_probes_fit_the_loudness_exponent_and_the_lead_from_the_measured_pad() {
         let mut sut = calibrator(0.3);
         let first = *sut.script();
