@@ -55,7 +55,7 @@ pub struct SynthesizeArgs {
 
 /// Runs `synthesize-reference`.
 pub fn run(args: &SynthesizeArgs) -> anyhow::Result<()> {
-    let samples: Vec<f32> = match (args.kind, &args.times, args.beats) {
+    let samples = match (args.kind, &args.times, args.beats) {
         (Some(kind), _, _) => reference::synthesize(kind, args.seed),
         (None, times, beats) => {
             let settings = args.settings.load()?;
@@ -78,11 +78,8 @@ pub fn run(args: &SynthesizeArgs) -> anyhow::Result<()> {
             }
             reference::synthesize_beats(&drawn, args.seed)
         }
-    }
-    .iter()
-    .map(|&s| f32::from(s) / 32_768.0)
-    .collect();
-    shared::wav::write_mono_i16(&args.out, &samples, SAMPLE_RATE_HZ)?;
+    };
+    shared::wav::write_mono_i16(&args.out, &reference::to_float(&samples), SAMPLE_RATE_HZ)?;
     println!("wrote {}", args.out.display());
     Ok(())
 }

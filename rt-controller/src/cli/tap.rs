@@ -33,6 +33,7 @@ use crate::evaluation::{
     EpisodeRow, Evaluation, EvaluationObserver, RigSession, TapReport, TapSummary,
 };
 use crate::shutdown::{StopFlag, install_signal_handler};
+use crate::training::setup::check_playable;
 
 /// Options of `tap`.
 #[derive(Debug, Clone, clap::Args)]
@@ -110,6 +111,8 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
         println!("{origin}");
     }
     let reference = load_reference(&args.reference, &settings)?;
+    check_playable(&reference, &settings, &args.devices.hand)
+        .with_context(|| format!("the reference {}", args.reference.display()))?;
     if let Some(dir) = &args.save_wav {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating the WAV directory {}", dir.display()))?;

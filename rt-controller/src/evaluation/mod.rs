@@ -205,14 +205,11 @@ mod tests {
     use crate::control::scoring::WeightsSource;
     use crate::ipc::weights::WeightsPoll;
     use crate::script::TapKind;
-    use crate::sim::reference::synthesize;
+    use crate::sim::reference::{synthesize, to_float};
 
     /// The bundled-style single tap, as loaded.
     fn single_tap(settings: &Settings) -> ReferenceTap {
-        let samples: Vec<f32> = synthesize(TapKind::Single, 1)
-            .iter()
-            .map(|&x| f32::from(x) / 32768.0)
-            .collect();
+        let samples = to_float(&synthesize(TapKind::Single, 1));
         let control = &settings.control;
         ReferenceTap::from_samples(&samples, control.control_hz, control.episode_duration_s)
             .unwrap()

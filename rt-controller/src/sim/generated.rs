@@ -30,6 +30,16 @@ pub struct GeneratedBeat {
     pub level_db: f64,
 }
 
+impl GeneratedBeat {
+    /// A beat at `onset_s` as loud as a firm human tap (0 dB).
+    pub fn firm(onset_s: f64) -> Self {
+        Self {
+            onset_s,
+            level_db: 0.0,
+        }
+    }
+}
+
 /// Beats the simulated hand cannot play, or cannot be drawn.
 #[derive(Debug, Error, PartialEq)]
 pub enum GenerateError {
@@ -126,6 +136,34 @@ pub struct BeatRules {
 }
 
 impl BeatRules {
+    /// The rules a reference is held to before `train` or `tap` plays it: on the simulated hand
+    /// ([`Self::new`]) all of them; on a real one, whose pad and motor are unknown before its
+    /// probes, only the episode's end ([`Self::episode_only`]).
+    pub fn for_hand(settings: &Settings, simulated: bool) -> Self {
+        if simulated {
+            Self::new(settings)
+        } else {
+            Self::episode_only(settings)
+        }
+    }
+
+    /// The rule any hand keeps: the last attack leaves `generator.ring_out_s` of the episode.
+    pub fn episode_only(settings: &Settings) -> Self {
+        Self {
+            lead_s: 0.0,
+            stroke_s: 0.0,
+            last_onset_max_s: settings.control.episode_duration_s - settings.generator.ring_out_s,
+        }
+    }
+
+    /// Checks a recording's attacks (s, in order) against the rules' times, as
+    /// [`Self::check`] does; their levels are not judged here.
+    pub fn check_attacks(&self, attacks_s: &[f64]) -> Result<(), GenerateError> {
+        let beats: Vec<GeneratedBeat> =
+            attacks_s.iter().copied().map(GeneratedBeat::firm).collect();
+        self.check(&beats)
+    }
+
     /// The rules of `settings`' simulated hand, its control limits and its episode.
     pub fn new(settings: &Settings) -> Self {
         let finger = &settings.sim.finger;
@@ -316,6 +354,21 @@ mod tests {
             Err(GenerateError::BeatCount { beats: 0 })
         ));
         assert_eq!(sut.check(&[beat(0.25, 0.0), beat(0.6, -1.0)]), Ok(()));
+    }
+
+    #[test]
+    fn a_real_hand_is_held_to_the_episode_only() {
+        let settings = Settings::default();
+        let sut = BeatRules::for_hand(&settings, false);
+        assert_eq!(sut.check_attacks(&[0.02, 0.1]), Ok(()));
+        assert!(matches!(
+            sut.check_attacks(&[0.3, 0.9]),
+            Err(GenerateError::TooLate { index: 2, .. })
+        ));
+        assert!(matches!(
+            BeatRules::for_hand(&settings, true).check_attacks(&[0.25, 0.3]),
+            Err(GenerateError::GapTooShort { index: 2, .. })
+        ));
     }
 
     #[test]

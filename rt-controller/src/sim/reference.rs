@@ -38,6 +38,11 @@ pub const DOUBLE_SPACING_S: f64 = 0.34;
 /// Speed of a double's second tap relative to the first.
 pub const SECOND_TAP_SPEED: f64 = 0.9;
 
+/// Int16 samples as floats in [-1, 1), as a WAV reader gives them.
+pub fn to_float(samples: &[i16]) -> Vec<f32> {
+    samples.iter().map(|&x| f32::from(x) / 32_768.0).collect()
+}
+
 /// One second of a synthesised human `kind` tap for `seed`, as int16 samples at 44.1 kHz.
 pub fn synthesize(kind: TapKind, seed: u64) -> Vec<i16> {
     synthesize_impacts(&human_taps(kind), seed)

@@ -18,7 +18,8 @@ use shared::reference::ReferenceTap;
 
 use super::run_dir::RunDir;
 use super::setup::{
-    BUNDLED_REFERENCE, TrainOptions, initial_policy, publisher_config, training_plan,
+    BUNDLED_REFERENCE, TrainOptions, check_playable, initial_policy, publisher_config,
+    training_plan,
 };
 use super::{Session, TrainSummary, TrainingObserver, reference_heard_on};
 use crate::clock::{MonotonicClock, unix_time_s};
@@ -70,6 +71,8 @@ impl PreparedRun {
                 (load_reference(&path, settings)?, path)
             }
         };
+        check_playable(&reference, settings, &options.hand)
+            .with_context(|| format!("the reference {}", reference_path.display()))?;
         let policy = initial_policy(options.policy.as_deref(), settings, options.seed)?;
         let rig = Rig::build(
             &options.hand,

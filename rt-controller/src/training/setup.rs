@@ -2,7 +2,8 @@
 //! the pieces [`super::launch`] wires from them: the controller's first policy
 //! ([`initial_policy`], in a slot of [`initial_layout`]), the publisher thread's configuration
 //! ([`publisher_config`]), the run's [`TrainingPlan`] ([`training_plan`]) and the real-time
-//! request ([`enter_realtime`]).
+//! request ([`enter_realtime`]). [`check_playable`] refuses a reference the hand cannot play,
+//! before `train` or `tap` starts.
 //!
 //! # The initial policy
 //! A policy file is played from the first episode. Its layout must be the settings' (the
@@ -26,11 +27,26 @@ use crate::policy_slot::PolicySlot;
 use crate::realtime::{RealtimeWarning, lock_memory, set_fifo_priority};
 use crate::rig::{AudioSpec, HandSpec, Pace};
 use crate::score::aim::ReferenceAim;
+use crate::sim::generated::BeatRules;
 use crate::warm_start::{CalibrationError, Calibrator};
 
 /// The reference played when none is given: the project's synthesised human single tap
 /// (`references/single_tap.wav`).
 pub const BUNDLED_REFERENCE: &[u8] = include_bytes!("../../../references/single_tap.wav");
+
+/// Refuses `reference` where the hand of `hand` cannot play its beats, as far as it can tell
+/// before playing (`sim::generated::BeatRules::for_hand`): on the simulated hand, a first beat
+/// before the finger can reach the pad, a gap shorter than its stroke or a last beat without
+/// time to ring out; on a real hand, only the last. The error names the beat and the rule.
+pub fn check_playable(
+    reference: &ReferenceTap,
+    settings: &Settings,
+    hand: &HandSpec,
+) -> anyhow::Result<()> {
+    BeatRules::for_hand(settings, *hand == HandSpec::Sim)
+        .check_attacks(reference.beat_times_s())
+        .context("the hand cannot play this reference")
+}
 
 /// `SCHED_FIFO` priority of the loop thread in real-time mode ([`enter_realtime`]).
 pub const REALTIME_PRIORITY: i32 = 80;
@@ -176,4 +192,51 @@ pub fn enter_realtime() -> Vec<RealtimeWarning> {
     .into_iter()
     .flatten()
     .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::generated::GeneratedBeat;
+    use crate::sim::reference::{synthesize_beats, to_float};
+
+    /// A reference of beats at `times_s`, as loaded for `settings`' episode.
+    fn reference_at(times_s: &[f64], settings: &Settings) -> ReferenceTap {
+        let beats: Vec<GeneratedBeat> = times_s.iter().copied().map(GeneratedBeat::firm).collect();
+        let samples = to_float(&synthesize_beats(&beats, 1));
+        let control = &settings.control;
+        ReferenceTap::from_samples(&samples, control.control_hz, control.episode_duration_s)
+            .unwrap()
+    }
+
+    #[test]
+    fn a_double_faster_than_the_simulated_stroke_is_refused_but_a_real_hand_may_try_it() {
+        let settings = Settings::default();
+        let fast = reference_at(&[0.25, 0.34], &settings);
+        assert_eq!(fast.beat_count(), 2);
+        let err = check_playable(&fast, &settings, &HandSpec::Sim).unwrap_err();
+        let text = format!("{err:#}");
+        assert!(text.contains("beat 2") && text.contains("stroke"), "{text}");
+        let serial = HandSpec::Serial {
+            port_path: "/dev/ttyUSB0".to_owned(),
+        };
+        check_playable(&fast, &settings, &serial).unwrap();
+        check_playable(
+            &reference_at(&[0.25, 0.6], &settings),
+            &settings,
+            &HandSpec::Sim,
+        )
+        .unwrap();
+    }
+
+    #[test]
+    fn a_beat_too_late_to_ring_out_is_refused_on_any_hand() {
+        let settings = Settings::default();
+        let late = reference_at(&[0.3, 0.92], &settings);
+        let serial = HandSpec::Serial {
+            port_path: "/dev/ttyUSB0".to_owned(),
+        };
+        let err = check_playable(&late, &settings, &serial).unwrap_err();
+        assert!(format!("{err:#}").contains("ring out"), "{err:#}");
+    }
 }

@@ -482,15 +482,12 @@ mod tests {
     #[test]
     fn a_generated_triple_gets_one_stroke_per_beat_each_led_to_its_attack() {
         use crate::sim::generated::GeneratedBeat;
-        use crate::sim::reference::synthesize_beats;
+        use crate::sim::reference::{synthesize_beats, to_float};
         let beats = [0.2, 0.45, 0.7].map(|onset_s| GeneratedBeat {
             onset_s,
             level_db: -3.0,
         });
-        let samples: Vec<f32> = synthesize_beats(&beats, 3)
-            .iter()
-            .map(|&x| f32::from(x) / 32_768.0)
-            .collect();
+        let samples = to_float(&synthesize_beats(&beats, 3));
         let reference = ReferenceTap::from_samples(&samples, 50, 1.0).unwrap();
         let sut = calibrator_for(&reference).unwrap();
         let script = sut.script();
@@ -500,7 +497,10 @@ mod tests {
             (control.angle_max_rad - control.rest_angle_rad) / control.velocity_limit_rad_s;
         for (k, beat) in beats.iter().enumerate() {
             let aimed_s = script.starts_s[k] + lead_s;
-            assert!((aimed_s - beat.onset_s).abs() < 0.012, "stroke {k}: {script:?}");
+            assert!(
+                (aimed_s - beat.onset_s).abs() < 0.012,
+                "stroke {k}: {script:?}"
+            );
         }
     }
 
