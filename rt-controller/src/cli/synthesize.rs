@@ -12,7 +12,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::{ArgGroup, Args};
 
-use super::options::SettingsArgs;
+use super::options::{Preset, SettingsArgs};
 use crate::script::TapKind;
 use crate::sim::generated::{BeatRules, GeneratedBeat};
 use crate::sim::{SAMPLE_RATE_HZ, reference};
@@ -48,9 +48,18 @@ pub struct SynthesizeArgs {
     /// Output WAV file.
     #[arg(long)]
     out: PathBuf,
-    /// The settings whose hand, episode and `[generator]` spans the beats are held to.
-    #[command(flatten)]
-    settings: SettingsArgs,
+    /// Settings file (TOML) whose hand, episode and `[generator]` spans the beats are held to;
+    /// keys it leaves out take the values of its base preset.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// A built-in preset instead of a file [default: default]; with `--config`, the base of a
+    /// file that names none.
+    #[arg(long, value_enum)]
+    preset: Option<Preset>,
+    /// Holds the beats to every drawn rig of the settings' spans (the farthest pad, the slowest
+    /// motor) instead of the nominal rig.
+    #[arg(long)]
+    draw_rig: bool,
 }
 
 /// Runs `synthesize-reference`.
@@ -58,7 +67,13 @@ pub fn run(args: &SynthesizeArgs) -> anyhow::Result<()> {
     let samples = match (args.kind, &args.times, args.beats) {
         (Some(kind), _, _) => reference::synthesize(kind, args.seed),
         (None, times, beats) => {
-            let settings = args.settings.load()?;
+            let settings = SettingsArgs {
+                config: args.config.clone(),
+                preset: args.preset,
+                draw_rig: args.draw_rig,
+                ..SettingsArgs::default()
+            }
+            .load()?;
             let rules = BeatRules::new(&settings);
             let drawn = match (times, beats) {
                 (Some(times), _) => given_beats(times, args.levels.as_deref())?,
@@ -149,6 +164,15 @@ mod tests {
             "{err:#}"
         );
         assert!(!out.exists());
+    }
+
+    #[test]
+    fn with_draw_rig_a_gap_is_held_to_the_farthest_pad_and_slowest_motor() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("double.wav");
+        run(&parse(&["--times", "0.25,0.42"], &out)).unwrap();
+        let err = run(&parse(&["--times", "0.25,0.42", "--draw-rig"], &out)).unwrap_err();
+        assert!(format!("{err:#}").contains("0.231 s"), "{err:#}");
     }
 
     #[test]

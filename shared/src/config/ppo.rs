@@ -115,8 +115,8 @@ impl Default for PpoSettings {
             log_std_min: -6.0,
             log_std_anneal_to: -4.0,
             log_std_anneal_transitions: 10_000,
-            n_steps: 1000,
-            minibatch_size: 100,
+            n_steps: 250,
+            minibatch_size: 50,
             update_epochs: 10,
             gamma: 0.99,
             gae_lambda: 0.95,
@@ -136,15 +136,12 @@ impl Default for PpoSettings {
 }
 
 impl PpoSettings {
-    /// PPO from random weights (the `from-scratch` preset): a step size held near an approximate
-    /// KL of 0.02 per epoch, many small rollouts, and exploration that narrows from 0.15 rad to
-    /// 18 mrad over 200 episodes.
+    /// PPO from random weights (the `from-scratch` preset): the default's small rollouts and
+    /// narrowing exploration (0.15 rad to 18 mrad over 200 episodes), with the step size held
+    /// near an approximate KL of 0.02 per epoch.
     pub fn from_scratch() -> Self {
         Self {
-            lr_schedule: LrSchedule::KlAdaptive,
             kl_adaptive_target: 0.02,
-            n_steps: 250,
-            minibatch_size: 50,
             ..Self::default()
         }
     }
