@@ -76,13 +76,16 @@ pub fn run(args: &SynthesizeArgs) -> anyhow::Result<()> {
             .load()?;
             let rules = BeatRules::new(&settings);
             let drawn = match (times, beats) {
-                (Some(times), _) => given_beats(times, args.levels.as_deref())?,
+                (Some(times), _) => {
+                    let given = given_beats(times, args.levels.as_deref())?;
+                    rules
+                        .check(&given)
+                        .context("the simulated hand cannot play these beats")?;
+                    given
+                }
                 (None, Some(beats)) => rules.draw(&settings.generator, beats, args.seed)?,
                 (None, None) => anyhow::bail!("give --kind, --times or --beats"),
             };
-            rules
-                .check(&drawn)
-                .context("the simulated hand cannot play these beats")?;
             for (i, beat) in drawn.iter().enumerate() {
                 println!(
                     "beat {}: attack {:.3} s, level {:+.1} dB",

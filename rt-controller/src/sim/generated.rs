@@ -167,15 +167,10 @@ impl BeatRules {
     /// The rules of `settings`' simulated hand, its control limits and its episode.
     pub fn new(settings: &Settings) -> Self {
         let finger = &settings.sim.finger;
-        let pad_angle_rad = if settings.sim.draws_rig() {
-            finger.pad_angle_rad.max
+        let (pad_angle_rad, tau_m_ms) = if settings.sim.draws_rig() {
+            (finger.pad_angle_rad.max, finger.tau_m_ms.max)
         } else {
-            finger.pad_angle_rad.nominal
-        };
-        let tau_m_ms = if settings.sim.draws_rig() {
-            finger.tau_m_ms.max
-        } else {
-            finger.tau_m_ms.nominal
+            (finger.pad_angle_rad.nominal, finger.tau_m_ms.nominal)
         };
         let control = &settings.control;
         let travel_s =

@@ -52,13 +52,16 @@ pub fn synthesize(kind: TapKind, seed: u64) -> Vec<i16> {
 /// 44.1 kHz. A beat's level is its peak against a firm tap's ([`HUMAN_SPEED_M_S`], the bundled
 /// single tap), each beat on its own; a level of 0 is the firm tap itself.
 pub fn synthesize_beats(beats: &[GeneratedBeat], seed: u64) -> Vec<i16> {
+    let settings = SimSettings::paper();
+    let peak_at = |speed: f64| impacts_peak_db(&settings, seed, &[(0.05, speed)], 0.1);
+    let firm_db = peak_at(HUMAN_SPEED_M_S);
     let impacts: Vec<(f64, f64)> = beats
         .iter()
         .map(|b| {
             let speed = if b.level_db == 0.0 {
                 HUMAN_SPEED_M_S
             } else {
-                speed_for_level(b.level_db, seed)
+                speed_at_peak(&peak_at, firm_db + b.level_db)
             };
             (b.onset_s, speed)
         })
@@ -139,14 +142,11 @@ fn impacts_peak_db(
     20.0 * f64::from(peak.max(f32::MIN_POSITIVE)).log10()
 }
 
-/// The fingertip speed (m/s) whose tap in the nominal world for `seed` peaks `level_db` above
-/// the firm tap's ([`HUMAN_SPEED_M_S`]): bisection on the speed's logarithm, to well under
-/// 0.1 dB, as contact time and bumps make the peak grow a little faster than the speed's power.
-fn speed_for_level(level_db: f64, seed: u64) -> f64 {
+/// The fingertip speed (m/s) whose tap peaks at `target_db` by `peak_at` (speed to peak, dB):
+/// bisection on the speed's logarithm, to well under 0.1 dB, as contact time and bumps make the
+/// peak grow a little faster than the speed's power.
+fn speed_at_peak(peak_at: &impl Fn(f64) -> f64, target_db: f64) -> f64 {
     const ITERATIONS: usize = 24;
-    let settings = SimSettings::paper();
-    let peak_at = |speed: f64| impacts_peak_db(&settings, seed, &[(0.05, speed)], 0.1);
-    let target_db = peak_at(HUMAN_SPEED_M_S) + level_db;
     let (mut lo, mut hi) = (
         (HUMAN_SPEED_M_S / 1000.0).ln(),
         (HUMAN_SPEED_M_S * 4.0).ln(),
