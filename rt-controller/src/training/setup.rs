@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use shared::config::Settings;
+use shared::features::SAMPLE_RATE_HZ;
 use shared::msg::WeightsOrigin;
 use shared::policy::{PolicyFile, PolicyLayout, PolicyWeights};
 use shared::reference::ReferenceTap;
@@ -27,6 +28,7 @@ use crate::policy_slot::PolicySlot;
 use crate::realtime::{RealtimeWarning, lock_memory, set_fifo_priority};
 use crate::rig::{AudioSpec, HandSpec, Pace};
 use crate::score::aim::ReferenceAim;
+use crate::score::attack::measure_strokes;
 use crate::sim::generated::BeatRules;
 use crate::warm_start::{CalibrationError, Calibrator};
 
@@ -38,13 +40,23 @@ pub const BUNDLED_REFERENCE: &[u8] = include_bytes!("../../../references/single_
 /// before playing (`sim::generated::BeatRules::for_hand`): on the simulated hand, a first beat
 /// before the finger can reach the pad, a gap shorter than its stroke or a last beat without
 /// time to ring out; on a real hand, only the last. The error names the beat and the rule.
+/// Each beat is timed by its attack, to the sample ([`measure_strokes`]), not by librosa's
+/// 11.6 ms onset frame, which lags the attack by up to a frame.
 pub fn check_playable(
     reference: &ReferenceTap,
     settings: &Settings,
     hand: &HandSpec,
 ) -> anyhow::Result<()> {
+    let attacks_s: Vec<f64> = measure_strokes(
+        reference.samples(),
+        SAMPLE_RATE_HZ,
+        reference.beat_times_s(),
+    )
+    .iter()
+    .map(|stroke| stroke.attack_s)
+    .collect();
     BeatRules::for_hand(settings, *hand == HandSpec::Sim)
-        .check_attacks(reference.beat_times_s())
+        .check_attacks(&attacks_s)
         .context("the hand cannot play this reference")
 }
 
@@ -227,6 +239,28 @@ mod tests {
             &HandSpec::Sim,
         )
         .unwrap();
+    }
+
+    #[test]
+    fn beats_drawn_at_the_limits_are_timed_by_their_attacks_not_by_their_onset_frames() {
+        let settings = Settings::default();
+        let rules = BeatRules::new(&settings);
+        let last_s = rules.last_onset_max_s - 0.002;
+        let times_s = [
+            last_s - 2.0 * (rules.stroke_s + 0.002),
+            last_s - rules.stroke_s - 0.002,
+            last_s,
+        ];
+        let edge = reference_at(&times_s, &settings);
+        assert_eq!(edge.beat_count(), 3);
+        let frame_lag_s = edge
+            .beat_times_s()
+            .iter()
+            .zip(times_s)
+            .map(|(onset_s, time_s)| onset_s - time_s)
+            .fold(f64::MIN, f64::max);
+        assert!(frame_lag_s > 0.002, "onset frames lag by {frame_lag_s} s");
+        check_playable(&edge, &settings, &HandSpec::Sim).unwrap();
     }
 
     #[test]
