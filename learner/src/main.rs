@@ -9,6 +9,9 @@
 //! [--resume DIR] [--passes N]` trains the same way from the controller's episode logs, with a
 //! progress bar over the updates the logs give.
 //!
+//! `learner distill --log FILE... --run-dir DIR [--config FILE] [--preset ...]` clones every
+//! warm-start demonstration in the logs of runs on many references into one policy.
+//!
 //! `learner report RUN_DIR [--out DIR]` draws the learning curve and the reference/generated
 //! overlays and writes `report.md` (see `learner::report` for the files it reads).
 
@@ -62,6 +65,20 @@ enum Command {
     /// before the next update and saves a checkpoint.
     #[command(after_long_help = OFFLINE_EXAMPLES)]
     Offline(OfflineArgs),
+    /// One policy for many references, from the warm starts of runs fitted to each: clones
+    /// every clean demonstration in the controller's episode logs at once.
+    ///
+    /// Each log comes from `rt-controller train` on one reference; its warm start played
+    /// demonstrations of the script fitted to that reference. Cloning those that matched their
+    /// reference (by the settings' `[success]`) all together, by
+    /// the settings' `[warm_start]` cloning keys (`bc_epochs`, `bc_learning_rate`, `log_std`),
+    /// gives one policy that follows the reference its observation shows. Probes and policy
+    /// episodes are read and listed in episodes.csv, not trained on; no PPO update runs.
+    ///
+    /// The run directory receives settings.toml, episodes.csv, policy.bin and a checkpoint,
+    /// which `learner serve --resume` or `--policy` can go on from.
+    #[command(after_long_help = DISTILL_EXAMPLES)]
+    Distill(DistillArgs),
     /// Figures (learning curve, waveform and onset overlays) and a markdown summary of a run.
     Report(ReportArgs),
 }
@@ -76,6 +93,14 @@ const OFFLINE_EXAMPLES: &str = "Examples:
 
   # Continue that run on a newer log:
   learner offline --log runs/C/episodes.log --resume runs/AB --run-dir runs/AB";
+
+/// Examples at the end of `learner distill --help`.
+const DISTILL_EXAMPLES: &str = "Examples:
+  # Two runs on two references, one policy for both:
+  learner distill --log runs/single/episodes.log runs/double/episodes.log --run-dir runs/both
+
+  # Every run of a directory, with the settings they ran with:
+  learner distill --log runs/gen-*/episodes.log --config runs/gen-1/controller.toml --run-dir runs/gen";
 
 /// Which built-in settings to start from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -155,6 +180,15 @@ struct OfflineArgs {
 }
 
 #[derive(Debug, clap::Args)]
+struct DistillArgs {
+    /// Episode logs written by `rt-controller train` with the warm start, one run per reference.
+    #[arg(long = "log", value_name = "FILE", required = true, num_args = 1..)]
+    logs: Vec<PathBuf>,
+    #[command(flatten)]
+    session: SessionArgs,
+}
+
+#[derive(Debug, clap::Args)]
 struct ReportArgs {
     /// Run directory written by `learner serve` (and the evaluation script).
     run_dir: PathBuf,
@@ -172,6 +206,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Serve(args) => run_serve(&args),
         Command::Offline(args) => run_offline(&args),
+        Command::Distill(args) => run_distill(&args),
         Command::Report(args) => run_report(&args),
     };
     match result {
@@ -330,6 +365,54 @@ fn run_offline(args: &OfflineArgs) -> Result<()> {
             summary.left_over_transitions
         );
     }
+    print_end(&summary.session);
+    Ok(())
+}
+
+fn run_distill(args: &DistillArgs) -> Result<()> {
+    let run_dir = &args.session.run_dir;
+    let context = || format!("learner distill into {}", run_dir.display());
+    let warm = args
+        .session
+        .settings()?
+        .map(|s| s.warm_start)
+        .context("a resumed distillation needs the settings: give --config or --preset")?;
+    let options = OfflineOptions {
+        logs: args.logs.clone(),
+        session: args.session.options()?,
+        passes: NonZeroU32::MIN,
+    };
+    let training = OfflineTraining::open(&options).with_context(context)?;
+    for report in training.reports() {
+        eprintln!(
+            "read {}: {} transitions, {} episode summaries",
+            report.path.display(),
+            report.transitions,
+            report.summaries
+        );
+    }
+    let bar = ProgressBar::new_spinner();
+    bar.set_message("cloning the demonstrations");
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    let summary = training
+        .distill(&warm, &options.session.criterion)
+        .with_context(context)?;
+    bar.finish_and_clear();
+    let d = summary.dropped;
+    eprintln!(
+        "cloned {} demonstrations ({} transitions, {} epochs; {} that missed their reference left \
+         out): action rmse {:.4} rad, value rmse {:.3}; dropped episodes: {} flagged, {} \
+         incomplete, {} malformed",
+        summary.demonstrations,
+        summary.missed_demonstrations,
+        summary.clone.transitions,
+        summary.clone.epochs,
+        summary.clone.action_rmse_rad,
+        summary.clone.value_rmse,
+        d.flagged,
+        d.incomplete,
+        d.malformed
+    );
     print_end(&summary.session);
     Ok(())
 }

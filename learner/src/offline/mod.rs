@@ -16,6 +16,11 @@
 //! `losses/approx_kl` in `updates.csv` show how far off-policy the data has become, which grows
 //! with more passes over the same logs. Advantages use the current critic, as online.
 //!
+//! # Distilling
+//! [`OfflineTraining::distill`] clones every clean warm-start demonstration in the logs at once
+//! into one policy: runs fitted to many references (one warm start each) become one policy that
+//! plays them all, the starting point of a policy across references.
+//!
 //! # Resuming
 //! `resume` restores the whole training state (weights, Adam, normaliser, RNG, counters), so
 //! versions and `updates.csv` continue; the logs are read from their start again.
@@ -23,6 +28,7 @@
 pub mod logs;
 pub mod replay;
 
+use std::collections::HashSet;
 use std::num::NonZeroU32;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -31,6 +37,10 @@ use thiserror::Error;
 
 use self::logs::{LogFile, LogReadError, LogReport, read_logs};
 use self::replay::{Replay, ReplayEvent, ReplayPlan};
+use shared::config::WarmStartSettings;
+use shared::msg::SuccessCriterion;
+
+use crate::bc::BcStats;
 use crate::rollout::DropCounts;
 use crate::session::{Progress, SessionError, SessionOptions, SessionSummary, TrainingSession};
 
@@ -54,6 +64,15 @@ pub enum OfflineError {
     /// The session could not start, write its files or checkpoint.
     #[error(transparent)]
     Session(#[from] SessionError),
+    /// A distillation found nothing to clone.
+    #[error(
+        "the logs hold no clean warm-start demonstration that matched its reference ({missed} \
+         missed it); runs of `rt-controller train` with the warm start enabled write them"
+    )]
+    NoDemonstrations {
+        /// Clean demonstrations that did not match their reference.
+        missed: usize,
+    },
 }
 
 /// How an offline session ended.
@@ -67,6 +86,21 @@ pub struct OfflineSummary {
     pub left_over_transitions: usize,
     /// True when a stop request ended the session before the replay did.
     pub stopped_early: bool,
+}
+
+/// How a distillation ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DistillSummary {
+    /// Demonstration episodes cloned.
+    pub demonstrations: usize,
+    /// Clean demonstrations left out: they did not match their reference.
+    pub missed_demonstrations: usize,
+    /// What cloning achieved.
+    pub clone: BcStats,
+    /// Episodes dropped, by reason.
+    pub dropped: DropCounts,
+    /// The policy version written and the final checkpoint.
+    pub session: SessionSummary,
 }
 
 /// The logs read, the session open and the updates counted: ready to [`run`](Self::run).
@@ -158,6 +192,58 @@ impl OfflineTraining {
     }
 }
 
+impl OfflineTraining {
+    /// Reads the logs once and clones together every clean warm-start demonstration that
+    /// matched its reference by `criterion` into the policy, by `warm`'s cloning settings
+    /// ([`TrainingSession::clone_demonstrations`]), writing `policy.bin`, `episodes.csv` and a
+    /// checkpoint; no PPO update runs. A demonstration of a script that missed its reference
+    /// (a calibration that ran out of probes) would teach the policy a wrong tap for what its
+    /// observation shows, so it is left out and counted.
+    pub fn distill(
+        self,
+        warm: &WarmStartSettings,
+        criterion: &SuccessCriterion,
+    ) -> Result<DistillSummary, OfflineError> {
+        let Self {
+            files, mut session, ..
+        } = self;
+        let trainer = session.trainer();
+        let mut replay = Replay::new(
+            &files,
+            NonZeroU32::MIN,
+            trainer.obs_dim(),
+            trainer.settings().n_steps,
+        );
+        let mut matched = HashSet::new();
+        for event in replay.by_ref() {
+            if let ReplayEvent::Summary(summary) = event {
+                session.record_episode(summary)?;
+                if summary.judge(criterion).success {
+                    matched.insert((summary.run_id, summary.episode));
+                }
+            }
+        }
+        let (demos, missed): (Vec<_>, Vec<_>) =
+            replay.take_demonstrations().into_iter().partition(|demo| {
+                demo.first()
+                    .is_some_and(|t| matched.contains(&(t.run_id, t.episode)))
+            });
+        if demos.is_empty() {
+            return Err(OfflineError::NoDemonstrations {
+                missed: missed.len(),
+            });
+        }
+        let (clone, _) = session.clone_demonstrations(&demos, warm)?;
+        Ok(DistillSummary {
+            demonstrations: demos.len(),
+            missed_demonstrations: missed.len(),
+            clone,
+            dropped: replay.dropped(),
+            session: session.finish()?,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -200,6 +286,85 @@ mod tests {
             writer.append_episode(&steps, &summary).unwrap();
         }
         path
+    }
+
+    /// `dir/episodes.log` of `episodes` clean demonstrations of the target action 0.3, after
+    /// one probe, by the controller run `run_id`; those listed in `missed` missed their
+    /// reference by 9 dB.
+    fn write_demonstrations(dir: &Path, run_id: u64, episodes: u32, missed: &[u32]) -> PathBuf {
+        std::fs::create_dir_all(dir).unwrap();
+        let path = dir.join("episodes.log");
+        let task = TargetTask {
+            target: 0.3,
+            n_steps: 50,
+            obs_dim: OBS_DIM,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut writer = EpisodeLogWriter::create(&path).unwrap();
+        for e in 0..=episodes {
+            let flags = if e == 0 {
+                EpisodeFlags::SCRIPTED
+            } else {
+                EpisodeFlags::CLEAN_DEMONSTRATION
+            };
+            let mut steps = task.play(e, 1, &mut |_| 0.3, -4.0, &mut rng);
+            steps.iter_mut().for_each(|t| {
+                t.flags = flags.0;
+                t.run_id = run_id;
+            });
+            let summary = EpisodeSummary {
+                episode: e,
+                n_steps: 50,
+                run_id,
+                flags: flags.0,
+                peak_error_db: if missed.contains(&e) { 9.0 } else { 0.5 },
+                ..EpisodeSummary::default()
+            };
+            writer.append_episode(&steps, &summary).unwrap();
+        }
+        path
+    }
+
+    #[test]
+    fn distilling_clones_every_log_s_matched_demonstrations_together_and_no_probe() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = write_demonstrations(&dir.path().join("a"), 7, 3, &[2]);
+        let b = write_demonstrations(&dir.path().join("b"), 8, 2, &[]);
+        let options = options(dir.path(), vec![a, b], 1);
+        let warm = WarmStartSettings {
+            bc_epochs: 30,
+            ..WarmStartSettings::default()
+        };
+        let summary = OfflineTraining::open(&options)
+            .unwrap()
+            .distill(&warm, &SuccessCriterion::SOUNDTAP)
+            .unwrap();
+        assert_eq!(summary.demonstrations, 4);
+        assert_eq!(summary.missed_demonstrations, 1);
+        assert_eq!(summary.clone.transitions, 4 * 50);
+        assert_eq!(summary.session.session_updates, 0);
+        let policy = PolicyFile::load(options.session.run_dir.join(POLICY_FILE)).unwrap();
+        assert_eq!(policy.weights_version, summary.session.policy_version);
+        assert!(summary.session.policy_version > 1);
+        let episodes =
+            std::fs::read_to_string(options.session.run_dir.join(EPISODES_FILE)).unwrap();
+        assert_eq!(episodes.lines().count(), 1 + 4 + 3);
+    }
+
+    #[test]
+    fn distilling_logs_without_a_matched_demonstration_says_so() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = write_demonstrations(&dir.path().join("a"), 7, 2, &[1, 2]);
+        let options = options(dir.path(), vec![log], 1);
+        let err = OfflineTraining::open(&options)
+            .unwrap()
+            .distill(&WarmStartSettings::default(), &SuccessCriterion::SOUNDTAP)
+            .unwrap_err();
+        assert!(
+            matches!(err, OfflineError::NoDemonstrations { missed: 2 }),
+            "{err}"
+        );
+        assert!(err.to_string().contains("2 missed"), "{err}");
     }
 
     fn options(dir: &Path, logs: Vec<PathBuf>, passes: u32) -> OfflineOptions {

@@ -14,7 +14,7 @@
 use std::num::NonZeroU32;
 
 use shared::episode_log::LogRecord;
-use shared::msg::EpisodeSummary;
+use shared::msg::{EpisodeSummary, Transition};
 
 use super::logs::LogFile;
 use crate::rollout::{DropCounts, Rollout, RolloutCollector};
@@ -70,6 +70,11 @@ impl<'a> Replay<'a> {
     /// Transitions collected but not yet released in a rollout.
     pub fn pending_transitions(&self) -> usize {
         self.collector.n_transitions()
+    }
+
+    /// Every clean warm-start demonstration read so far, taken out of the collector.
+    pub fn take_demonstrations(&mut self) -> Vec<Vec<Transition>> {
+        self.collector.take_demonstrations_if(1).unwrap_or_default()
     }
 }
 
