@@ -404,9 +404,9 @@ fn run_distill(args: &DistillArgs) -> Result<()> {
          out): action rmse {:.4} rad, value rmse {:.3}; dropped episodes: {} flagged, {} \
          incomplete, {} malformed",
         summary.demonstrations,
-        summary.missed_demonstrations,
         summary.clone.transitions,
         summary.clone.epochs,
+        summary.missed_demonstrations,
         summary.clone.action_rmse_rad,
         summary.clone.value_rmse,
         d.flagged,
