@@ -9,7 +9,10 @@
 //! The statistics are updated from each rollout before the PPO update that uses it, and the rollout
 //! is normalised with the updated values; the same values are exported with the actor, so the
 //! controller feeds the network exactly what it was trained on. A disabled normaliser (paper mode)
-//! never updates and passes observations through unchanged.
+//! never updates and passes observations through unchanged. A frozen one ([`ObsNormalizer::freeze`],
+//! after a clone) keeps its statistics: the clone's mapping was fitted under them, and at the
+//! clone's narrow action noise a drift of the statistics alone moves the policy by more than
+//! PPO's KL allows.
 
 use serde::{Deserialize, Serialize};
 use shared::policy::normalise_obs;
@@ -24,6 +27,9 @@ pub struct ObsNormalizer {
     var: Vec<f64>,
     count: f64,
     enabled: bool,
+    /// Updates are ignored (checkpoints written before the field existed were never frozen).
+    #[serde(default)]
+    frozen: bool,
 }
 
 impl ObsNormalizer {
@@ -35,6 +41,7 @@ impl ObsNormalizer {
             var: vec![1.0; obs_dim],
             count: INITIAL_COUNT,
             enabled,
+            frozen: false,
         }
     }
 
@@ -46,6 +53,7 @@ impl ObsNormalizer {
             var: var.iter().map(|v| f64::from(*v)).collect(),
             count,
             enabled: true,
+            frozen: false,
         }
     }
 
@@ -59,9 +67,20 @@ impl ObsNormalizer {
         self.enabled
     }
 
-    /// Merges a batch of raw observations, `rows` of length `obs_dim`, into the statistics.
+    /// Keeps the statistics as they are from now on: later updates are ignored.
+    pub fn freeze(&mut self) {
+        self.frozen = true;
+    }
+
+    /// True once [`freeze`](Self::freeze)d.
+    pub fn is_frozen(&self) -> bool {
+        self.frozen
+    }
+
+    /// Merges a batch of raw observations, `rows` of length `obs_dim`, into the statistics
+    /// (unless disabled or frozen).
     pub fn update<'a>(&mut self, rows: impl Iterator<Item = &'a [f32]> + Clone) {
-        if !self.enabled {
+        if !self.enabled || self.frozen {
             return;
         }
         let dim = self.obs_dim();
@@ -179,6 +198,17 @@ mod tests {
         );
         assert_eq!(sut.mean_f32(), vec![0.0, 0.0]);
         assert_eq!(sut.var_f32(), vec![1.0, 1.0]);
+    }
+
+    #[test]
+    fn a_frozen_normaliser_keeps_its_statistics() {
+        let mut sut = ObsNormalizer::new(1, true);
+        sut.update(rows(&[1.0, 3.0], 1));
+        sut.freeze();
+        let before = sut.clone();
+        sut.update(rows(&[100.0, 300.0], 1));
+        assert_eq!(sut, before);
+        assert!(sut.is_frozen());
     }
 
     #[test]

@@ -146,6 +146,9 @@ impl Trainer {
         self.model = model;
         self.model.log_std =
             Param::from_tensor(Tensor::<1>::full([1], warm.log_std as f32, &self.device));
+        if self.settings.freeze_obs_stats_after_clone {
+            self.normalizer.freeze();
+        }
         self.optimizer = adam(&self.settings);
         self.learning_rate = warm.ppo_learning_rate;
         self.counters.policy_version += 1;

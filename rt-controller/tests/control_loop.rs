@@ -734,6 +734,37 @@ fn a_stop_request_truncates_the_episode_and_shutdown_rests_the_finger() {
 }
 
 #[test]
+fn held_exploration_noise_shifts_a_block_of_steps_alike_and_fresh_noise_each_step() {
+    let noise_of = |hold_steps: u32| {
+        let mut fixture = Fixture::new();
+        fixture.settings.ppo.noise_hold_steps = hold_steps;
+        let outbox = Outbox::detached(4 * 64);
+        let (mut sut, _world) = fixture.started(fixture.constant_policy(0.3), outbox.clone());
+        run_steps(&mut sut, &mut fixture.scorers());
+        let (transitions, _) = published(&outbox);
+        assert_eq!(transitions.len(), N_STEPS as usize);
+        transitions
+            .iter()
+            .map(|t| t.action - 0.3)
+            .collect::<Vec<f32>>()
+    };
+    let held = noise_of(10);
+    for block in held.chunks(10) {
+        assert!(
+            block.iter().all(|n| (n - block[0]).abs() < 1e-6),
+            "{block:?}"
+        );
+    }
+    assert!((held[0] - held[10]).abs() > 1e-6, "{held:?}");
+    let fresh = noise_of(1);
+    assert!((fresh[0] - fresh[1]).abs() > 1e-6, "{fresh:?}");
+    assert_eq!(
+        fresh[0], held[0],
+        "the first draw is the stream's first either way"
+    );
+}
+
+#[test]
 fn delta_actions_move_the_target_by_the_action_each_step() {
     let mut fixture = deterministic();
     fixture.settings.control.action_mode = shared::config::ActionMode::Delta;

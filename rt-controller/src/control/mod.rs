@@ -100,6 +100,9 @@ pub struct LoopConfig {
     pub angle_source: AngleSource,
     /// Sample when training, take the mean when deploying.
     pub action_mode: ActionMode,
+    /// Steps one draw of the exploration noise is held for (config `ppo.noise_hold_steps`):
+    /// 1 draws afresh every step, `n_steps` once per episode.
+    pub noise_hold_steps: u32,
     /// What the action means: the joint target, or its change over the step (config
     /// `control.action_mode`).
     pub action_meaning: ActionMeaning,
@@ -214,6 +217,8 @@ pub struct ControlLoop<H: Hand, A: AudioSource, C: Clock> {
     obs_builder: ObservationBuilder,
     obs: [f32; OBS_MAX],
     rng: ChaCha8Rng,
+    /// The standard normal draw of the exploration noise held now.
+    noise_z: f32,
     outbox: Outbox,
     transitions: Vec<Transition>,
     recorded: usize,
@@ -282,6 +287,7 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             obs_builder,
             obs: [0.0; OBS_MAX],
             rng,
+            noise_z: 0.0,
             outbox,
             transitions: vec![Transition::default(); n_steps],
             recorded: 0,
@@ -408,15 +414,19 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
             let action = clean_rad - origin_rad;
             return (action, 0.0, clean_rad + scripted.noise_rad * noise);
         }
+        let noise_z = match self.config.action_mode {
+            ActionMode::Stochastic => {
+                if step.is_multiple_of(self.config.noise_hold_steps.max(1)) {
+                    self.noise_z = self.rng.sample(StandardNormal);
+                }
+                self.noise_z
+            }
+            ActionMode::Deterministic => 0.0,
+        };
         let sample = self.obs.get(..obs_len).and_then(|obs| {
             self.policy
                 .current()
-                .act(
-                    obs,
-                    &mut self.scratch,
-                    self.config.action_mode,
-                    &mut self.rng,
-                )
+                .act_with_noise(obs, &mut self.scratch, noise_z)
                 .ok()
         });
         // A failed forward pass becomes a NaN action: the guard holds the last target and

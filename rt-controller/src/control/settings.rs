@@ -135,6 +135,7 @@ impl LoopConfig {
             observation: settings.observation.layout(),
             angle_source: settings.observation.angle_source,
             action_mode,
+            noise_hold_steps: settings.ppo.noise_hold_steps,
             action_meaning: control.action_mode,
             seed,
             rig_seed: None,

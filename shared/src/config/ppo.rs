@@ -24,8 +24,9 @@ pub enum LrSchedule {
     KlAdaptive,
 }
 
-/// Smallest step size the adaptive schedule sets (rl_games' bound).
-pub const LR_ADAPTIVE_MIN: f64 = 1e-6;
+/// Smallest step size the adaptive schedule sets (rl_games' is 1e-6, too coarse for the clone's
+/// 4 mrad of noise).
+pub const LR_ADAPTIVE_MIN: f64 = 1e-8;
 /// Largest step size the adaptive schedule sets (rl_games' bound).
 pub const LR_ADAPTIVE_MAX: f64 = 1e-2;
 
@@ -92,6 +93,14 @@ pub struct PpoSettings {
     /// Normalise observations by running mean and variance (updated from every rollout, exported
     /// with the actor; normalised values are clipped to `±policy::OBS_CLIP`).
     pub normalize_obs: bool,
+    /// Keep the observation statistics of a clone as they are for the PPO after it: the clone
+    /// was fitted under them, and at its narrow action noise their drift alone moves the policy
+    /// by more than the KL target.
+    pub freeze_obs_stats_after_clone: bool,
+    /// Steps the controller holds one draw of the exploration noise for (1: a fresh draw every
+    /// step, CleanRL's; the episode's step count or more: one draw per episode, as gSDE's
+    /// `sde_sample_freq`). Each step's log-probability is still its own Gaussian's.
+    pub noise_hold_steps: u32,
     /// Oldest usable data: an episode is kept when `current_version - policy_version <= max_policy_lag`.
     pub max_policy_lag: u64,
     /// Save a checkpoint every this many updates (and always on shutdown).
@@ -129,6 +138,8 @@ impl Default for PpoSettings {
             target_kl: 0.0,
             bootstrap_last_value: false,
             normalize_obs: true,
+            freeze_obs_stats_after_clone: true,
+            noise_hold_steps: 50,
             max_policy_lag: 1,
             checkpoint_every_updates: 10,
         }
@@ -142,6 +153,7 @@ impl PpoSettings {
     pub fn from_scratch() -> Self {
         Self {
             kl_adaptive_target: 0.02,
+            noise_hold_steps: 1,
             ..Self::default()
         }
     }
@@ -185,6 +197,8 @@ impl PpoSettings {
             target_kl: 0.0,
             bootstrap_last_value: true,
             normalize_obs: false,
+            freeze_obs_stats_after_clone: false,
+            noise_hold_steps: 1,
             max_policy_lag: 0,
             checkpoint_every_updates: 5,
         }
@@ -194,6 +208,7 @@ impl PpoSettings {
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_range("ppo.learning_rate", self.learning_rate, 1e-8, 1.0)?;
         check_range("ppo.adam_eps", self.adam_eps, 1e-12, 1e-2)?;
+        check_range("ppo.noise_hold_steps", self.noise_hold_steps, 1, 10_000)?;
         check_range("ppo.hidden[0]", self.hidden[0], 1, HIDDEN_MAX)?;
         check_range("ppo.hidden[1]", self.hidden[1], 1, HIDDEN_MAX)?;
         check_range("ppo.log_std_init", self.log_std_init, -10.0, 5.0)?;

@@ -1,4 +1,5 @@
-//! The Gaussian action: [`log_prob`], [`PolicyWeights::sample`] and [`PolicyWeights::act`].
+//! The Gaussian action: [`log_prob`], [`PolicyWeights::sample`], [`PolicyWeights::act`] and
+//! [`PolicyWeights::act_with_noise`].
 //!
 //! `action ~ Normal(mean, std)` with `std = exp(log_std)`. The controller computes the behaviour
 //! log-probability here and sends it with the transition; the learner's PPO ratio uses the same
@@ -60,15 +61,29 @@ impl PolicyWeights {
         mode: ActionMode,
         rng: &mut R,
     ) -> Result<ActionSample, PolicyError> {
-        let mean = self.mean_action(obs, scratch)?;
-        let (action, log_prob) = match mode {
-            ActionMode::Stochastic => self.sample(mean, rng),
-            ActionMode::Deterministic => (mean, log_prob(mean, mean, self.log_std())),
+        let noise_z = match mode {
+            ActionMode::Stochastic => StandardNormal.sample(rng),
+            ActionMode::Deterministic => 0.0,
         };
+        self.act_with_noise(obs, scratch, noise_z)
+    }
+
+    /// Forward pass plus the action `mean + exp(log_std) · noise_z` for a standard normal draw
+    /// `noise_z` the caller holds (the same draw over several steps explores a whole stroke a
+    /// little earlier or harder; 0 is the mean), with its log-probability under the policy.
+    pub fn act_with_noise(
+        &self,
+        obs: &[f32],
+        scratch: &mut PolicyScratch,
+        noise_z: f32,
+    ) -> Result<ActionSample, PolicyError> {
+        let mean = self.mean_action(obs, scratch)?;
+        let log_std = self.log_std();
+        let action = mean + log_std.exp() * noise_z;
         Ok(ActionSample {
             action,
             mean,
-            log_prob,
+            log_prob: log_prob(action, mean, log_std),
         })
     }
 }
@@ -165,6 +180,19 @@ mod tests {
             .unwrap();
         assert_ne!(got.action, got.mean);
         assert_eq!(got.log_prob, log_prob(got.action, got.mean, 0.0));
+    }
+
+    #[test]
+    fn held_noise_moves_the_action_by_that_many_standard_deviations() {
+        let sut = weights_with_log_std(-2.0);
+        let mut scratch = PolicyScratch::new(sut.layout());
+        let obs = [0.5, 0.5, 1.0, 1.0, 0.0, -40.0];
+        let mean = sut.mean_action(&obs, &mut scratch).unwrap();
+        let got = sut.act_with_noise(&obs, &mut scratch, 1.5).unwrap();
+        assert!(close(got.action, mean + 1.5 * (-2.0f32).exp()));
+        assert_eq!(got.log_prob, log_prob(got.action, mean, -2.0));
+        let at_mean = sut.act_with_noise(&obs, &mut scratch, 0.0).unwrap();
+        assert_eq!(at_mean.action, mean);
     }
 
     #[test]
