@@ -44,3 +44,6 @@ cargo test --workspace --release --test system -- "${realtime[@]}"
 
 echo "== learning-benchmark: unit tests of its parsing (the benchmark itself is not run)"
 scripts/learning-benchmark --self-test
+
+echo "== train-generalist: unit tests of its parsing (the training itself is not run)"
+scripts/train-generalist --self-test
