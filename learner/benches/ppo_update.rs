@@ -66,6 +66,8 @@ fn settings(n_steps: usize, minibatch_size: usize) -> PpoSettings {
         target_kl: 0.0,
         bootstrap_last_value: false,
         normalize_obs: true,
+        freeze_obs_stats_after_clone: false,
+        noise_hold_steps: 1,
         max_policy_lag: 1,
         checkpoint_every_updates: 10,
     }
