@@ -328,15 +328,7 @@ fn run_offline(args: &OfflineArgs) -> Result<()> {
         session: args.session.options()?,
         passes: args.passes,
     };
-    let training = OfflineTraining::open(&options).with_context(context)?;
-    for report in training.reports() {
-        eprintln!(
-            "read {}: {} transitions, {} episode summaries",
-            report.path.display(),
-            report.transitions,
-            report.summaries
-        );
-    }
+    let training = open_logs(&options).with_context(context)?;
     let plan = *training.plan();
     let d = plan.dropped;
     eprintln!(
@@ -382,15 +374,7 @@ fn run_distill(args: &DistillArgs) -> Result<()> {
         session: args.session.options()?,
         passes: NonZeroU32::MIN,
     };
-    let training = OfflineTraining::open(&options).with_context(context)?;
-    for report in training.reports() {
-        eprintln!(
-            "read {}: {} transitions, {} episode summaries",
-            report.path.display(),
-            report.transitions,
-            report.summaries
-        );
-    }
+    let training = open_logs(&options).with_context(context)?;
     let bar = ProgressBar::new_spinner();
     bar.set_message("cloning the demonstrations");
     bar.enable_steady_tick(std::time::Duration::from_millis(200));
@@ -415,6 +399,20 @@ fn run_distill(args: &DistillArgs) -> Result<()> {
     );
     print_end(&summary.session);
     Ok(())
+}
+
+/// Reads the logs of `options` and opens its session, saying what each log held.
+fn open_logs(options: &OfflineOptions) -> Result<OfflineTraining> {
+    let training = OfflineTraining::open(options)?;
+    for report in training.reports() {
+        eprintln!(
+            "read {}: {} transitions, {} episode summaries",
+            report.path.display(),
+            report.transitions,
+            report.summaries
+        );
+    }
+    Ok(training)
 }
 
 /// The last line of a training session.
