@@ -21,6 +21,11 @@ use super::stream::{Stream, stream_rng, uniform};
 /// into the room, louder ones clip the recorder.
 pub const LEVEL_RANGE_DB: [f64; 2] = [-40.0, 6.0];
 
+/// How much closer to each rule's limit a drawn beat stays (s): the attack of a rendered beat,
+/// timed to the sample at half its peak, follows its impact by up to about a millisecond (the
+/// force pulse's rise, slower on a softer beat), and `train` holds that attack to the rules.
+const DRAW_MARGIN_S: f64 = 0.002;
+
 /// One beat of a generated reference.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GeneratedBeat {
@@ -242,26 +247,27 @@ impl BeatRules {
         if beats == 0 || beats > GENERATED_BEATS_MAX {
             return Err(GenerateError::BeatCount { beats });
         }
-        let gap_min_s = spans.gap_s[0].max(self.stroke_s);
-        let first_min_s = spans.first_onset_s[0].max(self.lead_s);
+        let gap_min_s = spans.gap_s[0].max(self.stroke_s + DRAW_MARGIN_S);
+        let first_min_s = spans.first_onset_s[0].max(self.lead_s + DRAW_MARGIN_S);
+        let last_max_s = self.last_onset_max_s - DRAW_MARGIN_S;
         let room_s = (beats - 1) as f64 * gap_min_s;
-        if first_min_s + room_s > self.last_onset_max_s {
+        if first_min_s + room_s > last_max_s {
             return Err(GenerateError::NoRoom {
                 beats,
                 gap_s: gap_min_s,
                 first_s: first_min_s,
-                last_onset_max_s: self.last_onset_max_s,
+                last_onset_max_s: last_max_s,
             });
         }
         let mut rng = stream_rng(seed, Stream::GeneratedBeats, beats as u64);
         let mut drawn = Vec::with_capacity(beats);
-        let first_max_s = spans.first_onset_s[1].min(self.last_onset_max_s - room_s);
+        let first_max_s = spans.first_onset_s[1].min(last_max_s - room_s);
         let mut onset_s = draw_within(&mut rng, first_min_s, first_max_s);
         let mut level_db = uniform(&mut rng, spans.first_level_db[0], spans.first_level_db[1]);
         drawn.push(GeneratedBeat { onset_s, level_db });
         for k in 1..beats {
             let still_to_come = (beats - 1 - k) as f64 * gap_min_s;
-            let gap_max_s = spans.gap_s[1].min(self.last_onset_max_s - still_to_come - onset_s);
+            let gap_max_s = spans.gap_s[1].min(last_max_s - still_to_come - onset_s);
             onset_s += draw_within(&mut rng, gap_min_s, gap_max_s);
             level_db = (level_db
                 + uniform(&mut rng, spans.later_level_db[0], spans.later_level_db[1]))

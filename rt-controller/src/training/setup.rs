@@ -264,6 +264,26 @@ mod tests {
     }
 
     #[test]
+    fn drawn_beats_rendered_stay_playable_at_the_rules_limits() {
+        let settings = Settings::default();
+        let rules = BeatRules::new(&settings);
+        let control = &settings.control;
+        // Seeds whose last drawn attack sat within a millisecond of the ring-out limit.
+        for seed in [31108, 31114, 31120, 31128, 31175] {
+            let beats = rules.draw(&settings.generator, 3, seed).unwrap();
+            let samples = to_float(&synthesize_beats(&beats, seed));
+            let reference = ReferenceTap::from_samples(
+                &samples,
+                control.control_hz,
+                control.episode_duration_s,
+            )
+            .unwrap();
+            check_playable(&reference, &settings, &HandSpec::Sim)
+                .unwrap_or_else(|err| panic!("seed {seed}: {err:#}"));
+        }
+    }
+
+    #[test]
     fn a_beat_too_late_to_ring_out_is_refused_on_any_hand() {
         let settings = Settings::default();
         let late = reference_at(&[0.3, 0.92], &settings);
