@@ -10,9 +10,8 @@
 //! is normalised with the updated values; the same values are exported with the actor, so the
 //! controller feeds the network exactly what it was trained on. A disabled normaliser (paper mode)
 //! never updates and passes observations through unchanged. A frozen one ([`ObsNormalizer::freeze`],
-//! after a clone) keeps its statistics: the clone's mapping was fitted under them, and at the
-//! clone's narrow action noise a drift of the statistics alone moves the policy by more than
-//! PPO's KL allows.
+//! after a clone) keeps its statistics: the clone's mapping was fitted under them, and statistics
+//! that moved would change what the clone plays without any step of PPO.
 
 use serde::{Deserialize, Serialize};
 use shared::policy::normalise_obs;
