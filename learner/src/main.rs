@@ -234,18 +234,18 @@ impl SessionArgs {
 
     /// The session these arguments describe.
     fn options(&self) -> Result<SessionOptions> {
-        let settings = self.settings()?;
-        Ok(SessionOptions {
+        Ok(self.options_from(self.settings()?.as_ref()))
+    }
+
+    /// The session these arguments describe, with `settings` as [`Self::settings`] read them.
+    fn options_from(&self, settings: Option<&Settings>) -> SessionOptions {
+        SessionOptions {
             run_dir: self.run_dir.clone(),
-            settings: settings.as_ref().map(|s| s.ppo.clone()),
+            settings: settings.map(|s| s.ppo.clone()),
             resume: self.resume.clone(),
-            obs_dim: settings
-                .as_ref()
-                .map_or(PAPER_DIM, |s| s.observation.layout().dim()),
-            criterion: settings
-                .as_ref()
-                .map_or(SuccessCriterion::SOUNDTAP, |s| s.success.criterion()),
-        })
+            obs_dim: settings.map_or(PAPER_DIM, |s| s.observation.layout().dim()),
+            criterion: settings.map_or(SuccessCriterion::SOUNDTAP, |s| s.success.criterion()),
+        }
     }
 }
 
@@ -291,15 +291,12 @@ fn show_update(bar: &ProgressBar, p: &Progress) {
 }
 
 fn run_serve(args: &ServeArgs) -> Result<()> {
+    let settings = args.session.settings()?;
     let options = ServeOptions {
-        session: args.session.options()?,
+        session: args.session.options_from(settings.as_ref()),
         prefix: args.prefix.clone(),
         max_updates: args.updates,
-        warm_start: args
-            .session
-            .settings()?
-            .map(|s| s.warm_start)
-            .filter(|w| w.enabled),
+        warm_start: settings.map(|s| s.warm_start).filter(|w| w.enabled),
         clone_only: args.clone_only,
         policy: args
             .policy
@@ -364,16 +361,15 @@ fn run_offline(args: &OfflineArgs) -> Result<()> {
 fn run_distill(args: &DistillArgs) -> Result<()> {
     let run_dir = &args.session.run_dir;
     let context = || format!("learner distill into {}", run_dir.display());
-    let warm = args
-        .session
-        .settings()?
-        .map(|s| s.warm_start)
-        .context("a resumed distillation needs the settings: give --config or --preset")?;
+    let settings = args.session.settings()?;
     let options = OfflineOptions {
         logs: args.logs.clone(),
-        session: args.session.options()?,
+        session: args.session.options_from(settings.as_ref()),
         passes: NonZeroU32::MIN,
     };
+    let warm = settings
+        .map(|s| s.warm_start)
+        .context("a resumed distillation needs the settings: give --config or --preset")?;
     let training = open_logs(&options).with_context(context)?;
     let bar = ProgressBar::new_spinner();
     bar.set_message("cloning the demonstrations");
