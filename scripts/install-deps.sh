@@ -4,9 +4,11 @@
 #   libudev-dev                 - udev headers for serial-port discovery tools
 #   libfontconfig1-dev, fonts-dejavu-core - plotters' text rendering in PNG plots
 #   alsa-utils                  - arecord/aplay, used to check a microphone by hand
+#   openssl                     - scripts/make-link-certs, the link's lab certificates
+#   iproute2                    - `ip netns`, the two hosts of the link's system test
 set -euo pipefail
 
-packages=(pkg-config libasound2-dev libudev-dev libfontconfig1-dev fonts-dejavu-core alsa-utils)
+packages=(pkg-config libasound2-dev libudev-dev libfontconfig1-dev fonts-dejavu-core alsa-utils openssl iproute2)
 missing=()
 for p in "${packages[@]}"; do
     if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then

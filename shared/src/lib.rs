@@ -15,6 +15,7 @@
 //! - [`wav`]: WAV files read (validated, mono, 44.1 kHz) and written, for every command.
 //! - [`reward`]: the paper's reward, eq. 1-5, as pure functions (`RewardFunction`), in soundtap's and the
 //!   paper code's reading.
+//! - [`link`]: the link between hosts: the services over Zenoh with mutual TLS.
 //! - [`logging`]: the `tracing` subscriber of both binaries (stderr, `RUST_LOG`).
 //! - [`test_support`]: how a test that cannot run on a machine says so (stderr; a failure under CI).
 //! - [`alloc_count`]: the counting global allocator of the tests that prove code allocates nothing.
@@ -27,6 +28,7 @@ pub mod features;
 mod fnv;
 #[cfg(test)]
 mod fuzz;
+pub mod link;
 pub mod logging;
 pub mod msg;
 pub mod obs;

@@ -96,11 +96,7 @@ pub struct TrainOptions {
 /// The policy layout of the controller's slot: the settings' observation and the learner's
 /// actor (`ppo.hidden`, `ppo.activation`), so the learner's weights fit it.
 pub fn initial_layout(settings: &Settings) -> PolicyLayout {
-    PolicyLayout {
-        obs_dim: settings.observation.layout().dim(),
-        hidden: settings.ppo.hidden,
-        activation: settings.ppo.activation,
-    }
+    settings.policy_layout()
 }
 
 /// The policy slot to start from: the policy file's weights and version, or untrained weights

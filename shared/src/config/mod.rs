@@ -157,6 +157,16 @@ pub struct Settings {
 }
 
 impl Settings {
+    /// The layout of the policy these settings play and train: their observation, and the
+    /// learner's actor (`ppo.hidden`, `ppo.activation`).
+    pub fn policy_layout(&self) -> crate::policy::PolicyLayout {
+        crate::policy::PolicyLayout {
+            obs_dim: self.observation.layout().dim(),
+            hidden: self.ppo.hidden,
+            activation: self.ppo.activation,
+        }
+    }
+
     /// The paper's setup as its text and its public code fix it: 50 Hz, 1 s episodes, 44.1 kHz,
     /// the Table I joint and velocity limits, the paper's 6-number observation and the paper
     /// code's reward (weights 1/100/100/100), in the nominal, fault-free simulated world.
