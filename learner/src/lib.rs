@@ -11,7 +11,8 @@
 //!   ([`trainer::Trainer::clone_demonstrations`]) before the first PPO update.
 //! - [`export::export`] turns the actor and normaliser into `shared::policy::PolicyWeights`, the
 //!   flat layout the controller runs; [`ipc::LearnerIpc`] moves transitions, episode summaries,
-//!   weights and heartbeats over iceoryx2; [`server::serve`] is the online loop around all of it.
+//!   weights and heartbeats over iceoryx2; [`server::serve`] is the online loop around all of it,
+//!   and [`gaps::EpisodeGaps`] counts the episodes that never reached it.
 //!   [`import::import`] is the reverse of the export: a policy file's actor into a trainer, for
 //!   `learner serve --policy FILE`.
 //! - [`offline::OfflineTraining`] trains on the controller's episode logs instead, replaying them
@@ -32,6 +33,7 @@ pub mod clock;
 pub mod episode;
 pub mod export;
 pub mod gae;
+pub mod gaps;
 pub mod grad_clip;
 pub mod import;
 pub mod ipc;

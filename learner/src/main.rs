@@ -12,6 +12,11 @@
 //! `learner distill --log FILE... --run-dir DIR [--config FILE] [--preset ...]` clones every
 //! warm-start demonstration in the logs of runs on many references into one policy.
 //!
+//! `learner serve ... --connect tls/HOST:PORT --certs DIR` trains for a controller on another host
+//! (the prosthesis PC's `rt-controller train --listen`), over the link (`shared::link`), which
+//! then runs on a thread beside the training; `learner link --connect ... --certs DIR` runs that
+//! end of the link alone, beside a `learner serve` on the same `--prefix`.
+//!
 //! `learner report RUN_DIR [--out DIR]` draws the learning curve and the reference/generated
 //! overlays and writes `report.md` (see `learner::report` for the files it reads).
 
@@ -81,6 +86,14 @@ enum Command {
     Distill(DistillArgs),
     /// Figures (learning curve, waveform and onset overlays) and a markdown summary of a run.
     Report(ReportArgs),
+    /// The workstation's end of the link to a controller on another host, alone: carries its
+    /// transitions, episodes and heartbeats to this host's iceoryx2 services under --prefix,
+    /// and the learner's weights and heartbeats back, over TLS with the lab's certificates.
+    ///
+    /// `learner serve --connect` runs the same inside the learner; this command is for a
+    /// learner started on its own, or a link to restart without restarting the learner.
+    /// Ctrl-C stops it and prints what it carried and lost.
+    Link(LinkArgs),
 }
 
 /// Examples at the end of `learner offline --help`.
@@ -145,8 +158,44 @@ struct SessionArgs {
     resume: Option<PathBuf>,
 }
 
+/// Where this host's end of the link connects, and with which certificates.
+#[derive(Debug, clap::Args)]
+struct ConnectArgs {
+    /// Reach a controller on another host through the link, over TLS: the endpoint the hand's
+    /// `rt-controller train --listen` listens on, e.g. tls/hand-pc.lab:7447.
+    #[arg(long, value_name = "tls/HOST:PORT", requires = "certs")]
+    connect: Option<String>,
+    /// This host's lab certificates: a directory made by scripts/make-link-certs (ca.pem,
+    /// host.pem, host.key). Only a peer with a certificate from the same CA is accepted.
+    #[arg(long, value_name = "DIR")]
+    certs: Option<PathBuf>,
+    /// Tests: delay every sample this end sends by this long (ms), as a slow network would.
+    #[arg(long, value_name = "MS", default_value_t = 0.0)]
+    link_delay_ms: f64,
+    /// Tests: drop this share (0 to 1) of the samples this end sends, as a lossy network would.
+    #[arg(long, value_name = "SHARE", default_value_t = 0.0)]
+    link_loss: f64,
+}
+
+#[derive(Debug, clap::Args)]
+struct LinkArgs {
+    #[command(flatten)]
+    link: ConnectArgs,
+    /// Prefix of this host's iceoryx2 services (the learner's `--prefix`).
+    #[arg(long, default_value = "soundtap")]
+    prefix: String,
+    /// Settings file (the controller's), for the policy layout the peer must share.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// A built-in preset instead of a file.
+    #[arg(long, value_enum)]
+    preset: Option<Preset>,
+}
+
 #[derive(Debug, clap::Args)]
 struct ServeArgs {
+    #[command(flatten)]
+    link: ConnectArgs,
     #[command(flatten)]
     session: SessionArgs,
     /// Prefix of the iceoryx2 service names (the controller must use the same).
@@ -208,6 +257,7 @@ fn main() -> std::process::ExitCode {
         Command::Offline(args) => run_offline(&args),
         Command::Distill(args) => run_distill(&args),
         Command::Report(args) => run_report(&args),
+        Command::Link(args) => run_link(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -296,7 +346,10 @@ fn run_serve(args: &ServeArgs) -> Result<()> {
         session: args.session.options_from(settings.as_ref()),
         prefix: args.prefix.clone(),
         max_updates: args.updates,
-        warm_start: settings.map(|s| s.warm_start).filter(|w| w.enabled),
+        warm_start: settings
+            .as_ref()
+            .map(|s| s.warm_start.clone())
+            .filter(|w| w.enabled),
         clone_only: args.clone_only,
         policy: args
             .policy
@@ -307,13 +360,88 @@ fn run_serve(args: &ServeArgs) -> Result<()> {
             })
             .transpose()?,
     };
+    let link = args
+        .link
+        .options(&args.prefix, settings.as_ref())?
+        .map(|options| shared::link::spawn(options).context("starting the link"))
+        .transpose()?;
     let stop = stop_flag()?;
     let bar = update_bar(args.updates)?;
     bar.set_message("waiting for transitions");
-    let summary = serve::<ipc::Service>(&options, &stop, &mut |p| show_update(&bar, p))
-        .with_context(|| format!("learner serve in {}", args.session.run_dir.display()))?;
+    let served = serve::<ipc::Service>(&options, &stop, &mut |p| show_update(&bar, p))
+        .with_context(|| format!("learner serve in {}", args.session.run_dir.display()));
     bar.finish_and_clear();
+    if let Some(link) = link {
+        eprintln!("link: {}", link.finish().context("the link")?);
+    }
+    let summary = served?;
     print_end(&summary.session);
+    if summary.episodes_missing > 0 {
+        eprintln!(
+            "{} episodes never arrived (holes in the controller's episode numbers)",
+            summary.episodes_missing
+        );
+    }
+    Ok(())
+}
+
+impl ConnectArgs {
+    /// The link these arguments ask for, under `prefix` with the policy layout of `settings`
+    /// (the default preset's when none are given); `None` without `--connect`.
+    fn options(
+        &self,
+        prefix: &str,
+        settings: Option<&Settings>,
+    ) -> Result<Option<shared::link::LinkOptions>> {
+        let (Some(connect), Some(certs)) = (&self.connect, &self.certs) else {
+            return Ok(None);
+        };
+        let default;
+        let settings = match settings {
+            Some(settings) => settings,
+            None => {
+                default = BasePreset::Default.settings();
+                &default
+            }
+        };
+        Ok(Some(shared::link::LinkOptions {
+            role: shared::link::LinkRole::Workstation,
+            endpoint: shared::link::LinkEndpoint::parse(connect)?,
+            certs: shared::link::CertificateDir::open(certs)?,
+            prefix: prefix.to_owned(),
+            transitions_buffer_len: settings.ipc.transitions_buffer_len as usize,
+            layout: settings.policy_layout(),
+            host: shared::link::local_host_name(),
+            faults: shared::link::InjectedFaults {
+                delay_ms: self.link_delay_ms,
+                loss: self.link_loss,
+                seed: 1,
+            },
+            clock: learner::clock::monotonic_ns,
+        }))
+    }
+}
+
+fn run_link(args: &LinkArgs) -> Result<()> {
+    let preset = args.preset.map(Preset::base);
+    let settings = match &args.config {
+        Some(path) => Settings::load_over(path, preset)?,
+        None => preset.unwrap_or(BasePreset::Default).settings(),
+    };
+    settings.validate().context("invalid settings")?;
+    let options = args
+        .link
+        .options(&args.prefix, Some(&settings))?
+        .context("learner link needs --connect tls/HOST:PORT and --certs DIR")?;
+    let stop = stop_flag()?;
+    eprintln!(
+        "link: connecting to {} for the services {}/*",
+        options.endpoint.as_str(),
+        args.prefix
+    );
+    let stats = shared::link::run(&options, &stop, &mut |stats| eprintln!("link: {stats}"))
+        .context("learner link")?;
+    eprintln!("link stopped: {stats}");
     Ok(())
 }
 

@@ -33,6 +33,7 @@ use thiserror::Error;
 
 use crate::clock::monotonic_ns;
 use crate::export::policy_layout;
+use crate::gaps::EpisodeGaps;
 use crate::ipc::{IpcError, LearnerIpc};
 use crate::rollout::{DropCounts, RolloutCollector};
 use crate::session::{Progress, SessionError, SessionOptions, SessionSummary, TrainingSession};
@@ -95,6 +96,9 @@ pub struct ServeSummary {
     pub session: SessionSummary,
     /// Episodes dropped in this session, by reason.
     pub dropped: DropCounts,
+    /// Episodes whose summaries never arrived: holes in the controller's episode numbers (a
+    /// link between hosts that was down, say).
+    pub episodes_missing: u64,
 }
 
 /// Runs the learner until `stop` is set or `options.max_updates` updates are done; `on_update` is
@@ -131,6 +135,8 @@ struct Server<'a, S: Service> {
     /// Origin of the current weights.
     origin: WeightsOrigin,
     last_heartbeat_ns: u64,
+    /// Holes in the episode numbers of the summaries received.
+    gaps: EpisodeGaps,
 }
 
 impl<'a, S: Service> Server<'a, S> {
@@ -172,6 +178,7 @@ impl<'a, S: Service> Server<'a, S> {
             collector,
             origin,
             last_heartbeat_ns: 0,
+            gaps: EpisodeGaps::default(),
         };
         server.publish(&server.session.save_policy()?, origin)?;
         Ok(server)
@@ -226,7 +233,9 @@ impl<'a, S: Service> Server<'a, S> {
     fn record_episodes(&mut self) -> Result<(), ServeError> {
         let mut episode_error: Option<SessionError> = None;
         let session = &mut self.session;
+        let gaps = &mut self.gaps;
         self.ipc.drain_episodes(|e| {
+            gaps.observe(&e);
             if let Err(err) = session.record_episode(&e) {
                 episode_error.get_or_insert(err);
             }
@@ -313,6 +322,7 @@ impl<'a, S: Service> Server<'a, S> {
         Ok(ServeSummary {
             session: self.session.finish()?,
             dropped: self.collector.dropped(),
+            episodes_missing: self.gaps.missing(),
         })
     }
 

@@ -32,6 +32,9 @@ enum Command {
     /// Writes a synthesised human reference tap: the project's own, beats at given times and
     /// levels, or beats drawn from the settings' `[generator]` spans.
     SynthesizeReference(cli::synthesize::SynthesizeArgs),
+    /// The hand's end of the link to a learner on another host, alone, beside a `train` on
+    /// the same --prefix (`train --listen` runs it inside the controller instead).
+    Link(cli::link::LinkArgs),
 }
 
 fn run(command: Command) -> anyhow::Result<()> {
@@ -45,6 +48,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Simulate(args) => cli::simulate::run(&args),
         Command::Calibrate(args) => cli::calibrate::run(&args),
         Command::SynthesizeReference(args) => cli::synthesize::run(&args),
+        Command::Link(args) => cli::link::run(&args),
     }
 }
 

@@ -8,6 +8,7 @@
 //!   DTW distance between two WAVs' onset envelopes. Both read files through
 //!   [`AnalysedClip::from_file`], which loads a WAV as mono 44.1 kHz (saying what it downmixed or
 //!   resampled) and analyses all of it.
+//! - [`link`]: the hand's end of the link to a learner on another host (`train --listen`, `link`).
 //! - [`devices`]: what is plugged in (audio inputs, serial ports).
 //! - [`record`]: a reference tap from the microphone (the take recorded by
 //!   [`crate::audio::recording`], the clip cut by [`crate::audio::take`]).
@@ -21,6 +22,7 @@ pub mod calibrate;
 pub mod devices;
 pub mod dtw;
 pub mod inspect;
+pub mod link;
 pub mod options;
 pub mod progress;
 pub mod record;

@@ -31,6 +31,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use shared::config::Settings;
 
+use super::link::ListenArgs;
 use super::options::{DeviceArgs, SettingsArgs, load_reference};
 use super::progress::Progress;
 use crate::shutdown::{StopFlag, install_signal_handler};
@@ -79,6 +80,9 @@ pub struct TrainArgs {
     /// they arrive.
     #[arg(long)]
     pub lockstep: bool,
+    /// A learner on another host: the link's end on this host (`--listen`, `--certs`).
+    #[command(flatten)]
+    pub link: ListenArgs,
 }
 
 impl TrainArgs {
@@ -118,7 +122,26 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<TrainSummary> {
 
 /// [`run`] with a caller's stop flag and no signal handler.
 pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummary> {
-    let prepared = PreparedRun::prepare(args.options()?, &load_reference)?;
+    let options = args.options()?;
+    let link = args
+        .link
+        .options(&options.settings)?
+        .map(|link| shared::link::spawn(link).context("starting the link"))
+        .transpose()?;
+    let trained = train_with(args, options, stop);
+    if let Some(link) = link {
+        println!("link: {}", link.finish().context("the link")?);
+    }
+    trained
+}
+
+/// Prepares, connects and runs the training of `options`.
+fn train_with(
+    args: &TrainArgs,
+    options: TrainOptions,
+    stop: StopFlag,
+) -> anyhow::Result<TrainSummary> {
+    let prepared = PreparedRun::prepare(options, &load_reference)?;
     if let Some(offset_db) = prepared.heard_offset_db() {
         println!("{}", heard_offset_note(offset_db));
     }
