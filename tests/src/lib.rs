@@ -3,11 +3,13 @@
 //! one-episode `train` run ([`train_one_episode`]), a learner's end of the services
 //! ([`learner::TestLearner`]), a third party on a run's services that also lists their
 //! iceoryx2 resources ([`observer::Observer`]), child processes and their exit checks
-//! ([`child`]), and the Ability Hand firmware [`emulator`] (also runnable as the
+//! ([`child`]), two hosts on one machine for the link between them ([`hosts`]), and the Ability
+//! Hand firmware [`emulator`] (also runnable as the
 //! `hand-emulator` binary).
 
 pub mod child;
 pub mod emulator;
+pub mod hosts;
 pub mod learner;
 pub mod observer;
 
@@ -21,6 +23,20 @@ use std::sync::OnceLock;
 pub fn policy_only_config(dir: &Path) -> PathBuf {
     let path = dir.join("policy-only.toml");
     std::fs::write(&path, "[warm_start]\nenabled = false\n").expect("writing policy-only.toml");
+    path
+}
+
+/// Writes `dir/real-time.toml` and returns its path: the settings of the tests that train at
+/// real-time pace without lockstep, as on a hand: the default warm start with a quick clone, a
+/// rollout of five 50-step episodes, a small network, a checkpoint after every update.
+pub fn real_time_config(dir: &Path) -> PathBuf {
+    let path = dir.join("real-time.toml");
+    std::fs::write(
+        &path,
+        "[warm_start]\nbc_epochs = 30\n[ppo]\nn_steps = 250\nminibatch_size = 50\n\
+         update_epochs = 2\nhidden = [32, 32]\ncheckpoint_every_updates = 1\n",
+    )
+    .expect("writing real-time.toml");
     path
 }
 
@@ -93,6 +109,25 @@ fn build_binary(package: &str, features: &[&str]) -> PathBuf {
     let target_dir = profile_dir.parent().expect("the target directory");
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
     let mut build = Command::new(env!("CARGO"));
+    // The variables cargo set for this test process (CARGO_PKG_NAME, CARGO_MANIFEST_DIR, ...)
+    // would reach the build scripts that read them (ring's) and rebuild them, and all that
+    // depends on them, at every switch between this build and the workspace's.
+    for (name, _) in std::env::vars_os() {
+        let name = name.to_string_lossy();
+        let set_by_cargo = [
+            "CARGO_PKG_",
+            "CARGO_MANIFEST_",
+            "CARGO_CRATE_",
+            "CARGO_BIN_",
+        ]
+        .iter()
+        .any(|prefix| name.starts_with(prefix))
+            || name == "CARGO_PRIMARY_PACKAGE"
+            || name == "CARGO_TARGET_TMPDIR";
+        if set_by_cargo {
+            build.env_remove(name.as_ref());
+        }
+    }
     build.args(["build", "-p", package, "--bin", package]);
     if !features.is_empty() {
         build.arg("--features").arg(features.join(","));

@@ -8,6 +8,8 @@
 //! unique id, a node's directory after the node id, a publisher's data segment, a connection
 //! or a listener's event after the port ids (mostly in `/dev/shm`). So a file whose name holds
 //! one of a run's ids belongs to that run.
+//!
+//! [`policy_versions`] and [`distinct`] read the policy versions off the summaries received.
 
 use std::collections::BTreeSet;
 use std::fmt::Debug;
@@ -18,7 +20,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{PortFactory, publish_subscribe};
 use shared::msg::services::{self, EventService, PubSubService, TRANSITIONS_BUFFER_DEFAULT};
-use shared::msg::{EpisodeSummary, Heartbeat, Transition, WeightsHeader};
+use shared::msg::{EpisodeFlags, EpisodeSummary, Heartbeat, Transition, WeightsHeader};
 
 use crate::learner::Received;
 
@@ -239,4 +241,24 @@ fn walk(dir: &Path, visit: &mut dyn FnMut(&Path)) {
             walk(&path, visit);
         }
     }
+}
+
+/// Versions of the episodes the policy played (not the warm start's script), in order.
+pub fn policy_versions(summaries: &[EpisodeSummary]) -> Vec<u64> {
+    summaries
+        .iter()
+        .filter(|s| !EpisodeFlags(s.flags).contains(EpisodeFlags::SCRIPTED))
+        .map(|s| s.policy_version)
+        .collect()
+}
+
+/// The distinct versions of `versions`, in order of first appearance.
+pub fn distinct(versions: &[u64]) -> Vec<u64> {
+    let mut out: Vec<u64> = Vec::new();
+    for &v in versions {
+        if !out.contains(&v) {
+            out.push(v);
+        }
+    }
+    out
 }

@@ -4,6 +4,7 @@ mod commands;
 mod cpal_capture;
 mod hand_conformance;
 mod hand_faults;
+mod link;
 mod no_alloc;
 mod train_e2e;
 mod train_free;

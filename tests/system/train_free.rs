@@ -14,25 +14,14 @@ use std::process::Command;
 
 use integration_tests::child::Running;
 use integration_tests::learner::Received;
-use integration_tests::observer::Observer;
-use integration_tests::{controller_binary, learner_binary, unique_prefix};
+use integration_tests::observer::{Observer, distinct, policy_versions};
+use integration_tests::{controller_binary, learner_binary, real_time_config, unique_prefix};
 use rt_controller::clock::{Clock, MonotonicClock};
 use shared::msg::{EpisodeFlags, EpisodeSummary};
 
 const S: u64 = 1_000_000_000;
-/// Settings both processes read: the default warm start with a quick clone, a rollout of five
-/// 50-step episodes, a small network, a checkpoint after every update.
-const CONFIG: &str = "[warm_start]\nbc_epochs = 30\n[ppo]\nn_steps = 250\nminibatch_size = 50\n\
-                      update_epochs = 2\nhidden = [32, 32]\ncheckpoint_every_updates = 1\n";
 /// Longest wait for anything; only a failing run comes near it.
 const TIMEOUT_NS: u64 = 240 * S;
-
-/// Writes the settings into `dir` and returns the file.
-fn config(dir: &Path) -> std::path::PathBuf {
-    let path = dir.join("free.toml");
-    std::fs::write(&path, CONFIG).unwrap();
-    path
-}
 
 fn learner(prefix: &str, config: &Path, run_dir: &Path, resume: bool) -> Running {
     let mut command = Command::new(learner_binary());
@@ -90,26 +79,6 @@ fn receive_until(
     }
 }
 
-/// Versions of the episodes the policy played (not the warm start's script), in order.
-fn policy_versions(summaries: &[EpisodeSummary]) -> Vec<u64> {
-    summaries
-        .iter()
-        .filter(|s| !EpisodeFlags(s.flags).contains(EpisodeFlags::SCRIPTED))
-        .map(|s| s.policy_version)
-        .collect()
-}
-
-/// The distinct versions of `versions`, in order of first appearance.
-fn distinct(versions: &[u64]) -> Vec<u64> {
-    let mut out: Vec<u64> = Vec::new();
-    for &v in versions {
-        if !out.contains(&v) {
-            out.push(v);
-        }
-    }
-    out
-}
-
 /// Ctrl-C to both, as a terminal sends it; what each said, for the failure messages.
 fn stop(mut children: Vec<Running>) -> Vec<String> {
     for child in &mut children {
@@ -139,7 +108,7 @@ fn without_lockstep_the_script_plays_until_the_clone_and_then_updates_arrive() {
     let prefix = unique_prefix("train-free");
     let dir = tempfile::tempdir().unwrap();
     let run_dir = dir.path().join("run");
-    let config = config(dir.path());
+    let config = real_time_config(dir.path());
     let (_, _) = (learner_binary(), controller_binary());
     let observer = Observer::open(&prefix);
     let mut learner = learner(&prefix, &config, &run_dir, false);
@@ -180,7 +149,7 @@ fn a_learner_killed_with_sigkill_and_resumed_keeps_training_the_controller() {
     let prefix = unique_prefix("train-resume");
     let dir = tempfile::tempdir().unwrap();
     let run_dir = dir.path().join("run");
-    let config = config(dir.path());
+    let config = real_time_config(dir.path());
     let (_, _) = (learner_binary(), controller_binary());
     let observer = Observer::open(&prefix);
     let mut first = learner(&prefix, &config, &run_dir, false);
