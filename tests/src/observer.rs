@@ -9,7 +9,8 @@
 //! or a listener's event after the port ids (mostly in `/dev/shm`). So a file whose name holds
 //! one of a run's ids belongs to that run.
 //!
-//! [`policy_versions`] and [`distinct`] read the policy versions off the summaries received.
+//! [`receive_until`] waits for the summaries a test needs; [`policy_versions`] and [`distinct`]
+//! read the policy versions off them.
 
 use std::collections::BTreeSet;
 use std::fmt::Debug;
@@ -22,6 +23,9 @@ use iceoryx2::service::port_factory::{PortFactory, publish_subscribe};
 use shared::msg::services::{self, EventService, PubSubService, TRANSITIONS_BUFFER_DEFAULT};
 use shared::msg::{EpisodeFlags, EpisodeSummary, Heartbeat, Transition, WeightsHeader};
 
+use rt_controller::clock::{Clock, MonotonicClock};
+
+use crate::child::Running;
 use crate::learner::Received;
 
 /// Where POSIX shared memory lives on Linux; iceoryx2 keeps its segments there.
@@ -261,4 +265,28 @@ pub fn distinct(versions: &[u64]) -> Vec<u64> {
         }
     }
     out
+}
+
+/// Receives on `observer` into `received` until `done` holds for the summaries (true), one of
+/// `children` has exited or `timeout_ns` passes (false).
+pub fn receive_until(
+    observer: &Observer,
+    received: &mut Received,
+    children: &mut [&mut Running],
+    timeout_ns: u64,
+    done: impl Fn(&[EpisodeSummary]) -> bool,
+) -> bool {
+    let mut clock = MonotonicClock;
+    let give_up_ns = clock.now_ns() + timeout_ns;
+    loop {
+        observer.receive(received);
+        if done(&received.summaries) {
+            return true;
+        }
+        let now_ns = clock.now_ns();
+        if now_ns >= give_up_ns || children.iter_mut().any(|c| c.try_status().is_some()) {
+            return false;
+        }
+        clock.sleep_until_ns(now_ns + 20_000_000);
+    }
 }

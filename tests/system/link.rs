@@ -19,7 +19,7 @@ use std::process::Command;
 use integration_tests::child::Running;
 use integration_tests::hosts::{Side, TwoHosts, lab_certificates};
 use integration_tests::learner::{Received, TestLearner};
-use integration_tests::observer::{Observer, distinct, policy_versions};
+use integration_tests::observer::{Observer, distinct, policy_versions, receive_until};
 use integration_tests::{controller_binary, learner_binary, real_time_config, unique_prefix};
 use rt_controller::clock::{Clock, MonotonicClock};
 use shared::msg::{EpisodeFlags, EpisodeSummary};
@@ -73,28 +73,6 @@ fn workstation_link(hosts: &TwoHosts, prefix: &str, endpoint: &str, certs: &Path
         .args(["link", "--prefix", prefix, "--connect", endpoint, "--certs"])
         .arg(certs);
     Running::spawn(&mut command)
-}
-
-/// Receives on `observer` until `done` holds (true), a child has exited or the timeout passes.
-fn receive_until(
-    observer: &Observer,
-    received: &mut Received,
-    children: &mut [&mut Running],
-    done: impl Fn(&[EpisodeSummary]) -> bool,
-) -> bool {
-    let mut clock = MonotonicClock;
-    let give_up_ns = clock.now_ns() + TIMEOUT_NS;
-    loop {
-        observer.receive(received);
-        if done(&received.summaries) {
-            return true;
-        }
-        let now_ns = clock.now_ns();
-        if now_ns >= give_up_ns || children.iter_mut().any(|c| c.try_status().is_some()) {
-            return false;
-        }
-        clock.sleep_until_ns(now_ns + 20_000_000);
-    }
 }
 
 /// Ctrl-C to a child, as a terminal sends it; its stdout and stderr as one text.
@@ -180,6 +158,7 @@ fn weights_come_back_across_the_link_and_training_survives_a_cut() {
         &observer,
         &mut received,
         &mut [&mut controller, &mut serve],
+        TIMEOUT_NS,
         |summaries| distinct(&policy_versions(summaries)).len() >= 3,
     );
     if !trained {
@@ -223,6 +202,7 @@ fn weights_come_back_across_the_link_and_training_survives_a_cut() {
         &observer,
         &mut received,
         &mut [&mut controller, &mut serve],
+        TIMEOUT_NS,
         |summaries| {
             distinct(&policy_versions(summaries))
                 .iter()

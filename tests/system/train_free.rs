@@ -14,10 +14,9 @@ use std::process::Command;
 
 use integration_tests::child::Running;
 use integration_tests::learner::Received;
-use integration_tests::observer::{Observer, distinct, policy_versions};
+use integration_tests::observer::{Observer, distinct, policy_versions, receive_until};
 use integration_tests::{controller_binary, learner_binary, real_time_config, unique_prefix};
-use rt_controller::clock::{Clock, MonotonicClock};
-use shared::msg::{EpisodeFlags, EpisodeSummary};
+use shared::msg::EpisodeFlags;
 
 const S: u64 = 1_000_000_000;
 /// Longest wait for anything; only a failing run comes near it.
@@ -54,29 +53,6 @@ fn controller(prefix: &str, config: &Path, run_dir: &Path) -> Running {
             .arg("--run-dir")
             .arg(run_dir),
     )
-}
-
-/// Receives until `done` holds for the summaries (true), a child has exited or the timeout
-/// passes (false).
-fn receive_until(
-    observer: &Observer,
-    received: &mut Received,
-    children: &mut [&mut Running],
-    done: impl Fn(&[EpisodeSummary]) -> bool,
-) -> bool {
-    let mut clock = MonotonicClock;
-    let give_up_ns = clock.now_ns() + TIMEOUT_NS;
-    loop {
-        observer.receive(received);
-        if done(&received.summaries) {
-            return true;
-        }
-        let now_ns = clock.now_ns();
-        if now_ns >= give_up_ns || children.iter_mut().any(|c| c.try_status().is_some()) {
-            return false;
-        }
-        clock.sleep_until_ns(now_ns + 20_000_000);
-    }
 }
 
 /// Ctrl-C to both, as a terminal sends it; what each said, for the failure messages.
@@ -119,6 +95,7 @@ fn without_lockstep_the_script_plays_until_the_clone_and_then_updates_arrive() {
         &observer,
         &mut received,
         &mut [&mut learner, &mut controller],
+        TIMEOUT_NS,
         |summaries| distinct(&policy_versions(summaries)).len() >= 3,
     );
     let outcomes = stop(vec![controller, learner]);
@@ -160,6 +137,7 @@ fn a_learner_killed_with_sigkill_and_resumed_keeps_training_the_controller() {
         &observer,
         &mut received,
         &mut [&mut first, &mut controller],
+        TIMEOUT_NS,
         |summaries| distinct(&policy_versions(summaries)).len() >= 2,
     );
     assert!(
@@ -179,6 +157,7 @@ fn a_learner_killed_with_sigkill_and_resumed_keeps_training_the_controller() {
         &observer,
         &mut received,
         &mut [&mut resumed, &mut controller],
+        TIMEOUT_NS,
         |summaries| {
             distinct(&policy_versions(summaries))
                 .iter()

@@ -17,7 +17,7 @@ use iceoryx2::prelude::*;
 use thiserror::Error;
 
 use super::LinkRole;
-use super::wire::{Frame, HeartbeatFrame, TRANSITIONS_PER_FRAME, WeightsFrame};
+use super::wire::{Frame, TRANSITIONS_PER_FRAME, WeightsFrame};
 use crate::msg::services::{self, PubSubService, ServiceError};
 use crate::msg::{EpisodeSummary, Heartbeat, ProcessRole, Transition, WeightsHeader};
 
@@ -153,7 +153,7 @@ impl LocalPorts {
             .map_err(|e| port_error("status subscriber")(&e))?
         {
             if sample.payload().role == own {
-                sink(Frame::Heartbeat(HeartbeatFrame::from(sample.payload())));
+                sink(Frame::Heartbeat(*sample.payload()));
             }
         }
         match &mut self.ports {
@@ -186,10 +186,10 @@ impl LocalPorts {
                     .receive()
                     .map_err(|e| port_error("weights subscriber")(&e))?
                 {
-                    sink(Frame::Weights(WeightsFrame::new(
-                        sample.user_header(),
-                        sample.payload(),
-                    )));
+                    sink(Frame::Weights(WeightsFrame {
+                        header: *sample.user_header(),
+                        params: sample.payload().to_vec(),
+                    }));
                 }
             }
         }
@@ -203,7 +203,7 @@ impl LocalPorts {
         match (&mut self.ports, frame) {
             (_, Frame::Heartbeat(beat)) if beat.role != own => {
                 self.status_out
-                    .send_copy(Heartbeat::from(beat))
+                    .send_copy(*beat)
                     .map_err(|e| port_error("status publisher")(&e))?;
             }
             (RolePorts::Hand(hand), Frame::Weights(weights)) => publish_weights(hand, weights)?,
@@ -261,7 +261,7 @@ fn publish_weights(hand: &mut HandPorts, weights: &WeightsFrame) -> Result<(), L
     let mut sample = publisher
         .loan_slice_uninit(len)
         .map_err(|e| port_error("weights publisher")(&e))?;
-    *sample.user_header_mut() = weights.header();
+    *sample.user_header_mut() = weights.header;
     sample
         .write_from_slice(&weights.params)
         .send()

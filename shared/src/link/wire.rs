@@ -59,107 +59,14 @@ impl Channel {
     }
 }
 
-/// The policy weights of one message: its header and its flat parameters.
+/// The policy weights of one message: its header, as the learner wrote it (the controller
+/// validates it), and its flat parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WeightsFrame {
-    /// Version, layout hash, checksum and origin, as the learner wrote them.
-    pub version: u64,
-    /// Hash of the policy layout.
-    pub layout_hash: u64,
-    /// Learner-clock time of publication (ns).
-    pub t_send_ns: u64,
-    /// Parameter count the header states.
-    pub n_params: u32,
-    /// CRC-32 of the parameters.
-    pub checksum: u32,
-    /// Where the weights come from.
-    pub origin: u32,
+    /// Version, layout hash, parameter count, checksum and origin.
+    pub header: WeightsHeader,
     /// The parameters.
     pub params: Vec<f32>,
-}
-
-impl WeightsFrame {
-    /// The frame of a weights message, copied from the learner's sample.
-    pub fn new(header: &WeightsHeader, params: &[f32]) -> Self {
-        Self {
-            version: header.version,
-            layout_hash: header.layout_hash,
-            t_send_ns: header.t_send_ns,
-            n_params: header.n_params,
-            checksum: header.checksum,
-            origin: header.origin,
-            params: params.to_vec(),
-        }
-    }
-
-    /// The header to publish the parameters under, unchanged: the controller validates it.
-    pub fn header(&self) -> WeightsHeader {
-        WeightsHeader {
-            version: self.version,
-            layout_hash: self.layout_hash,
-            t_send_ns: self.t_send_ns,
-            n_params: self.n_params,
-            checksum: self.checksum,
-            origin: self.origin,
-            pad: 0,
-        }
-    }
-}
-
-/// A heartbeat's fields, as they cross the link.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct HeartbeatFrame {
-    /// Sender's clock (ns).
-    pub t_ns: u64,
-    /// Newest policy version.
-    pub policy_version: u64,
-    /// Episodes played or received.
-    pub episodes: u64,
-    /// Transitions dropped.
-    pub dropped: u64,
-    /// Missed deadlines or updates.
-    pub counter: u64,
-    /// Weights rejected.
-    pub rejected_weights: u32,
-    /// Last error code.
-    pub last_error: u32,
-    /// Process role code.
-    pub role: u8,
-    /// Phase code.
-    pub phase: u8,
-}
-
-impl From<&Heartbeat> for HeartbeatFrame {
-    fn from(h: &Heartbeat) -> Self {
-        Self {
-            t_ns: h.t_ns,
-            policy_version: h.policy_version,
-            episodes: h.episodes,
-            dropped: h.dropped,
-            counter: h.counter,
-            rejected_weights: h.rejected_weights,
-            last_error: h.last_error,
-            role: h.role,
-            phase: h.phase,
-        }
-    }
-}
-
-impl From<&HeartbeatFrame> for Heartbeat {
-    fn from(h: &HeartbeatFrame) -> Self {
-        Self {
-            t_ns: h.t_ns,
-            policy_version: h.policy_version,
-            episodes: h.episodes,
-            dropped: h.dropped,
-            counter: h.counter,
-            rejected_weights: h.rejected_weights,
-            last_error: h.last_error,
-            role: h.role,
-            phase: h.phase,
-            pad: [0; 6],
-        }
-    }
 }
 
 /// What one sample carries.
@@ -172,7 +79,7 @@ pub enum Frame {
     /// One episode summary.
     Episode(EpisodeSummary),
     /// One heartbeat.
-    Heartbeat(HeartbeatFrame),
+    Heartbeat(Heartbeat),
     /// One weights message.
     Weights(WeightsFrame),
 }
@@ -321,7 +228,7 @@ mod tests {
     }
 
     #[test]
-    fn weights_keep_their_header_across_the_link() {
+    fn weights_and_heartbeats_keep_every_field_across_the_link() {
         let header = WeightsHeader {
             version: 5,
             layout_hash: 77,
@@ -331,8 +238,29 @@ mod tests {
             origin: 2,
             pad: 0,
         };
-        let frame = WeightsFrame::new(&header, &[1.0, -2.0]);
-        assert_eq!(frame.header(), header);
+        let beat = Heartbeat {
+            t_ns: 3,
+            policy_version: 4,
+            episodes: 5,
+            dropped: 6,
+            counter: 7,
+            rejected_weights: 8,
+            last_error: 9,
+            role: 1,
+            phase: 2,
+            pad: [0; 6],
+        };
+        let mut numbering = Numbering::default();
+        for frame in [
+            Frame::Weights(WeightsFrame {
+                header,
+                params: vec![1.0, -2.0],
+            }),
+            Frame::Heartbeat(beat),
+        ] {
+            let sent = numbering.seal(frame, 1, 0);
+            assert_eq!(Envelope::decode(&sent.encode().unwrap()).unwrap(), sent);
+        }
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! The heartbeat each process publishes so that the other sees whether it lives.
 
 use iceoryx2::prelude::*;
+use serde::{Deserialize, Serialize};
 
 /// Which process sent a heartbeat.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -36,7 +37,7 @@ pub enum Phase {
 
 /// Liveness and counters of one process.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("soundtap::Heartbeat.v1")]
 pub struct Heartbeat {
     /// Sender's clock time (ns, CLOCK_MONOTONIC or the simulated clock).
@@ -57,6 +58,7 @@ pub struct Heartbeat {
     pub role: u8,
     /// [`Phase`] as u8.
     pub phase: u8,
-    /// Explicit padding so the layout has no hidden bytes.
+    /// Explicit padding so the layout has no hidden bytes (not serialised).
+    #[serde(skip)]
     pub pad: [u8; 6],
 }

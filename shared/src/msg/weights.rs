@@ -1,6 +1,7 @@
 //! The header of a weights message; the payload is the policy's flat `[f32]` parameters.
 
 use iceoryx2::prelude::*;
+use serde::{Deserialize, Serialize};
 
 /// Where a learner's weights come from ([`WeightsHeader::origin`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -37,7 +38,7 @@ impl WeightsOrigin {
 /// The controller swaps the weights in only when `layout_hash` and `n_params` match its policy
 /// layout, `checksum` matches the payload and every value is finite.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("soundtap::WeightsHeader.v2")]
 pub struct WeightsHeader {
     /// Monotonic version of the weights, from 1 (0 is a policy the controller started with).
@@ -52,7 +53,8 @@ pub struct WeightsHeader {
     pub checksum: u32,
     /// [`WeightsOrigin`] as u32: initial weights, an update or a clone.
     pub origin: u32,
-    /// Explicit padding so the layout has no hidden bytes.
+    /// Explicit padding so the layout has no hidden bytes (not serialised).
+    #[serde(skip)]
     pub pad: u32,
 }
 
