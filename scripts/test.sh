@@ -21,12 +21,13 @@ cargo build --release -p rt-controller --bin rt-controller --features rt-control
 cargo build --release -p learner --bin learner
 
 # Tests that keep wall-clock deadlines (the hand emulator on a pty, training on it, the simulated
-# rig at real-time pace), as name filters of the system test binary. The first pass skips them,
+# rig at real-time pace, the link between two hosts), as name filters of the system test binary. The first pass skips them,
 # the second runs only them, so none runs twice or is left out, and none runs beside the
 # CPU-heavy tests.
 realtime=(
     hand_conformance::
     hand_faults::
+    link::
     no_alloc::serial_hand_exchanges_do_not_allocate
     train_free::
     train_serial::
