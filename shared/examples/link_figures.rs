@@ -9,6 +9,10 @@
 //! cargo run --release -p shared --example link_figures -- /tmp/link-certs
 //! ```
 //!
+//! Given iceoryx2's own Zenoh link as a second argument (`iox2-link-tunnel-zenoh`, from `cargo
+//! install iceoryx2-integrations-zenoh-link-tunnel-cli@0.10.0`), it measures that too, between
+//! two iceoryx2 domains of this machine, on the link's own Zenoh settings.
+//!
 //! It times the wall clock and paces its senders by sleeping, which the project's code leaves
 //! to a `Clock`; a measurement of real time is the one place for both.
 //!
@@ -19,20 +23,31 @@
 
 use std::error::Error;
 use std::path::Path;
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
+use serde_json::{Map, Value};
 use shared::link::{
-    CertificateDir, InjectedFaults, LinkEndpoint, LinkOptions, LinkRole, LinkThread,
+    CertificateDir, InjectedFaults, LinkEndpoint, LinkOptions, LinkRole, LinkThread, session,
 };
-use shared::msg::Transition;
-use shared::msg::services::{self, TRANSITIONS_BUFFER_DEFAULT};
+use shared::msg::services::{self, ServiceKind, TRANSITIONS_BUFFER_DEFAULT};
+use shared::msg::{Transition, WeightsHeader};
 use shared::policy::{Activation, PolicyLayout, PolicyWeights};
 
 /// The policy layout whose weights are sent: the default preset's.
 const LAYOUT: PolicyLayout = PolicyLayout::new(17, Activation::Tanh);
-/// The port the hand listens on.
+/// The port the hand listens on; iceoryx2's tunnel listens on the next.
 const PORT: u16 = 27_447;
+/// The two iceoryx2 domains of the tunnel's run, one per side: the certificates' host name, the
+/// side's role, and the prefix of every file iceoryx2 makes in that domain.
+const TUNNEL_DOMAINS: [(&str, LinkRole, &str); 2] = [
+    ("hand", LinkRole::Hand, "stfig_hand_"),
+    ("workstation", LinkRole::Workstation, "stfig_ws_"),
+];
+/// How often iceoryx2's tunnel polls its local services (ms), besides waking on its peer's
+/// data: the link's pump waits at most 1 ms too.
+const TUNNEL_POLL_MS: &str = "1";
 /// Transitions per second offered in the throughput runs, and how long each runs.
 const OFFERED_PER_S: [u64; 3] = [2_500, 20_000, 100_000];
 const THROUGHPUT_RUN: Duration = Duration::from_secs(3);
@@ -87,25 +102,166 @@ fn links(certs: &Path, hand: &str, ws: &str, delay_ms: f64) -> Result<(LinkThrea
     Ok((hand_end, ws_end))
 }
 
+/// iceoryx2's own Zenoh link (`iox2-link-tunnel-zenoh`) between two iceoryx2 domains on this
+/// machine: one tunnel process in each domain and a node of this process in each.
+struct Tunnels {
+    children: Vec<Child>,
+    /// The hand's node, then the workstation's.
+    nodes: [Node<ipc::Service>; 2],
+    logs: Vec<std::path::PathBuf>,
+    _dir: tempfile::TempDir,
+}
+
+/// The services the figures time, created under `prefix` on `node` before `measure` opens them,
+/// with one publisher and one subscriber more than soundtap's own: every service iceoryx2's
+/// tunnel bridges needs both, on each host, and soundtap sizes its ports exactly. The rest of
+/// each service is as `services::transitions` and `services::weights` make it, so that they
+/// open these.
+type TunnelServices = (
+    services::PubSubService<ipc::Service, Transition>,
+    services::PubSubService<ipc::Service, [f32], WeightsHeader>,
+);
+
+fn services_for_tunnel(node: &Node<ipc::Service>, prefix: &str) -> Result<TunnelServices> {
+    let transitions = node
+        .service_builder(&services::service_name(prefix, ServiceKind::Transitions)?)
+        .publish_subscribe::<Transition>()
+        .subscriber_max_buffer_size(TRANSITIONS_BUFFER_DEFAULT)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .max_publishers(2)
+        .max_subscribers(3)
+        .create()?;
+    let weights = node
+        .service_builder(&services::service_name(prefix, ServiceKind::Weights)?)
+        .publish_subscribe::<[f32]>()
+        .user_header::<WeightsHeader>()
+        .history_size(1)
+        .subscriber_max_buffer_size(1)
+        .subscriber_max_borrowed_samples(1)
+        .enable_safe_overflow(true)
+        .max_publishers(2)
+        .max_subscribers(3)
+        .create()?;
+    Ok((transitions, weights))
+}
+
+/// Sets `value` at the `/`-separated `key` of `map`, making the objects on the way.
+fn insert_at(map: &mut Map<String, Value>, key: &str, value: Value) {
+    match key.split_once('/') {
+        None => {
+            map.insert(key.to_owned(), value);
+        }
+        Some((head, rest)) => {
+            let inner = map.entry(head).or_insert_with(|| Value::Object(Map::new()));
+            if let Value::Object(inner) = inner {
+                insert_at(inner, rest, value);
+            }
+        }
+    }
+}
+
+/// Starts iceoryx2's tunnel `binary` in each of [`TUNNEL_DOMAINS`], bridging only the services
+/// under `services_prefix`. Each tunnel's Zenoh runs on the link's own configuration keys
+/// (`session::zenoh_config_entries`: the one TLS endpoint, mutual TLS, the lease), from a file.
+fn tunnels(binary: &Path, certs: &Path, services_prefix: &str) -> Result<Tunnels> {
+    let dir = tempfile::tempdir()?;
+    let endpoint = LinkEndpoint::parse(&format!("tls/127.0.0.1:{}", PORT + 1))?;
+    let (mut children, mut nodes, mut logs) = (Vec::new(), Vec::new(), Vec::new());
+    for (side, role, domain) in TUNNEL_DOMAINS {
+        let home = dir.path().join(side);
+        std::fs::create_dir_all(home.join("config"))?;
+        let iceoryx2_toml = format!("[global]\nprefix = \"{domain}\"\n");
+        std::fs::write(home.join("config").join("iceoryx2.toml"), &iceoryx2_toml)?;
+        let config: iceoryx2::config::Config = toml::from_str(&iceoryx2_toml)?;
+        nodes.push(
+            NodeBuilder::new()
+                .config(&config)
+                .create::<ipc::Service>()?,
+        );
+        let mut zenoh = Map::new();
+        let side_certs = CertificateDir::open(&certs.join(side))?;
+        for (key, value) in session::zenoh_config_entries(role, &endpoint, &side_certs) {
+            insert_at(&mut zenoh, key, serde_json::from_str(&value)?);
+        }
+        std::fs::write(home.join("zenoh.json5"), Value::Object(zenoh).to_string())?;
+        let log_path = home.join("tunnel.log");
+        let log = std::fs::File::create(&log_path)?;
+        children.push(
+            Command::new(binary)
+                .current_dir(&home)
+                .args(["--zenoh-config", "zenoh.json5", "--allow"])
+                .arg(format!("{services_prefix}/*"))
+                .args(["--reactive", "--poll", TUNNEL_POLL_MS])
+                .stdout(log.try_clone()?)
+                .stderr(log)
+                .spawn()
+                .map_err(|e| format!("cannot start {}: {e}", binary.display()))?,
+        );
+        logs.push(log_path);
+    }
+    let [hand, ws]: [Node<ipc::Service>; 2] =
+        nodes.try_into().map_err(|_| "one node per domain")?;
+    Ok(Tunnels {
+        children,
+        nodes: [hand, ws],
+        logs,
+        _dir: dir,
+    })
+}
+
+impl Tunnels {
+    /// Stops both tunnels as Ctrl-C does, so that they remove their iceoryx2 files, and returns
+    /// what each logged.
+    fn stop(self) -> Result<Vec<String>> {
+        for child in &self.children {
+            Command::new("kill")
+                .args(["-INT", &child.id().to_string()])
+                .status()?;
+        }
+        for mut child in self.children {
+            let give_up = Instant::now() + Duration::from_secs(10);
+            while child.try_wait()?.is_none() && Instant::now() < give_up {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            if child.try_wait()?.is_none() {
+                child.kill()?;
+                child.wait()?;
+            }
+        }
+        Ok(self
+            .logs
+            .iter()
+            .map(|path| std::fs::read_to_string(path).unwrap_or_default())
+            .collect())
+    }
+}
+
 /// What one run measured.
 struct Figures {
     delivered_per_s: Vec<(u64, f64, f64)>,
     transition_ms: (f64, f64),
+    transitions_timed: usize,
     weights_ms: (f64, f64),
+    weights_received: usize,
 }
 
-/// Sends transitions under `from` and weights under `to`'s opposite, as the controller and the
-/// learner would, and times what arrives.
-fn measure(node: &Node<ipc::Service>, hand: &str, ws: &str, linked: bool) -> Result<Figures> {
-    let tx = services::transitions(node, hand, TRANSITIONS_BUFFER_DEFAULT)?
+/// One host's side: its iceoryx2 node and the services' prefix on it.
+type Side<'a> = (&'a Node<ipc::Service>, &'a str);
+
+/// Sends transitions on the hand's side and weights on the workstation's, as the controller and
+/// the learner would, and times what arrives on the other.
+fn measure((hand_node, hand): Side, (ws_node, ws): Side, linked: bool) -> Result<Figures> {
+    let tx = services::transitions(hand_node, hand, TRANSITIONS_BUFFER_DEFAULT)?
         .publisher_builder()
         .create()?;
-    let rx = services::transitions(node, ws, TRANSITIONS_BUFFER_DEFAULT)?
+    let rx = services::transitions(ws_node, ws, TRANSITIONS_BUFFER_DEFAULT)?
         .subscriber_builder()
         .buffer_size(TRANSITIONS_BUFFER_DEFAULT)
         .create()?;
-    let weights_tx = services::weights_publisher(&services::weights(node, ws)?, LAYOUT.n_params())?;
-    let weights_rx = services::weights(node, hand)?
+    let weights_tx =
+        services::weights_publisher(&services::weights(ws_node, ws)?, LAYOUT.n_params())?;
+    let weights_rx = services::weights(hand_node, hand)?
         .subscriber_builder()
         .create()?;
     let weights = PolicyWeights::initial(LAYOUT, 1)?;
@@ -186,6 +342,8 @@ fn measure(node: &Node<ipc::Service>, hand: &str, ws: &str, linked: bool) -> Res
     }
     Ok(Figures {
         delivered_per_s,
+        transitions_timed: transition_ms.len(),
+        weights_received: weights_ms.len(),
         transition_ms: (
             percentile(&mut transition_ms, 50.0),
             percentile(&mut transition_ms, 99.0),
@@ -206,13 +364,15 @@ fn print(name: &str, f: &Figures) {
         );
     }
     println!(
-        "transition publish to receipt: p50 {:.2} ms, p99 {:.2} ms",
-        f.transition_ms.0, f.transition_ms.1
+        "transition publish to receipt ({} of {LATENCY_SAMPLES} arrived): p50 {:.2} ms, p99 {:.2} \
+         ms",
+        f.transitions_timed, f.transition_ms.0, f.transition_ms.1
     );
     println!(
-        "weights ({} floats) publish to receipt at the controller's subscriber: p50 {:.2} ms, \
-         p99 {:.2} ms",
+        "weights ({} floats) publish to receipt at the controller's subscriber ({} of \
+         {WEIGHTS_SAMPLES} arrived): p50 {:.2} ms, p99 {:.2} ms",
         LAYOUT.n_params(),
+        f.weights_received,
         f.weights_ms.0,
         f.weights_ms.1
     );
@@ -220,7 +380,9 @@ fn print(name: &str, f: &Figures) {
 
 fn main() -> Result<()> {
     let certs = std::env::args().nth(1).ok_or(
-        "usage: link_figures CERTS_DIR (made by scripts/make-link-certs DIR hand workstation)",
+        "usage: link_figures CERTS_DIR [IOX2_LINK_TUNNEL_ZENOH] (CERTS_DIR made by \
+         scripts/make-link-certs DIR hand workstation; the second, iceoryx2's tunnel binary, \
+         adds its figures)",
     )?;
     let certs = Path::new(&certs);
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
@@ -230,7 +392,7 @@ fn main() -> Result<()> {
     let local = format!("figures-{tag}-local");
     print(
         "local iceoryx2 (no link)",
-        &measure(&node, &local, &local, false)?,
+        &measure((&node, &local), (&node, &local), false)?,
     );
 
     for (name, delay_ms) in [
@@ -245,10 +407,33 @@ fn main() -> Result<()> {
             format!("figures-{tag}-{delay_ms}-ws"),
         );
         let (hand_end, ws_end) = links(certs, &hand, &ws, delay_ms)?;
-        let figures = measure(&node, &hand, &ws, true)?;
+        let figures = measure((&node, &hand), (&node, &ws), true)?;
         print(name, &figures);
         println!("hand end: {}", hand_end.finish()?);
         println!("workstation end: {}", ws_end.finish()?);
+    }
+
+    if let Some(binary) = std::env::args().nth(2) {
+        let prefix = format!("figures-{tag}-tunnel");
+        let tunnels = tunnels(Path::new(&binary), certs, &prefix)?;
+        let _hand_services = services_for_tunnel(&tunnels.nodes[0], &prefix)?;
+        let _ws_services = services_for_tunnel(&tunnels.nodes[1], &prefix)?;
+        let figures = measure(
+            (&tunnels.nodes[0], &prefix),
+            (&tunnels.nodes[1], &prefix),
+            true,
+        );
+        let logs = tunnels.stop()?;
+        for ((side, _, _), log) in TUNNEL_DOMAINS.iter().zip(&logs) {
+            let tail: Vec<&str> = log.lines().rev().take(5).collect();
+            println!("{side}'s tunnel, last lines: {tail:?}");
+        }
+        print(
+            &format!(
+                "iceoryx2's Zenoh link ({binary} --reactive --poll {TUNNEL_POLL_MS}) on loopback"
+            ),
+            &figures?,
+        );
     }
     Ok(())
 }

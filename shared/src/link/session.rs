@@ -117,12 +117,18 @@ fn json_path(path: &Path) -> String {
     json_string(&path.to_string_lossy())
 }
 
-/// The Zenoh configuration of `role`'s end on `endpoint` with `certs`.
-pub fn zenoh_config(
+/// How many keys [`zenoh_config_entries`] sets.
+pub const CONFIG_ENTRIES: usize = 14;
+
+/// The keys of the Zenoh configuration that [`zenoh_config`] sets for `role`'s end on
+/// `endpoint` with `certs`, each with its JSON5 value, over Zenoh's defaults. Any Zenoh
+/// session set up from them (iceoryx2's own tunnel, say, through a configuration file) runs
+/// with the same security and timing as the link.
+pub fn zenoh_config_entries(
     role: LinkRole,
     endpoint: &LinkEndpoint,
     certs: &CertificateDir,
-) -> Result<zenoh::Config, SessionError> {
+) -> [(&'static str, String); CONFIG_ENTRIES] {
     let endpoints = format!("[{}]", json_string(endpoint.as_str()));
     let (listen, connect) = match role {
         LinkRole::Hand => (endpoints, "[]".to_owned()),
@@ -138,7 +144,7 @@ pub fn zenoh_config(
             "transport/link/tls/connect_private_key",
         ),
     };
-    let entries: [(&'static str, String); 14] = [
+    [
         ("mode", "\"peer\"".to_owned()),
         ("listen/endpoints", listen),
         ("connect/endpoints", connect),
@@ -165,9 +171,17 @@ pub fn zenoh_config(
             "transport/link/tls/verify_name_on_connect",
             "true".to_owned(),
         ),
-    ];
+    ]
+}
+
+/// The Zenoh configuration of `role`'s end on `endpoint` with `certs`.
+pub fn zenoh_config(
+    role: LinkRole,
+    endpoint: &LinkEndpoint,
+    certs: &CertificateDir,
+) -> Result<zenoh::Config, SessionError> {
     let mut config = zenoh::Config::default();
-    for (key, value) in entries {
+    for (key, value) in zenoh_config_entries(role, endpoint, certs) {
         config
             .insert_json5(key, &value)
             .map_err(|e| SessionError::Config {
