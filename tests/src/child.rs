@@ -1,6 +1,7 @@
 //! Child processes of the tests: [`Running`], a spawned process whose stdout lines arrive on a
-//! channel and whose stderr is kept, with bounded waits and signals, and [`Finished`], one that
-//! exited ([`Finished::assert_exited_zero`]).
+//! channel and whose stderr is kept, with bounded waits and signals (and
+//! [`Running::interrupt`], Ctrl-C and what it said), and [`Finished`], one that exited
+//! ([`Finished::assert_exited_zero`]).
 
 use std::io::{BufRead, BufReader, Read};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -117,6 +118,26 @@ impl Running {
     /// The exit status, if the child has exited.
     pub fn try_status(&mut self) -> Option<ExitStatus> {
         self.child.try_wait().expect("waiting for the child")
+    }
+
+    /// Ctrl-C to the child if it still runs, as a terminal sends it; waits up to `timeout_ns`
+    /// for it to exit, as [`Running::finish`] does. Returns its status, its stdout lines but
+    /// the per-episode ones, and its stderr, as one text: for failure messages, and for the
+    /// tests that look for a summary line in it.
+    pub fn interrupt(mut self, timeout_ns: u64) -> String {
+        if self.try_status().is_none() {
+            self.signal(libc::SIGINT);
+        }
+        let finished = self.finish(timeout_ns);
+        let notes: Vec<&String> = finished
+            .stdout
+            .iter()
+            .filter(|l| !l.starts_with("episode "))
+            .collect();
+        format!(
+            "{}; notes {notes:?}; stderr:\n{}",
+            finished.status, finished.stderr
+        )
     }
 
     /// Waits up to `timeout_ns` for the child to exit; kills it and panics (with its stderr)

@@ -40,6 +40,45 @@ pub fn real_time_config(dir: &Path) -> PathBuf {
     path
 }
 
+/// `command` (the `rt-controller` binary, run here or on a host of [`hosts`]) set up to train
+/// at real-time pace without lockstep, seed 2, on the services under `prefix`, with `config`'s
+/// settings and `run_dir` for its logs: the training of [`real_time_config`]'s tests.
+pub fn real_time_train(
+    mut command: Command,
+    prefix: &str,
+    config: &Path,
+    run_dir: &Path,
+) -> Command {
+    command
+        .args([
+            "train",
+            "--pace",
+            "real-time",
+            "--seed",
+            "2",
+            "--prefix",
+            prefix,
+        ])
+        .arg("--config")
+        .arg(config)
+        .arg("--run-dir")
+        .arg(run_dir);
+    command
+}
+
+/// `command` (the `learner` binary, run here or on a host of [`hosts`]) set up to serve the
+/// services under `prefix` with `config`'s settings, its run in `run_dir`, on one rayon thread
+/// (the machine's other core is the controller's).
+pub fn serve(mut command: Command, prefix: &str, config: &Path, run_dir: &Path) -> Command {
+    command
+        .args(["serve", "--prefix", prefix, "--config"])
+        .arg(config)
+        .arg("--run-dir")
+        .arg(run_dir)
+        .env("RAYON_NUM_THREADS", "1");
+    command
+}
+
 /// Writes `dir/initial-policy.bin`, untrained weights of the default settings' layout at
 /// version 0, and returns its path: what `train --policy` plays from the first episode in the
 /// tests of the transport and the logs.

@@ -10,7 +10,8 @@
 //! - Weights come back across and versions rise; the link is cut for longer than its lease and
 //!   restored; training goes on, the loop kept its period throughout (the episodes in the cut
 //!   follow each other as those before it did, with no missed deadline the ones before did not
-//!   have), and the episodes lost in the cut are counted on both sides.
+//!   have), and the episodes lost in the cut are counted on both sides. A run of as many
+//!   episodes with the learner on the hand's host misses no fewer deadlines.
 //! - A peer with a certificate from another CA reads no transition and pushes no weights.
 
 use std::path::Path;
@@ -20,7 +21,9 @@ use integration_tests::child::Running;
 use integration_tests::hosts::{Side, TwoHosts, lab_certificates};
 use integration_tests::learner::{Received, TestLearner};
 use integration_tests::observer::{Observer, distinct, policy_versions, receive_until};
-use integration_tests::{controller_binary, learner_binary, real_time_config, unique_prefix};
+use integration_tests::{
+    controller_binary, learner_binary, real_time_config, real_time_train, serve, unique_prefix,
+};
 use rt_controller::clock::{Clock, MonotonicClock};
 use shared::msg::{EpisodeFlags, EpisodeSummary};
 
@@ -35,36 +38,6 @@ fn port(offset: u32) -> u32 {
     20_000 + (std::process::id() % 20_000) + offset
 }
 
-fn controller_command(hosts: &TwoHosts, prefix: &str, config: &Path, run_dir: &Path) -> Command {
-    let mut command = hosts.command(Side::Hand, controller_binary());
-    command
-        .args([
-            "train",
-            "--pace",
-            "real-time",
-            "--seed",
-            "2",
-            "--prefix",
-            prefix,
-        ])
-        .arg("--config")
-        .arg(config)
-        .arg("--run-dir")
-        .arg(run_dir);
-    command
-}
-
-fn learner_command(hosts: &TwoHosts, prefix: &str, config: &Path, run_dir: &Path) -> Command {
-    let mut command = hosts.command(Side::Workstation, learner_binary());
-    command
-        .args(["serve", "--prefix", prefix, "--config"])
-        .arg(config)
-        .arg("--run-dir")
-        .arg(run_dir)
-        .env("RAYON_NUM_THREADS", "1");
-    command
-}
-
 /// The workstation's end of the link alone (`learner link`), for loopback, where the link is
 /// cut by killing it.
 fn workstation_link(hosts: &TwoHosts, prefix: &str, endpoint: &str, certs: &Path) -> Running {
@@ -75,21 +48,9 @@ fn workstation_link(hosts: &TwoHosts, prefix: &str, endpoint: &str, certs: &Path
     Running::spawn(&mut command)
 }
 
-/// Ctrl-C to a child, as a terminal sends it; its stdout and stderr as one text.
-fn stop(mut child: Running) -> String {
-    if child.try_status().is_none() {
-        child.signal(libc::SIGINT);
-    }
-    let finished = child.finish(60 * S);
-    let notes: Vec<&String> = finished
-        .stdout
-        .iter()
-        .filter(|l| !l.starts_with("episode "))
-        .collect();
-    format!(
-        "{}; notes {notes:?}; stderr:\n{}",
-        finished.status, finished.stderr
-    )
+/// Ctrl-C to a child, as a terminal sends it; what it said.
+fn stop(child: Running) -> String {
+    child.interrupt(60 * S)
 }
 
 /// The number after `label` in the link's statistics line for `channel` (`episodes: sent 3,
@@ -133,11 +94,21 @@ fn weights_come_back_across_the_link_and_training_survives_a_cut() {
     // A third party on the hand's services: it sees every episode the loop plays, cut or not.
     let observer = Observer::open(&hand_prefix);
     let mut controller = Running::spawn(
-        controller_command(&hosts, &hand_prefix, &config, &dir.path().join("hand"))
-            .args(["--listen", &endpoint, "--certs"])
-            .arg(certs.join("hand")),
+        real_time_train(
+            hosts.command(Side::Hand, controller_binary()),
+            &hand_prefix,
+            &config,
+            &dir.path().join("hand"),
+        )
+        .args(["--listen", &endpoint, "--certs"])
+        .arg(certs.join("hand")),
     );
-    let mut serve = learner_command(&hosts, &ws_prefix, &config, &dir.path().join("ws"));
+    let mut serve = serve(
+        hosts.command(Side::Workstation, learner_binary()),
+        &ws_prefix,
+        &config,
+        &dir.path().join("ws"),
+    );
     let mut ws_link = None;
     if hosts.isolated() {
         serve
@@ -301,6 +272,57 @@ fn weights_come_back_across_the_link_and_training_survives_a_cut() {
         missed_during == 0 || missed_before > 0,
         "{missed_during} episodes missed deadlines in the cut, none before"
     );
+
+    // Over the whole run, the link cost no deadline: a run of as many episodes with the
+    // learner on the same host missed at least as many.
+    let episodes = received.summaries.len();
+    let missed_with_link = missed(&received.summaries);
+    let missed_alone = missed_on_one_host(&config, dir.path(), episodes);
+    eprintln!(
+        "{episodes} episodes: {missed_with_link} missed deadlines with the link, {missed_alone} \
+         on one host"
+    );
+    assert!(
+        missed_with_link <= missed_alone,
+        "{missed_with_link} of {episodes} episodes missed deadlines with the link, \
+         {missed_alone} on one host"
+    );
+}
+
+/// The episodes that missed a deadline in a run of `episodes` episodes trained as the cut test
+/// trains, but with the learner on the same host, over iceoryx2 alone; stopped the same way.
+fn missed_on_one_host(config: &Path, dir: &Path, episodes: usize) -> usize {
+    let prefix = unique_prefix("link-one-host");
+    let run_dir = dir.join("one-host");
+    let observer = Observer::open(&prefix);
+    let mut learner = Running::spawn(&mut serve(
+        Command::new(learner_binary()),
+        &prefix,
+        config,
+        &run_dir,
+    ));
+    let mut controller = Running::spawn(&mut real_time_train(
+        Command::new(controller_binary()),
+        &prefix,
+        config,
+        &run_dir,
+    ));
+    let mut received = Received::default();
+    let played = receive_until(
+        &observer,
+        &mut received,
+        &mut [&mut controller, &mut learner],
+        TIMEOUT_NS,
+        |summaries| summaries.len() >= episodes,
+    );
+    let (controller_out, learner_out) = (stop(controller), stop(learner));
+    assert!(
+        played,
+        "{} of {episodes} episodes on one host; controller {controller_out}; learner \
+         {learner_out}",
+        received.summaries.len()
+    );
+    missed(&received.summaries[..episodes])
 }
 
 #[test]
@@ -323,9 +345,14 @@ fn a_peer_without_a_certificate_from_the_labs_ca_reads_nothing_and_pushes_no_wei
     let mut rogue_link =
         workstation_link(&hosts, &rogue_prefix, &endpoint, &foreign.join("intruder"));
     let mut controller = Running::spawn(
-        controller_command(&hosts, &hand_prefix, &config, &dir.path().join("hand"))
-            .args(["--episodes", "8", "--listen", &endpoint, "--certs"])
-            .arg(lab.join("hand")),
+        real_time_train(
+            hosts.command(Side::Hand, controller_binary()),
+            &hand_prefix,
+            &config,
+            &dir.path().join("hand"),
+        )
+        .args(["--episodes", "8", "--listen", &endpoint, "--certs"])
+        .arg(lab.join("hand")),
     );
     let mut hand = Received::default();
     let mut rogue = Received::default();

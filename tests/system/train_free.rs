@@ -15,7 +15,9 @@ use std::process::Command;
 use integration_tests::child::Running;
 use integration_tests::learner::Received;
 use integration_tests::observer::{Observer, distinct, policy_versions, receive_until};
-use integration_tests::{controller_binary, learner_binary, real_time_config, unique_prefix};
+use integration_tests::{
+    controller_binary, learner_binary, real_time_config, real_time_train, serve, unique_prefix,
+};
 use shared::msg::EpisodeFlags;
 
 const S: u64 = 1_000_000_000;
@@ -23,13 +25,7 @@ const S: u64 = 1_000_000_000;
 const TIMEOUT_NS: u64 = 240 * S;
 
 fn learner(prefix: &str, config: &Path, run_dir: &Path, resume: bool) -> Running {
-    let mut command = Command::new(learner_binary());
-    command
-        .args(["serve", "--prefix", prefix, "--config"])
-        .arg(config)
-        .arg("--run-dir")
-        .arg(run_dir)
-        .env("RAYON_NUM_THREADS", "1");
+    let mut command = serve(Command::new(learner_binary()), prefix, config, run_dir);
     if resume {
         command.arg("--resume").arg(run_dir);
     }
@@ -37,45 +33,19 @@ fn learner(prefix: &str, config: &Path, run_dir: &Path, resume: bool) -> Running
 }
 
 fn controller(prefix: &str, config: &Path, run_dir: &Path) -> Running {
-    Running::spawn(
-        Command::new(controller_binary())
-            .args([
-                "train",
-                "--pace",
-                "real-time",
-                "--seed",
-                "2",
-                "--prefix",
-                prefix,
-            ])
-            .arg("--config")
-            .arg(config)
-            .arg("--run-dir")
-            .arg(run_dir),
-    )
+    Running::spawn(&mut real_time_train(
+        Command::new(controller_binary()),
+        prefix,
+        config,
+        run_dir,
+    ))
 }
 
 /// Ctrl-C to both, as a terminal sends it; what each said, for the failure messages.
-fn stop(mut children: Vec<Running>) -> Vec<String> {
-    for child in &mut children {
-        if child.try_status().is_none() {
-            child.signal(libc::SIGINT);
-        }
-    }
+fn stop(children: Vec<Running>) -> Vec<String> {
     children
         .into_iter()
-        .map(|child| {
-            let finished = child.finish(60 * S);
-            let notes: Vec<&String> = finished
-                .stdout
-                .iter()
-                .filter(|l| !l.starts_with("episode "))
-                .collect();
-            format!(
-                "{}; notes {notes:?}; stderr:\n{}",
-                finished.status, finished.stderr
-            )
-        })
+        .map(|child| child.interrupt(60 * S))
         .collect()
 }
 
