@@ -115,34 +115,27 @@ struct Tunnels {
 /// The services the figures time, created under `prefix` on `node` before `measure` opens them,
 /// with one publisher and one subscriber more than soundtap's own: every service iceoryx2's
 /// tunnel bridges needs both, on each host, and soundtap sizes its ports exactly. The rest of
-/// each service is as `services::transitions` and `services::weights` make it, so that they
-/// open these.
+/// each service is soundtap's, so that `services::transitions` and `services::weights` open
+/// these.
 type TunnelServices = (
     services::PubSubService<ipc::Service, Transition>,
     services::PubSubService<ipc::Service, [f32], WeightsHeader>,
 );
 
 fn services_for_tunnel(node: &Node<ipc::Service>, prefix: &str) -> Result<TunnelServices> {
-    let transitions = node
-        .service_builder(&services::service_name(prefix, ServiceKind::Transitions)?)
-        .publish_subscribe::<Transition>()
-        .subscriber_max_buffer_size(TRANSITIONS_BUFFER_DEFAULT)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .max_publishers(2)
-        .max_subscribers(3)
-        .create()?;
-    let weights = node
-        .service_builder(&services::service_name(prefix, ServiceKind::Weights)?)
-        .publish_subscribe::<[f32]>()
-        .user_header::<WeightsHeader>()
-        .history_size(1)
-        .subscriber_max_buffer_size(1)
-        .subscriber_max_borrowed_samples(1)
-        .enable_safe_overflow(true)
-        .max_publishers(2)
-        .max_subscribers(3)
-        .create()?;
+    let transitions = services::transitions_builder(
+        node,
+        &services::service_name(prefix, ServiceKind::Transitions)?,
+        TRANSITIONS_BUFFER_DEFAULT,
+    )
+    .max_publishers(2)
+    .max_subscribers(3)
+    .create()?;
+    let weights =
+        services::weights_builder(node, &services::service_name(prefix, ServiceKind::Weights)?)
+            .max_publishers(2)
+            .max_subscribers(3)
+            .create()?;
     Ok((transitions, weights))
 }
 

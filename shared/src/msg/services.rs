@@ -27,7 +27,7 @@ use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::{
-    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+    Builder as PubSubBuilder, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::service::service_name::ServiceNameError;
@@ -194,15 +194,26 @@ pub fn transitions<S: Service>(
 ) -> Result<PubSubService<S, Transition>, ServiceError> {
     let kind = ServiceKind::Transitions;
     let name = service_name(prefix, kind)?;
-    node.service_builder(&name)
+    transitions_builder(node, &name, buffer_size)
+        .open_or_create()
+        .map_err(|source| pub_sub_error(kind, &name, source))
+}
+
+/// The transitions service named `name` with all its attributes, not yet opened: what
+/// [`transitions`] opens, and what a relay that needs more ports than soundtap's own raises them
+/// on before creating it.
+pub fn transitions_builder<S: Service>(
+    node: &Node<S>,
+    name: &ServiceName,
+    buffer_size: usize,
+) -> PubSubBuilder<Transition, (), S> {
+    node.service_builder(name)
         .publish_subscribe::<Transition>()
         .subscriber_max_buffer_size(buffer_size)
         .history_size(0)
         .enable_safe_overflow(true)
         .max_publishers(1)
         .max_subscribers(2)
-        .open_or_create()
-        .map_err(|source| pub_sub_error(kind, &name, source))
 }
 
 /// The event that wakes the learner when transitions are waiting.
@@ -250,7 +261,18 @@ pub fn weights<S: Service>(
 ) -> Result<PubSubService<S, [f32], WeightsHeader>, ServiceError> {
     let kind = ServiceKind::Weights;
     let name = service_name(prefix, kind)?;
-    node.service_builder(&name)
+    weights_builder(node, &name)
+        .open_or_create()
+        .map_err(|source| pub_sub_error(kind, &name, source))
+}
+
+/// The weights service named `name` with all its attributes, not yet opened (see
+/// [`transitions_builder`]).
+pub fn weights_builder<S: Service>(
+    node: &Node<S>,
+    name: &ServiceName,
+) -> PubSubBuilder<[f32], WeightsHeader, S> {
+    node.service_builder(name)
         .publish_subscribe::<[f32]>()
         .user_header::<WeightsHeader>()
         .history_size(1)
@@ -259,8 +281,6 @@ pub fn weights<S: Service>(
         .enable_safe_overflow(true)
         .max_publishers(1)
         .max_subscribers(2)
-        .open_or_create()
-        .map_err(|source| pub_sub_error(kind, &name, source))
 }
 
 /// The learner's weights publisher, able to loan slices of `n_params` floats
