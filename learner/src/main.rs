@@ -165,16 +165,9 @@ struct ConnectArgs {
     /// `rt-controller train --listen` listens on, e.g. tls/hand-pc.lab:7447.
     #[arg(long, value_name = "tls/HOST:PORT", requires = "certs")]
     connect: Option<String>,
-    /// This host's lab certificates: a directory made by scripts/make-link-certs (ca.pem,
-    /// host.pem, host.key). Only a peer with a certificate from the same CA is accepted.
-    #[arg(long, value_name = "DIR")]
-    certs: Option<PathBuf>,
-    /// Tests: delay every sample this end sends by this long (ms), as a slow network would.
-    #[arg(long, value_name = "MS", default_value_t = 0.0)]
-    link_delay_ms: f64,
-    /// Tests: drop this share (0 to 1) of the samples this end sends, as a lossy network would.
-    #[arg(long, value_name = "SHARE", default_value_t = 0.0)]
-    link_loss: f64,
+    /// This host's certificates and the faults a test injects.
+    #[command(flatten)]
+    end: shared::link::EndArgs,
 }
 
 #[derive(Debug, clap::Args)]
@@ -393,7 +386,7 @@ impl ConnectArgs {
         prefix: &str,
         settings: Option<&Settings>,
     ) -> Result<Option<shared::link::LinkOptions>> {
-        let (Some(connect), Some(certs)) = (&self.connect, &self.certs) else {
+        let Some(connect) = &self.connect else {
             return Ok(None);
         };
         let default;
@@ -404,21 +397,13 @@ impl ConnectArgs {
                 &default
             }
         };
-        Ok(Some(shared::link::LinkOptions {
-            role: shared::link::LinkRole::Workstation,
-            endpoint: shared::link::LinkEndpoint::parse(connect)?,
-            certs: shared::link::CertificateDir::open(certs)?,
-            prefix: prefix.to_owned(),
-            transitions_buffer_len: settings.ipc.transitions_buffer_len as usize,
-            layout: settings.policy_layout(),
-            host: shared::link::local_host_name(),
-            faults: shared::link::InjectedFaults {
-                delay_ms: self.link_delay_ms,
-                loss: self.link_loss,
-                seed: 1,
-            },
-            clock: learner::clock::monotonic_ns,
-        }))
+        Ok(Some(self.end.options(
+            shared::link::LinkRole::Workstation,
+            connect,
+            prefix,
+            settings,
+            learner::clock::monotonic_ns,
+        )?))
     }
 }
 

@@ -7,15 +7,12 @@
 //! come back onto this host's iceoryx2 services, where the controller validates the weights as
 //! it validates a local learner's. The loop never waits on it.
 
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::Context;
 use shared::config::Settings;
-use shared::link::{
-    CertificateDir, InjectedFaults, LinkEndpoint, LinkOptions, LinkRole, local_host_name,
-};
+use shared::link::{EndArgs, LinkOptions, LinkRole};
 
 use super::options::SettingsArgs;
 use crate::clock::MonotonicClock;
@@ -27,43 +24,25 @@ pub struct ListenArgs {
     /// e.g. tls/0.0.0.0:7447; the workstation runs `learner serve --connect tls/THIS-HOST:7447`.
     #[arg(long, value_name = "tls/HOST:PORT", requires = "certs")]
     pub listen: Option<String>,
-    /// This host's lab certificates: a directory made by scripts/make-link-certs (ca.pem,
-    /// host.pem, host.key). Only a peer with a certificate from the same CA is accepted.
-    #[arg(long, value_name = "DIR")]
-    pub certs: Option<PathBuf>,
-    /// Tests: delay every sample this end sends by this long (ms), as a slow network would.
-    #[arg(long, value_name = "MS", default_value_t = 0.0)]
-    pub link_delay_ms: f64,
-    /// Tests: drop this share (0 to 1) of the samples this end sends, as a lossy network would.
-    #[arg(long, value_name = "SHARE", default_value_t = 0.0)]
-    pub link_loss: f64,
+    /// This host's certificates and the faults a test injects.
+    #[command(flatten)]
+    pub end: EndArgs,
 }
 
 impl ListenArgs {
     /// The link these arguments ask for, for the services of `settings`; `None` without
     /// `--listen`.
     pub fn options(&self, settings: &Settings) -> anyhow::Result<Option<LinkOptions>> {
-        let (Some(listen), Some(certs)) = (&self.listen, &self.certs) else {
+        let Some(listen) = &self.listen else {
             return Ok(None);
         };
-        if !(0.0..1.0).contains(&self.link_loss) || !self.link_delay_ms.is_finite() {
-            anyhow::bail!("--link-loss must lie in [0, 1) and --link-delay-ms be finite");
-        }
-        Ok(Some(LinkOptions {
-            role: LinkRole::Hand,
-            endpoint: LinkEndpoint::parse(listen)?,
-            certs: CertificateDir::open(certs)?,
-            prefix: settings.ipc.service_prefix.clone(),
-            transitions_buffer_len: settings.ipc.transitions_buffer_len as usize,
-            layout: settings.policy_layout(),
-            host: local_host_name(),
-            faults: InjectedFaults {
-                delay_ms: self.link_delay_ms.max(0.0),
-                loss: self.link_loss,
-                seed: 1,
-            },
-            clock: MonotonicClock::read_ns,
-        }))
+        Ok(Some(self.end.options(
+            LinkRole::Hand,
+            listen,
+            &settings.ipc.service_prefix,
+            settings,
+            MonotonicClock::read_ns,
+        )?))
     }
 }
 

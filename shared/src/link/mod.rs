@@ -19,6 +19,8 @@
 //! receiver counts what never arrived, from gaps in the numbering. A sample Zenoh accepted and
 //! then lost on a dying connection is invisible to the sender; the receiver counts it.
 
+#[cfg(feature = "cli")]
+pub mod args;
 pub mod faults;
 pub mod hello;
 pub mod local;
@@ -38,6 +40,8 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 
+#[cfg(feature = "cli")]
+pub use args::EndArgs;
 pub use faults::InjectedFaults;
 pub use hello::{Hello, LinkRole};
 pub use session::{CertificateDir, LinkEndpoint, SessionError};
@@ -94,6 +98,22 @@ pub enum LinkError {
     /// A local iceoryx2 port failed.
     #[error(transparent)]
     Local(#[from] LocalError),
+    /// An endpoint was given without the host's certificates.
+    #[error(
+        "the link needs this host's certificates: --certs DIR (made by scripts/make-link-certs)"
+    )]
+    NoCertificates,
+    /// Injected faults out of range.
+    #[error(
+        "cannot inject {delay_ms} ms of delay and a loss of {loss}: the delay must be finite and \
+         not negative, the loss in [0, 1)"
+    )]
+    Faults {
+        /// The delay asked for (ms).
+        delay_ms: f64,
+        /// The loss asked for.
+        loss: f64,
+    },
     /// The link's thread could not start, or panicked.
     #[error("the link thread {0}")]
     Thread(&'static str),
