@@ -7,7 +7,8 @@
 //! (root), else loopback ([`TwoHosts`] says which on stderr). Delay and loss, where a test needs
 //! them, are injected inside the link: this machine's kernel has no netem.
 //!
-//! - Weights come back across and versions rise; the link is cut for longer than its lease and
+//! - On a slow and lossy link (20 ms and 5 % loss injected on each end), weights come back
+//!   across and versions rise; the link is cut for longer than its lease and
 //!   restored; training goes on, the loop kept its period throughout (the episodes in the cut
 //!   follow each other as those before it did, with no missed deadline the ones before did not
 //!   have), and the episodes lost in the cut are counted on both sides. A run of as many
@@ -32,19 +33,30 @@ const S: u64 = 1_000_000_000;
 const TIMEOUT_NS: u64 = 240 * S;
 /// How long the link stays cut: more than its 2 s lease, so the session dies and comes back.
 const CUT_NS: u64 = 6 * S;
+/// The slow, lossy network of the cut test, injected by each end on what it sends: 20 ms one
+/// way, and 1 sample in 20 lost. A sample carries up to 64 of the controller's transitions,
+/// about an episode's worth as the controller publishes them, and a lost transition costs the
+/// learner its whole episode.
+const SLOW_LINK: [&str; 4] = ["--link-delay-ms", "20", "--link-loss", "0.05"];
 
 /// A TCP port for this test process's link.
 fn port(offset: u32) -> u32 {
     20_000 + (std::process::id() % 20_000) + offset
 }
 
-/// The workstation's end of the link alone (`learner link`), for loopback, where the link is
-/// cut by killing it.
-fn workstation_link(hosts: &TwoHosts, prefix: &str, endpoint: &str, certs: &Path) -> Running {
+/// The workstation's end of the link alone (`learner link`), with `faults` injected: for
+/// loopback, where the link is cut by killing it, and for the intruder.
+fn workstation_link(
+    hosts: &TwoHosts,
+    prefix: &str,
+    (endpoint, certs): (&str, &Path),
+    faults: &[&str],
+) -> Running {
     let mut command = hosts.command(Side::Workstation, learner_binary());
     command
         .args(["link", "--prefix", prefix, "--connect", endpoint, "--certs"])
-        .arg(certs);
+        .arg(certs)
+        .args(faults);
     Running::spawn(&mut command)
 }
 
@@ -78,7 +90,7 @@ fn missed(summaries: &[EpisodeSummary]) -> usize {
 }
 
 #[test]
-fn weights_come_back_across_the_link_and_training_survives_a_cut() {
+fn weights_come_back_across_a_slow_lossy_link_and_training_survives_a_cut() {
     let hosts = TwoHosts::set_up();
     let dir = tempfile::tempdir().unwrap();
     let certs = lab_certificates(
@@ -101,7 +113,8 @@ fn weights_come_back_across_the_link_and_training_survives_a_cut() {
             &dir.path().join("hand"),
         )
         .args(["--listen", &endpoint, "--certs"])
-        .arg(certs.join("hand")),
+        .arg(certs.join("hand"))
+        .args(SLOW_LINK),
     );
     let mut serve = serve(
         hosts.command(Side::Workstation, learner_binary()),
@@ -113,13 +126,14 @@ fn weights_come_back_across_the_link_and_training_survives_a_cut() {
     if hosts.isolated() {
         serve
             .args(["--connect", &endpoint, "--certs"])
-            .arg(certs.join("workstation"));
+            .arg(certs.join("workstation"))
+            .args(SLOW_LINK);
     } else {
         ws_link = Some(workstation_link(
             &hosts,
             &ws_prefix,
-            &endpoint,
-            &certs.join("workstation"),
+            (&endpoint, &certs.join("workstation")),
+            &SLOW_LINK,
         ));
     }
     let mut serve = Running::spawn(&mut serve);
@@ -162,8 +176,8 @@ fn weights_come_back_across_the_link_and_training_survives_a_cut() {
         ws_link = Some(workstation_link(
             &hosts,
             &ws_prefix,
-            &endpoint,
-            &certs.join("workstation"),
+            (&endpoint, &certs.join("workstation")),
+            &SLOW_LINK,
         ));
     }
     let cut_end_ns = clock.now_ns();
@@ -213,6 +227,10 @@ fn weights_come_back_across_the_link_and_training_survives_a_cut() {
     // The loss is counted on both sides: the hand did not send the episodes of the cut, the
     // learner saw the holes in their numbers.
     let not_sent = link_count(&controller_out, "episodes", "not sent while down").unwrap_or(0);
+    let injected: Vec<u64> = ["transitions", "episodes"]
+        .iter()
+        .map(|channel| link_count(&controller_out, channel, "injected loss").unwrap_or(0))
+        .collect();
     let missing: u64 = learner_out
         .lines()
         .find_map(|l| {
@@ -260,9 +278,11 @@ fn weights_come_back_across_the_link_and_training_survives_a_cut() {
     eprintln!(
         "{in_cut} episodes in the cut, longest start-to-start {:.2} s (before: {:.2} s); missed \
          deadlines in {missed_during} (before: {missed_before}); {not_sent} not sent, {missing} \
-         missing at the learner",
+         missing at the learner; lost to the injected loss: {} transitions, {} episodes",
         longest_during as f64 / 1e9,
-        longest_before as f64 / 1e9
+        longest_before as f64 / 1e9,
+        injected[0],
+        injected[1]
     );
     assert!(
         longest_during <= longest_before + longest_before / 5,
@@ -342,8 +362,12 @@ fn a_peer_without_a_certificate_from_the_labs_ca_reads_nothing_and_pushes_no_wei
     );
     let weights = shared::policy::PolicyWeights::initial(layout, 3).unwrap();
     let rogue_learner = TestLearner::open(&rogue_prefix, layout.n_params());
-    let mut rogue_link =
-        workstation_link(&hosts, &rogue_prefix, &endpoint, &foreign.join("intruder"));
+    let mut rogue_link = workstation_link(
+        &hosts,
+        &rogue_prefix,
+        (&endpoint, &foreign.join("intruder")),
+        &[],
+    );
     let mut controller = Running::spawn(
         real_time_train(
             hosts.command(Side::Hand, controller_binary()),
