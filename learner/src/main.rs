@@ -365,7 +365,10 @@ fn run_serve(args: &ServeArgs) -> Result<()> {
         .with_context(|| format!("learner serve in {}", args.session.run_dir.display()));
     bar.finish_and_clear();
     if let Some(link) = link {
-        eprintln!("link: {}", link.finish().context("the link")?);
+        eprintln!(
+            "link: {}",
+            link.finish().context("the link")?.final_report()
+        );
     }
     let summary = served?;
     print_end(&summary.session);
@@ -426,7 +429,7 @@ fn run_link(args: &LinkArgs) -> Result<()> {
     );
     let stats = shared::link::run(&options, &stop, &mut |stats| eprintln!("link: {stats}"))
         .context("learner link")?;
-    eprintln!("link stopped: {stats}");
+    eprintln!("link stopped: {}", stats.final_report());
     Ok(())
 }
 

@@ -243,6 +243,11 @@ fn weights_come_back_across_a_slow_lossy_link_and_training_survives_a_cut() {
         "not sent while down {not_sent}, missing at the learner {missing}; controller \
          {controller_out}; learner {learner_out}"
     );
+    // What the hand could not see, its summary says it could not.
+    assert!(
+        controller_out.contains(shared::link::UNSEEN_LOSSES),
+        "controller {controller_out}"
+    );
 
     // The loop kept its period and its deadlines through the cut: the episodes started in
     // the cut follow each other as those before it did, and none missed a deadline that the

@@ -83,6 +83,6 @@ pub fn run(args: &LinkArgs) -> anyhow::Result<()> {
     );
     let stats = shared::link::run(&options, &stop, &mut |stats| eprintln!("link: {stats}"))
         .context("rt-controller link")?;
-    eprintln!("link stopped: {stats}");
+    eprintln!("link stopped: {}", stats.final_report());
     Ok(())
 }

@@ -130,7 +130,10 @@ pub fn run_until(args: &TrainArgs, stop: StopFlag) -> anyhow::Result<TrainSummar
         .transpose()?;
     let trained = train_with(args, options, stop);
     if let Some(link) = link {
-        println!("link: {}", link.finish().context("the link")?);
+        println!(
+            "link: {}",
+            link.finish().context("the link")?.final_report()
+        );
     }
     trained
 }

@@ -175,7 +175,16 @@ impl LinkStats {
         let i = channel.index();
         self.dropped_unconnected[i] + self.dropped_injected[i] + self.lost[i].items
     }
+
+    /// The end-of-run report: these counts, and what they cannot hold ([`UNSEEN_LOSSES`]).
+    pub fn final_report(&self) -> String {
+        format!("{self}. {UNSEEN_LOSSES}")
+    }
 }
+
+/// What no end's counts can hold, said with every end-of-run report.
+pub const UNSEEN_LOSSES: &str = "Not counted by the sending end: samples Zenoh had taken when a \
+     connection died; the receiving end counts them as missing on arrival";
 
 impl fmt::Display for LinkStats {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
