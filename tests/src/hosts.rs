@@ -118,6 +118,44 @@ impl TwoHosts {
     }
 }
 
+impl TwoHosts {
+    /// Delays and drops what each host sends on its end of the veth pair with netem (`tc qdisc
+    /// add ... netem delay DELAY_MS loss LOSS_PERCENT%`), where the kernel has it; false, with
+    /// nothing changed, where it does not (no `sch_netem`) or on loopback.
+    pub fn netem(&self, delay_ms: u32, loss_percent: f64) -> bool {
+        let Some((hand, ws, veth_hand)) = &self.namespaces else {
+            return false;
+        };
+        let veth_ws = veth_hand.replacen("vh", "vw", 1);
+        let ends = [
+            (hand.as_str(), veth_hand.as_str()),
+            (ws.as_str(), veth_ws.as_str()),
+        ];
+        let tc = |namespace: &str, args: &[&str]| {
+            Command::new("ip")
+                .args(["netns", "exec", namespace, "tc", "qdisc"])
+                .args(args)
+                .output()
+                .is_ok_and(|out| out.status.success())
+        };
+        let (delay, loss) = (format!("{delay_ms}ms"), format!("{loss_percent}%"));
+        let added = ends.iter().all(|(namespace, dev)| {
+            tc(
+                namespace,
+                &[
+                    "add", "dev", dev, "root", "netem", "delay", &delay, "loss", &loss,
+                ],
+            )
+        });
+        if !added {
+            for (namespace, dev) in ends {
+                tc(namespace, &["del", "dev", dev, "root"]);
+            }
+        }
+        added
+    }
+}
+
 impl Drop for TwoHosts {
     fn drop(&mut self) {
         if let Some((hand, ws, _)) = &self.namespaces {

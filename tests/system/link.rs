@@ -4,10 +4,11 @@
 //! pace without lockstep, as on a hand.
 //!
 //! The hosts are two network namespaces joined by a veth pair where the machine allows it
-//! (root), else loopback ([`TwoHosts`] says which on stderr). Delay and loss, where a test needs
-//! them, are injected inside the link: this machine's kernel has no netem.
+//! (root), else loopback ([`TwoHosts`] says which on stderr). Delay and loss come from netem on
+//! the veth pair where the kernel has it, else each end of the link injects them on what it
+//! sends (this project's build machine has no `sch_netem`); the test says which on stderr.
 //!
-//! - On a slow and lossy link (20 ms and 5 % loss injected on each end), weights come back
+//! - On a slow and lossy link (20 ms and 5 % loss each way), weights come back
 //!   across and versions rise; the link is cut for longer than its lease and
 //!   restored; training goes on, the loop kept its period throughout (the episodes in the cut
 //!   follow each other as those before it did, with no missed deadline the ones before did not
@@ -33,8 +34,8 @@ const S: u64 = 1_000_000_000;
 const TIMEOUT_NS: u64 = 240 * S;
 /// How long the link stays cut: more than its 2 s lease, so the session dies and comes back.
 const CUT_NS: u64 = 6 * S;
-/// The slow, lossy network of the cut test, injected by each end on what it sends: 20 ms one
-/// way, and 1 sample in 20 lost. A sample carries up to 64 of the controller's transitions,
+/// The slow, lossy network of the cut test where the machine has no netem, injected by each end
+/// on what it sends: 20 ms one way, and 1 sample in 20 lost. A sample carries up to 64 of the controller's transitions,
 /// about an episode's worth as the controller publishes them, and a lost transition costs the
 /// learner its whole episode.
 const SLOW_LINK: [&str; 4] = ["--link-delay-ms", "20", "--link-loss", "0.05"];
@@ -92,6 +93,16 @@ fn missed(summaries: &[EpisodeSummary]) -> usize {
 #[test]
 fn weights_come_back_across_a_slow_lossy_link_and_training_survives_a_cut() {
     let hosts = TwoHosts::set_up();
+    let faults: &[&str] = if hosts.netem(20, 5.0) {
+        eprintln!("delay and loss: netem on the veth pair, 20 ms and 5 % each way");
+        &[]
+    } else {
+        eprintln!(
+            "delay and loss: no netem here, so each end injects them inside the link ({})",
+            SLOW_LINK.join(" ")
+        );
+        &SLOW_LINK
+    };
     let dir = tempfile::tempdir().unwrap();
     let certs = lab_certificates(
         &dir.path().join("certs"),
@@ -114,7 +125,7 @@ fn weights_come_back_across_a_slow_lossy_link_and_training_survives_a_cut() {
         )
         .args(["--listen", &endpoint, "--certs"])
         .arg(certs.join("hand"))
-        .args(SLOW_LINK),
+        .args(faults),
     );
     let mut serve = serve(
         hosts.command(Side::Workstation, learner_binary()),
@@ -127,13 +138,13 @@ fn weights_come_back_across_a_slow_lossy_link_and_training_survives_a_cut() {
         serve
             .args(["--connect", &endpoint, "--certs"])
             .arg(certs.join("workstation"))
-            .args(SLOW_LINK);
+            .args(faults);
     } else {
         ws_link = Some(workstation_link(
             &hosts,
             &ws_prefix,
             (&endpoint, &certs.join("workstation")),
-            &SLOW_LINK,
+            faults,
         ));
     }
     let mut serve = Running::spawn(&mut serve);
@@ -177,7 +188,7 @@ fn weights_come_back_across_a_slow_lossy_link_and_training_survives_a_cut() {
             &hosts,
             &ws_prefix,
             (&endpoint, &certs.join("workstation")),
-            &SLOW_LINK,
+            faults,
         ));
     }
     let cut_end_ns = clock.now_ns();
