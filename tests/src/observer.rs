@@ -267,6 +267,14 @@ pub fn distinct(versions: &[u64]) -> Vec<u64> {
     out
 }
 
+/// How many distinct policy versions newer than `before` played the `summaries`' episodes.
+pub fn versions_newer_than(summaries: &[EpisodeSummary], before: u64) -> usize {
+    distinct(&policy_versions(summaries))
+        .iter()
+        .filter(|&&v| v > before)
+        .count()
+}
+
 /// Receives on `observer` into `received` until `done` holds for the summaries (true), one of
 /// `children` has exited or `timeout_ns` passes (false).
 pub fn receive_until(

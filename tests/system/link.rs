@@ -22,7 +22,9 @@ use std::process::Command;
 use integration_tests::child::Running;
 use integration_tests::hosts::{Side, TwoHosts, lab_certificates};
 use integration_tests::learner::{Received, TestLearner};
-use integration_tests::observer::{Observer, distinct, policy_versions, receive_until};
+use integration_tests::observer::{
+    Observer, distinct, policy_versions, receive_until, versions_newer_than,
+};
 use integration_tests::{
     controller_binary, learner_binary, real_time_config, real_time_train, serve, unique_prefix,
 };
@@ -199,13 +201,7 @@ fn weights_come_back_across_a_slow_lossy_link_and_training_survives_a_cut() {
         &mut received,
         &mut [&mut controller, &mut serve],
         TIMEOUT_NS,
-        |summaries| {
-            distinct(&policy_versions(summaries))
-                .iter()
-                .filter(|&&v| v > before)
-                .count()
-                >= 2
-        },
+        |summaries| versions_newer_than(summaries, before) >= 2,
     );
     eprintln!(
         "{:.0} s: training went on to {:?}; stopping",

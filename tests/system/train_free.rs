@@ -14,7 +14,9 @@ use std::process::Command;
 
 use integration_tests::child::Running;
 use integration_tests::learner::Received;
-use integration_tests::observer::{Observer, distinct, policy_versions, receive_until};
+use integration_tests::observer::{
+    Observer, distinct, policy_versions, receive_until, versions_newer_than,
+};
 use integration_tests::{
     controller_binary, learner_binary, real_time_config, real_time_train, serve, unique_prefix,
 };
@@ -128,13 +130,7 @@ fn a_learner_killed_with_sigkill_and_resumed_keeps_training_the_controller() {
         &mut received,
         &mut [&mut resumed, &mut controller],
         TIMEOUT_NS,
-        |summaries| {
-            distinct(&policy_versions(summaries))
-                .iter()
-                .filter(|&&v| v > before)
-                .count()
-                >= 2
-        },
+        |summaries| versions_newer_than(summaries, before) >= 2,
     );
     let outcomes = stop(vec![controller, resumed]);
     let versions = policy_versions(&received.summaries);
