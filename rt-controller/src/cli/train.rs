@@ -17,6 +17,12 @@
 //!
 //! Progress: a bar on a terminal, else one line per episode on stdout.
 //!
+//! # The rig's fit
+//! A warm start whose calibration finished writes the rig's loudness and lead models to
+//! `RUN_DIR/rig-fit.toml` ([`crate::warm_start::RigFit`]). `--rig-fit FILE` starts a later
+//! warm start on the same rig from them: its strokes are set before the first probe and the
+//! loudness slope is not measured again, so its probes only confirm or correct the script.
+//!
 //! # The initial policy
 //! `--policy FILE` starts from a policy file, played from the first episode. Its layout must be
 //! the settings' (the learner's weights follow the settings), else the run is refused naming both
@@ -39,6 +45,7 @@ use crate::training::TrainSummary;
 use crate::training::launch::PreparedRun;
 use crate::training::session::heard_offset_note;
 use crate::training::setup::{TrainOptions, enter_realtime};
+use crate::warm_start::{RIG_FIT_FILE, RigFit};
 
 /// Options of `train`.
 #[derive(Debug, Clone, clap::Args)]
@@ -80,6 +87,11 @@ pub struct TrainArgs {
     /// they arrive.
     #[arg(long)]
     pub lockstep: bool,
+    /// Start the warm start from the rig's models an earlier calibration on this rig wrote
+    /// (RUN_DIR/rig-fit.toml): every stroke is set from them before the first probe, and the
+    /// loudness slope is not measured again. Every finished calibration writes its own.
+    #[arg(long, value_name = "FILE")]
+    pub rig_fit: Option<PathBuf>,
     /// A learner on another host: the link's end on this host (`--listen`, `--certs`).
     #[command(flatten)]
     pub link: ListenArgs,
@@ -99,6 +111,12 @@ impl TrainArgs {
             pace: self.devices.pace,
             policy: self.policy.clone(),
             lockstep: self.lockstep,
+            rig_fit: self
+                .rig_fit
+                .as_deref()
+                .map(RigFit::load)
+                .transpose()
+                .context("the warm start's --rig-fit")?,
         })
     }
 }
@@ -168,10 +186,16 @@ fn train_with(
             eprintln!("warning: {warning}");
         }
     }
+    let run_dir = connected.run_dir().to_owned();
     let started = connected.start(stop)?;
     let progress = Progress::new(args.episodes, started.prefix(), started.outbox());
     let summary = started.train(&progress)?;
     progress.finish(&summary);
+    if let Some(fit) = &summary.rig_fit {
+        let path = run_dir.join(RIG_FIT_FILE);
+        fit.save(&path)?;
+        println!("the rig's fit: {}", path.display());
+    }
     Ok(summary)
 }
 

@@ -139,6 +139,15 @@ impl Evaluation<'_> {
                 "training rig: its full-speed tap peaks {:+.1} dB from the reference",
                 reach.full_speed_peak_error_db
             ));
+            if !reach.reachable {
+                observer.note(&format!(
+                    "training rig: {}",
+                    reach::out_of_reach(
+                        f64::from(reach.full_speed_peak_error_db),
+                        "its full-speed tap"
+                    )
+                ));
+            }
         }
         let played = play(&mut rig, self.episodes, observer);
         let shutdown = rig.session.shutdown();

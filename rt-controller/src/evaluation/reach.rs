@@ -1,6 +1,7 @@
 //! The reach probe: [`Evaluation::reach`] plays [`full_speed_probe`], the scripted tap at the
-//! velocity limit, and says in a [`Reach`] whether the rig can make the reference's level. It
-//! also finds the pad, as a lab touches it once before playing.
+//! velocity limit, and says in a [`Reach`] whether the rig can make the reference's level
+//! ([`out_of_reach`] says it when it cannot). It also finds the pad, as a lab touches it once
+//! before playing.
 
 use shared::config::ControlSettings;
 
@@ -39,6 +40,16 @@ impl Evaluation<'_> {
             reachable: error_db >= -rig.session.criterion().peak_error_db_max,
         }))
     }
+}
+
+/// Says that the reference's level is out of the rig's reach: `what` sounds `short_db` (dB,
+/// negative) from the reference's beat. `tap` and the warm start say it before or as they play.
+pub fn out_of_reach(short_db: f64, what: &str) -> String {
+    format!(
+        "the reference's level is out of reach on this rig: {what} sounds {short_db:+.1} dB \
+         from the reference's beat, beyond the success bound, so no episode can match it \
+         (record the reference softer, or move the microphone closer to the pad)"
+    )
 }
 
 /// The scripted probe of [`Evaluation::reach`]: one stroke from rest to the upper joint limit at

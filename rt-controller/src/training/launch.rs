@@ -298,6 +298,7 @@ mod tests {
             pace: Pace::Fast,
             policy: None,
             lockstep: false,
+            rig_fit: None,
         }
     }
 

@@ -138,7 +138,12 @@ pub fn train(
         plan.warm_start.as_mut(),
         MatchWindow::new(window_len),
     )?;
-    Ok(run.player.into_summary())
+    let mut summary = run.player.into_summary();
+    summary.rig_fit = plan
+        .warm_start
+        .as_ref()
+        .and_then(|warm| warm.calibrator.rig_fit());
+    Ok(summary)
 }
 
 /// A run in progress.

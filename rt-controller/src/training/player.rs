@@ -7,9 +7,10 @@ use super::TrainingObserver;
 use super::session::{Played, Session};
 use crate::control::EpisodeReport;
 use crate::control::scoring::WeightsSource;
+use crate::warm_start::RigFit;
 
 /// What a training run did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TrainSummary {
     /// Episodes played (published or dropped by a full queue), probes and demonstrations
     /// included: the hand's time.
@@ -30,6 +31,8 @@ pub struct TrainSummary {
     pub episodes_dropped: u64,
     /// True when a stop request ended the run.
     pub stopped: bool,
+    /// The rig's models as the run's last finished calibration measured them.
+    pub rig_fit: Option<RigFit>,
 }
 
 /// Plays episodes within a budget, polling a weights source between them.

@@ -23,6 +23,7 @@ use shared::reference::ReferenceTap;
 
 use super::warm_start::WarmStart;
 use super::{LearnerPace, TrainingObserver, TrainingPlan};
+use crate::evaluation::reach::out_of_reach;
 use crate::ipc::publisher::PublisherConfig;
 use crate::policy_slot::PolicySlot;
 use crate::realtime::{RealtimeWarning, lock_memory, set_fifo_priority};
@@ -30,7 +31,7 @@ use crate::rig::{AudioSpec, HandSpec, Pace};
 use crate::score::aim::ReferenceAim;
 use crate::score::attack::measure_strokes;
 use crate::sim::generated::BeatRules;
-use crate::warm_start::{CalibrationError, Calibrator};
+use crate::warm_start::{CalibrationError, Calibrator, RigFit};
 
 /// The reference played when none is given: the project's synthesised human single tap
 /// (`references/single_tap.wav`).
@@ -91,6 +92,8 @@ pub struct TrainOptions {
     pub policy: Option<PathBuf>,
     /// Wait for the learner between rollouts ([`LearnerPace::Lockstep`]).
     pub lockstep: bool,
+    /// The rig's models from an earlier calibration on it, which the warm start starts from.
+    pub rig_fit: Option<RigFit>,
 }
 
 /// The policy layout of the controller's slot: the settings' observation and the learner's
@@ -163,7 +166,21 @@ pub fn training_plan(
         let criterion = settings.success.criterion();
         match Calibrator::new(reference, aim, &settings.control, criterion) {
             Ok(calibrator) => Some(WarmStart {
-                calibrator,
+                calibrator: match &options.rig_fit {
+                    Some(fit) => {
+                        if let Some(short_db) = calibrator.short_by_fit_db(fit) {
+                            observer.note(&format!(
+                                "warm start: {}",
+                                out_of_reach(
+                                    short_db,
+                                    "by the rig fit, a stroke at the velocity limit"
+                                )
+                            ));
+                        }
+                        calibrator.starting_from(fit)
+                    }
+                    None => calibrator,
+                },
                 settings: settings.warm_start.clone(),
             }),
             Err(CalibrationError::Features(e)) => {

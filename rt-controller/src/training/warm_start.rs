@@ -10,6 +10,7 @@ use super::TrainingObserver;
 use super::player::EpisodePlayer;
 use super::session::Session;
 use crate::control::ScriptedEpisode;
+use crate::evaluation::reach::out_of_reach;
 use crate::warm_start::{Calibrator, ProbeOutcome};
 
 /// What the warm start of a run plays by.
@@ -70,6 +71,12 @@ pub fn calibrate(
             )
             .context("calibrating the scripted tap")?;
         observer.note(&describe_probe(probes, &probe));
+        if let Some(short_db) = probe.short_at_full_speed_db {
+            observer.note(&format!(
+                "warm start: {}",
+                out_of_reach(short_db, "a stroke at the velocity limit")
+            ));
+        }
     }
     let calibrated = calibrator.is_done();
     session.aim_attacks(&calibrator.aimed_attacks_s());

@@ -26,6 +26,11 @@
 //!
 //! A probe that succeeds (by [`EpisodeSummary::judge`]) leaves the script as it is; calibration
 //! is done after two successes in a row, once both slope probes were played.
+//!
+//! Started from a [`RigFit`] ([`Calibrator::starting_from`]), the slope probes are skipped:
+//! every stroke is set from the fit's models before the first probe, and a probe at a single
+//! probe moves the loudness model's level and keeps the fit's slope.
+//! A finished calibration gives its own fit ([`Calibrator::rig_fit`]).
 
 use shared::config::ControlSettings;
 use shared::features::{ClipAnalyzer, ClipFeatures, FeatureError};
@@ -33,6 +38,7 @@ use shared::msg::{EpisodeSummary, SuccessCriterion};
 use shared::reference::ReferenceTap;
 use thiserror::Error;
 
+use super::RigFit;
 use crate::score::aim::{ReferenceAim, ShiftWindow, landing_windows_s};
 use crate::score::attack::{StrokeSound, measure_strokes};
 use crate::script::{MAX_STROKES, ScriptedTap};
@@ -85,12 +91,18 @@ pub struct ProbeOutcome {
     pub worst_level_error_db: f64,
     /// The first stroke's fitted loudness exponent, once two speeds were heard.
     pub alpha: Option<f64>,
+    /// How far below the reference the quietest stroke played at the velocity limit fell (dB,
+    /// negative), when it fell short by more than the success bound: that beat's level is out
+    /// of the rig's reach.
+    pub short_at_full_speed_db: Option<f64>,
 }
 
-/// One stroke's loudness model: the `(log10 speed, peak dBFS)` of every probe it was heard in.
+/// One stroke's loudness model: the `(log10 speed, peak dBFS)` of every probe it was heard in,
+/// and the `(20 α, c)` of a rig fit it started from, if it did.
 #[derive(Debug, Clone, Default, PartialEq)]
 struct LevelModel {
     points: Vec<(f64, f64)>,
+    prior: Option<(f64, f64)>,
 }
 
 impl LevelModel {
@@ -100,7 +112,10 @@ impl LevelModel {
         }
     }
 
-    /// The fitted `(20 α, c)` of `peak = c + 20 α log10(v)`, once two speeds were heard.
+    /// The fitted `(20 α, c)` of `peak = c + 20 α log10(v)`. With a prior, its slope through
+    /// the probes heard (the prior itself when none was): the slope is the rig's, measured once
+    /// at speeds far apart, and the probes of one reference play nearly one speed, which would
+    /// fit a slope from noise. Without one, least squares once two speeds were heard.
     fn fit(&self) -> Option<(f64, f64)> {
         let n = self.points.len() as f64;
         let (sx, sy) = self
@@ -108,6 +123,13 @@ impl LevelModel {
             .iter()
             .fold((0.0, 0.0), |(sx, sy), (x, y)| (sx + x, sy + y));
         let (mx, my) = (sx / n.max(1.0), sy / n.max(1.0));
+        if let Some((slope, intercept)) = self.prior {
+            return Some(if self.points.is_empty() {
+                (slope, intercept)
+            } else {
+                (slope, my - slope * mx)
+            });
+        }
         let sxx: f64 = self.points.iter().map(|(x, _)| (x - mx).powi(2)).sum();
         if sxx < 1e-6 {
             return None;
@@ -135,6 +157,7 @@ pub struct Calibrator {
     lag_s: [f64; MAX_STROKES],
     travel_rad: f64,
     probes: u32,
+    slope_probes: u32,
     analyzer: ClipAnalyzer,
     features: ClipFeatures,
     criterion: SuccessCriterion,
@@ -177,6 +200,7 @@ impl Calibrator {
             lag_s: [0.0; MAX_STROKES],
             travel_rad: (control.angle_max_rad - control.rest_angle_rad).max(MIN_TRAVEL_RAD),
             probes: 0,
+            slope_probes: SLOPE_PROBES,
             analyzer: ClipAnalyzer::new(rate, max_len)?,
             features: ClipFeatures::with_capacity(max_len),
             criterion,
@@ -187,6 +211,59 @@ impl Calibrator {
         }
         sut.keep_strokes_in_order();
         Ok(sut)
+    }
+
+    /// This calibrator, with every stroke set from `fit` instead of the first probe's guess:
+    /// the speed its loudness model puts at the beat's level, the start its lead model puts at
+    /// the aimed attack. The slope probes are skipped.
+    pub fn starting_from(mut self, fit: &RigFit) -> Self {
+        let prior = (fit.level_slope_db_per_decade, fit.level_at_1_rad_s_dbfs);
+        for level in &mut self.levels {
+            level.prior = Some(prior);
+        }
+        self.lag_s = [fit.lag_s; MAX_STROKES];
+        self.travel_rad = fit.travel_rad.max(MIN_TRAVEL_RAD);
+        self.slope_probes = 0;
+        for (k, reference) in self.reference.iter().enumerate() {
+            if let Some(v) = self.script.speeds_rad_s.get_mut(k) {
+                *v = fit
+                    .speed_for(reference.peak_dbfs)
+                    .clamp(MIN_SPEED_RAD_S, self.max_speed_rad_s);
+            }
+        }
+        for k in 0..self.reference.len() {
+            self.aim_stroke(k, 0.0);
+        }
+        self.keep_strokes_in_order();
+        self
+    }
+
+    /// How far below the reference's level the quietest beat falls at the velocity limit by
+    /// `fit` (dB, negative), when by more than the success bound: the fit says, before any
+    /// probe, that the rig cannot make that beat's level.
+    pub fn short_by_fit_db(&self, fit: &RigFit) -> Option<f64> {
+        let full_speed_dbfs = fit.level_at_1_rad_s_dbfs
+            + fit.level_slope_db_per_decade * self.max_speed_rad_s.log10();
+        self.reference
+            .iter()
+            .map(|stroke| full_speed_dbfs - stroke.peak_dbfs)
+            .filter(|short| *short < -f64::from(self.criterion.peak_error_db_max))
+            .min_by(f64::total_cmp)
+    }
+
+    /// The rig's models as this calibration measured them on its first stroke, once it is done
+    /// ([`Calibrator::is_done`]); `None` before, or when the loudness model has no fit.
+    pub fn rig_fit(&self) -> Option<RigFit> {
+        if !self.is_done() {
+            return None;
+        }
+        let (slope, intercept) = self.levels.first()?.fit()?;
+        Some(RigFit {
+            level_slope_db_per_decade: slope,
+            level_at_1_rad_s_dbfs: intercept,
+            travel_rad: self.travel_rad,
+            lag_s: *self.lag_s.first()?,
+        })
     }
 
     /// The script to play next.
@@ -212,7 +289,7 @@ impl Calibrator {
 
     /// True once both slope probes were played and enough probes in a row have matched.
     pub fn is_done(&self) -> bool {
-        self.probes >= SLOPE_PROBES && self.successes_in_a_row >= SUCCESSES_TO_FINISH
+        self.probes >= self.slope_probes && self.successes_in_a_row >= SUCCESSES_TO_FINISH
     }
 
     /// Learns from one probe: `clip` is its aligned audio, `summary` its score and `pad_rad`
@@ -249,6 +326,7 @@ impl Calibrator {
             worst_attack_error_ms: 0.0,
             worst_level_error_db: 0.0,
             alpha: None,
+            short_at_full_speed_db: None,
         };
         let played = self.script;
         let references = self.reference.clone();
@@ -273,13 +351,22 @@ impl Calibrator {
             if level_error_db.abs() > outcome.worst_level_error_db.abs() {
                 outcome.worst_level_error_db = level_error_db;
             }
+            if speed >= self.max_speed_rad_s
+                && level_error_db < -f64::from(self.criterion.peak_error_db_max)
+            {
+                outcome.short_at_full_speed_db = Some(
+                    outcome
+                        .short_at_full_speed_db
+                        .map_or(level_error_db, |short| short.min(level_error_db)),
+                );
+            }
             if let Some(model) = self.levels.get_mut(k) {
                 model.add(speed, h.peak_dbfs);
             }
             if let Some(lag) = self.lag_s.get_mut(k) {
                 *lag = h.attack_s - start - self.travel_rad / speed;
             }
-            if !success || self.probes < SLOPE_PROBES {
+            if !success || self.probes < self.slope_probes {
                 let window = landing.get(k).copied().flatten();
                 self.set_stroke(k, reference, h, window);
             }
@@ -289,7 +376,7 @@ impl Calibrator {
             .first()
             .and_then(LevelModel::fit)
             .map(|(slope, _)| slope / 20.0);
-        self.successes_in_a_row = if success && self.probes >= SLOPE_PROBES {
+        self.successes_in_a_row = if success && self.probes >= self.slope_probes {
             self.successes_in_a_row + 1
         } else {
             0
@@ -328,7 +415,7 @@ impl Calibrator {
                 bound_s.map_or(lands.middle_s(), |b| lands.middle_s().clamp(-b, b))
             };
         }
-        let speed = if self.probes < SLOPE_PROBES {
+        let speed = if self.probes < self.slope_probes {
             self.max_speed_rad_s * SLOPE_SPEED_RATIO
         } else {
             self.levels
@@ -565,6 +652,141 @@ mod tests {
         sut.observe(&tap_clip(0.301, 0.5), &summary(0.5, true), Some(0.6))
             .unwrap();
         assert!(sut.is_done());
+    }
+
+    #[test]
+    fn a_finished_calibration_gives_the_rig_fit_it_measured() {
+        let mut sut = calibrator(0.3);
+        assert_eq!(sut.rig_fit(), None);
+        // Full speed 3 dB loud, then 0.6 of it 3 dB quiet: alpha 1.35, as above.
+        sut.observe(
+            &tap_clip(0.32, louder(3.0)),
+            &summary(3.0, false),
+            Some(0.6),
+        )
+        .unwrap();
+        let aimed = 0.3 + sut.frame_offsets_s[0];
+        sut.observe(
+            &tap_clip(aimed, louder(-3.0)),
+            &summary(-3.0, false),
+            Some(0.6),
+        )
+        .unwrap();
+        let last = *sut.script();
+        for _ in 0..2 {
+            sut.observe(&tap_clip(aimed, 0.5), &summary(0.0, true), Some(0.6))
+                .unwrap();
+        }
+        assert!(sut.is_done());
+        let fit = sut.rig_fit().unwrap();
+        let expected_slope = 20.0 * 6.0 / (20.0 * (1.0 / 0.6f64).log10());
+        assert!(
+            (fit.level_slope_db_per_decade - expected_slope).abs() < 1.0,
+            "{fit:?}"
+        );
+        assert!((fit.travel_rad - (0.6 - sut.script().rest_rad)).abs() < 1e-9);
+        // The lag the last probe showed: its attack, less its start and travel time.
+        let lag_s = aimed - last.starts_s[0] - fit.travel_rad / last.speeds_rad_s[0];
+        assert!((fit.lag_s - lag_s).abs() < 0.002, "{fit:?} against {lag_s}");
+    }
+
+    #[test]
+    fn a_calibration_from_a_rig_fit_sets_each_stroke_from_it_and_skips_the_slope_probes() {
+        let fit = RigFit {
+            level_slope_db_per_decade: 24.0,
+            level_at_1_rad_s_dbfs: -30.0,
+            travel_rad: 0.5,
+            lag_s: 0.01,
+        };
+        let mut sut = calibrator(0.3).starting_from(&fit);
+        let reference_peak = sut.reference[0].peak_dbfs;
+        let speed = sut.script().speeds_rad_s[0];
+        assert!((speed - fit.speed_for(reference_peak).clamp(0.5, 8.0)).abs() < 1e-9);
+        let aimed = sut.aimed_attacks_s()[0];
+        let lead_s = fit.travel_rad / speed + fit.lag_s;
+        assert!((sut.script().starts_s[0] - (aimed - lead_s)).abs() < 1e-9);
+        // Two matching probes finish it, and leave the script as the fit set it.
+        let first = *sut.script();
+        for _ in 0..2 {
+            sut.observe(&tap_clip(aimed, 0.5), &summary(0.0, true), Some(0.6))
+                .unwrap();
+        }
+        assert!(sut.is_done());
+        assert_eq!(*sut.script(), first);
+    }
+
+    #[test]
+    fn probes_move_a_fits_level_and_keep_its_slope() {
+        let fit = RigFit {
+            level_slope_db_per_decade: 24.0,
+            level_at_1_rad_s_dbfs: -30.0,
+            travel_rad: 0.5,
+            lag_s: 0.01,
+        };
+        let mut sut = calibrator(0.3).starting_from(&fit);
+        let speed = sut.script().speeds_rad_s[0];
+        let aimed = 0.3 + sut.frame_offsets_s[0];
+        // The stroke sounds 6 dB louder than the fit said: the next one is slower by 6 dB of
+        // the fit's slope.
+        sut.observe(
+            &tap_clip(aimed, louder(6.0)),
+            &summary(6.0, false),
+            Some(0.6),
+        )
+        .unwrap();
+        let expected = speed * 10f64.powf(-6.0 / 24.0);
+        let got = sut.script().speeds_rad_s[0];
+        assert!(
+            (got - expected).abs() < 0.05 * expected,
+            "{got} vs {expected}"
+        );
+        // A second probe at that slower speed, as loud as the reference: the slope stays the
+        // fit's, where two speeds this close would fit one from noise.
+        sut.observe(&tap_clip(aimed, 0.5), &summary(0.0, false), Some(0.6))
+            .unwrap();
+        let (slope, _) = sut.levels[0].fit().unwrap();
+        assert_eq!(slope, 24.0);
+    }
+
+    #[test]
+    fn a_full_speed_probe_far_below_the_reference_says_its_level_is_out_of_reach() {
+        let mut sut = calibrator(0.3);
+        let outcome = sut
+            .observe(
+                &tap_clip(0.301, louder(-9.0)),
+                &summary(-9.0, false),
+                Some(0.6),
+            )
+            .unwrap();
+        let short = outcome.short_at_full_speed_db.unwrap();
+        assert!((short + 9.0).abs() < 1.0, "{outcome:?}");
+        // Within the bound it is not.
+        let mut sut = calibrator(0.3);
+        let outcome = sut
+            .observe(
+                &tap_clip(0.301, louder(-1.0)),
+                &summary(-1.0, false),
+                Some(0.6),
+            )
+            .unwrap();
+        assert_eq!(outcome.short_at_full_speed_db, None);
+    }
+
+    #[test]
+    fn a_rig_fit_that_cannot_reach_the_reference_says_so_before_any_probe() {
+        let sut = calibrator(0.3);
+        let peak = sut.reference[0].peak_dbfs;
+        let max = ControlSettings::default().velocity_limit_rad_s;
+        // The fit's full-speed tap: 6 dB under the reference, then 1 dB under.
+        let fit = |under_db: f64| RigFit {
+            level_slope_db_per_decade: 24.0,
+            level_at_1_rad_s_dbfs: peak - under_db - 24.0 * max.log10(),
+            travel_rad: 0.5,
+            lag_s: 0.01,
+        };
+        let short = sut.short_by_fit_db(&fit(6.0)).unwrap();
+        assert!((short + 6.0).abs() < 1e-9, "{short}");
+        assert_eq!(sut.short_by_fit_db(&fit(1.0)), None);
     }
 
     #[test]

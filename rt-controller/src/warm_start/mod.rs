@@ -4,6 +4,8 @@
 //! - [`calibrator`]: [`calibrator::Calibrator`], which moves each stroke's start and speed after
 //!   every probe episode until the rig's tap matches the reference, timing each stroke with
 //!   [`crate::score::attack`] and aiming it with [`crate::score::aim`].
+//! - [`rig_fit`]: [`RigFit`], the rig's loudness and lead models a finished calibration
+//!   measured, which later warm starts on the same rig start from.
 //!
 //! The `train` command plays the probes and then the demonstrations through the control loop
 //! ([`crate::control::ControlLoop::set_script`]), so the learner gets them as ordinary
@@ -11,5 +13,7 @@
 //! (demonstrations: cloned into the actor).
 
 pub mod calibrator;
+pub mod rig_fit;
 
 pub use calibrator::{CalibrationError, Calibrator, ProbeOutcome};
+pub use rig_fit::{RIG_FIT_FILE, RigFit, RigFitError};
