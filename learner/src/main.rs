@@ -226,6 +226,11 @@ struct DistillArgs {
     /// Episode logs written by `rt-controller train` with the warm start, one run per reference.
     #[arg(long = "log", value_name = "FILE", required = true, num_args = 1..)]
     logs: Vec<PathBuf>,
+    /// Which references the runs played, in words, for the policy file (e.g. "900 generated
+    /// references, 1-3 beats, [generator] spans of the default preset"); the number of runs
+    /// cloned is added.
+    #[arg(long, value_name = "TEXT")]
+    trained_on: Option<String>,
     #[command(flatten)]
     session: SessionArgs,
 }
@@ -491,7 +496,11 @@ fn run_distill(args: &DistillArgs) -> Result<()> {
     bar.set_message("cloning the demonstrations");
     bar.enable_steady_tick(std::time::Duration::from_millis(200));
     let summary = training
-        .distill(&warm, &options.session.criterion)
+        .distill(
+            &warm,
+            &options.session.criterion,
+            args.trained_on.as_deref(),
+        )
         .with_context(context)?;
     bar.finish_and_clear();
     let d = summary.dropped;

@@ -134,6 +134,7 @@ pub struct TrainingSession {
     t0_ns: u64,
     session_updates: u64,
     training_rig_seed: Option<u64>,
+    trained_on: Option<String>,
     provenance: Provenance,
 }
 
@@ -174,6 +175,7 @@ impl TrainingSession {
             t0_ns: monotonic_ns(),
             session_updates: 0,
             training_rig_seed: None,
+            trained_on: None,
             provenance,
         })
     }
@@ -188,6 +190,12 @@ impl TrainingSession {
         self.session_updates
     }
 
+    /// Records, for the policy files from now on, which references the policy is trained on
+    /// (`PolicyFile::trained_on`).
+    pub fn set_trained_on(&mut self, references: String) {
+        self.trained_on = Some(references);
+    }
+
     /// Exports the current actor and writes it to `policy.bin`; returns the weights.
     pub fn save_policy(&self) -> Result<PolicyWeights, SessionError> {
         let weights = export(&self.trainer)?;
@@ -196,6 +204,7 @@ impl TrainingSession {
             weights: weights.clone(),
             training_rig_seed: self.training_rig_seed,
             provenance: Some(self.provenance.clone()),
+            trained_on: self.trained_on.clone(),
         }
         .save(self.run_dir.join(POLICY_FILE))?;
         Ok(weights)

@@ -91,6 +91,7 @@ pub fn initial_policy_file(dir: &Path) -> PathBuf {
         weights: shared::policy::PolicyWeights::initial(layout, 1).expect("initial weights"),
         training_rig_seed: None,
         provenance: None,
+        trained_on: None,
     }
     .save(&path)
     .expect("writing initial-policy.bin");

@@ -36,6 +36,7 @@ fn policy_file(dir: &Path) -> String {
         weights: PolicyWeights::initial(initial_layout(&Settings::default()), 4).unwrap(),
         training_rig_seed: None,
         provenance: Some(provenance()),
+        trained_on: None,
     }
     .save(&path)
     .unwrap();

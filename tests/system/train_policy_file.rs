@@ -41,6 +41,7 @@ fn config_and_policy(dir: &Path) -> (PathBuf, PathBuf) {
         weights: PolicyWeights::initial(layout, 7).unwrap(),
         training_rig_seed: None,
         provenance: None,
+        trained_on: None,
     }
     .save(&policy)
     .unwrap();

@@ -203,6 +203,7 @@ impl OfflineTraining {
         self,
         warm: &WarmStartSettings,
         criterion: &SuccessCriterion,
+        references: Option<&str>,
     ) -> Result<DistillSummary, OfflineError> {
         let Self {
             files, mut session, ..
@@ -233,6 +234,16 @@ impl OfflineTraining {
                 missed: missed.len(),
             });
         }
+        let runs = demos
+            .iter()
+            .filter_map(|demo| demo.first().map(|t| t.run_id))
+            .collect::<HashSet<_>>()
+            .len();
+        let cloned = format!("the warm-start demonstrations of {runs} runs, distilled");
+        session.set_trained_on(match references {
+            Some(references) => format!("{references}; {cloned}"),
+            None => cloned,
+        });
         let (clone, _) = session.clone_demonstrations(&demos, warm)?;
         Ok(DistillSummary {
             demonstrations: demos.len(),
@@ -337,7 +348,7 @@ mod tests {
         };
         let summary = OfflineTraining::open(&options)
             .unwrap()
-            .distill(&warm, &SuccessCriterion::SOUNDTAP)
+            .distill(&warm, &SuccessCriterion::SOUNDTAP, Some("two test taps"))
             .unwrap();
         assert_eq!(summary.demonstrations, 4);
         assert_eq!(summary.missed_demonstrations, 1);
@@ -346,6 +357,10 @@ mod tests {
         let policy = PolicyFile::load(options.session.run_dir.join(POLICY_FILE)).unwrap();
         assert_eq!(policy.weights_version, summary.session.policy_version);
         assert!(summary.session.policy_version > 1);
+        assert_eq!(
+            policy.trained_on.as_deref(),
+            Some("two test taps; the warm-start demonstrations of 2 runs, distilled")
+        );
         let episodes =
             std::fs::read_to_string(options.session.run_dir.join(EPISODES_FILE)).unwrap();
         assert_eq!(episodes.lines().count(), 1 + 4 + 3);
@@ -358,7 +373,11 @@ mod tests {
         let options = options(dir.path(), vec![log], 1);
         let err = OfflineTraining::open(&options)
             .unwrap()
-            .distill(&WarmStartSettings::default(), &SuccessCriterion::SOUNDTAP)
+            .distill(
+                &WarmStartSettings::default(),
+                &SuccessCriterion::SOUNDTAP,
+                None,
+            )
             .unwrap_err();
         assert!(
             matches!(err, OfflineError::NoDemonstrations { missed: 2 }),

@@ -332,6 +332,7 @@ mod tests {
             weights: PolicyWeights::initial(initial_layout(&Settings::default()), 2).unwrap(),
             training_rig_seed: None,
             provenance: None,
+            trained_on: None,
         }
         .save(&path)
         .unwrap();

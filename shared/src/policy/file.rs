@@ -1,17 +1,18 @@
 //! [`PolicyFile`]: the deployable policy on disk, and [`PolicyFileError`].
 //!
-//! # Format (version 3)
+//! # Format (version 4)
 //! | offset | bytes | field |
 //! |---|---|---|
 //! | 0 | 8 | magic [`POLICY_FILE_MAGIC`] = `STAPPOL\0` |
 //! | 8 | 2 | format version, u16 little-endian ([`POLICY_FILE_VERSION`]) |
 //! | 10 | 8 | body length `n`, u64 little-endian |
-//! | 18 | n | body, postcard: the [`PolicyLayout`], the weights version (u64), the params (`[f32]`), the seed of the simulated rig it was trained on (`Option<u64>`), the [`Provenance`] of the program that wrote it (`Option`) |
+//! | 18 | n | body, postcard: the [`PolicyLayout`], the weights version (u64), the params (`[f32]`), the seed of the simulated rig it was trained on (`Option<u64>`), the [`Provenance`] of the program that wrote it (`Option`), the references it was trained on (`Option<String>`) |
 //! | 18 + n | 4 | CRC-32 (`crc32fast`) of bytes `[0, 18 + n)`, u32 little-endian |
 //!
 //! Reading checks, in order: magic, version, length, checksum, then the decoded layout and
-//! values, so a damaged file is always reported as damaged and never half-loaded. Version 2
-//! files (the same body without the provenance) still load, with no provenance.
+//! values, so a damaged file is always reported as damaged and never half-loaded. Version 3
+//! files (the same body without the references) still load, with none, and version 2 files
+//! (without the provenance either) with neither.
 
 use std::io;
 use std::path::{Path, PathBuf};
@@ -25,7 +26,7 @@ use crate::provenance::Provenance;
 /// First bytes of every policy file.
 pub const POLICY_FILE_MAGIC: [u8; 8] = *b"STAPPOL\0";
 /// The format version this build writes.
-pub const POLICY_FILE_VERSION: u16 = 3;
+pub const POLICY_FILE_VERSION: u16 = 4;
 /// The oldest format version this build reads (version 2: no provenance).
 pub const OLDEST_READABLE_POLICY_FILE_VERSION: u16 = 2;
 
@@ -117,6 +118,9 @@ pub struct PolicyFile {
     pub training_rig_seed: Option<u64>,
     /// The program, code, settings and seed that wrote the file; `None` in a version 2 file.
     pub provenance: Option<Provenance>,
+    /// Which references it was trained on, in words (one reference, or the distribution of
+    /// many); `None` when unknown, as in a file before version 4.
+    pub trained_on: Option<String>,
 }
 
 /// The body as written (borrowing).
@@ -127,11 +131,23 @@ struct BodyRef<'a> {
     params: &'a [f32],
     training_rig_seed: Option<u64>,
     provenance: Option<&'a Provenance>,
+    trained_on: Option<&'a str>,
 }
 
 /// The body as read.
 #[derive(Deserialize)]
 struct Body {
+    layout: PolicyLayout,
+    weights_version: u64,
+    params: Vec<f32>,
+    training_rig_seed: Option<u64>,
+    provenance: Option<Provenance>,
+    trained_on: Option<String>,
+}
+
+/// The body of a version 3 file, as read.
+#[derive(Deserialize)]
+struct BodyV3 {
     layout: PolicyLayout,
     weights_version: u64,
     params: Vec<f32>,
@@ -156,6 +172,20 @@ impl From<BodyV2> for Body {
             params: v2.params,
             training_rig_seed: v2.training_rig_seed,
             provenance: None,
+            trained_on: None,
+        }
+    }
+}
+
+impl From<BodyV3> for Body {
+    fn from(v3: BodyV3) -> Self {
+        Self {
+            layout: v3.layout,
+            weights_version: v3.weights_version,
+            params: v3.params,
+            training_rig_seed: v3.training_rig_seed,
+            provenance: v3.provenance,
+            trained_on: None,
         }
     }
 }
@@ -169,16 +199,17 @@ impl PolicyFile {
             params: self.weights.params(),
             training_rig_seed: self.training_rig_seed,
             provenance: self.provenance.as_ref(),
+            trained_on: self.trained_on.as_deref(),
         })
     }
 
     /// Reads a policy from the bytes of a file; every check of the format comes first.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, PolicyFileError> {
         let (version, body) = checked_body(bytes)?;
-        let (decoded, rest) = if version == OLDEST_READABLE_POLICY_FILE_VERSION {
-            postcard::take_from_bytes::<BodyV2>(body).map(|(v2, rest)| (Body::from(v2), rest))
-        } else {
-            postcard::take_from_bytes::<Body>(body)
+        let (decoded, rest) = match version {
+            2 => postcard::take_from_bytes::<BodyV2>(body).map(|(v2, rest)| (Body::from(v2), rest)),
+            3 => postcard::take_from_bytes::<BodyV3>(body).map(|(v3, rest)| (Body::from(v3), rest)),
+            _ => postcard::take_from_bytes::<Body>(body),
         }
         .map_err(PolicyFileError::Malformed)?;
         if !rest.is_empty() {
@@ -191,6 +222,7 @@ impl PolicyFile {
             weights,
             training_rig_seed: decoded.training_rig_seed,
             provenance: decoded.provenance,
+            trained_on: decoded.trained_on,
         })
     }
 
@@ -224,8 +256,8 @@ impl PolicyFile {
         Self::from_bytes(&bytes)
     }
 
-    /// Where the policy comes from, in a line: its version, the rig it was trained on and the
-    /// program, code, settings and seed that wrote it.
+    /// Where the policy comes from, in a line: its version, the rig it was trained on, the
+    /// references when recorded, and the program, code, settings and seed that wrote it.
     pub fn origin(&self) -> String {
         let rig = self.training_rig_seed.map_or_else(
             || "no simulated rig".to_owned(),
@@ -235,8 +267,12 @@ impl PolicyFile {
             || "unknown (a version 2 policy file)".to_owned(),
             ToString::to_string,
         );
+        let references = self
+            .trained_on
+            .as_ref()
+            .map_or_else(String::new, |references| format!(" ({references})"));
         format!(
-            "version {}, trained on {rig}, written by {writer}",
+            "version {}, trained on {rig}{references}, written by {writer}",
             self.weights_version
         )
     }
@@ -344,6 +380,7 @@ mod tests {
             weights: PolicyWeights::initial(SMALL, 7).unwrap(),
             training_rig_seed: Some(5),
             provenance: Some(Provenance::of_this_build("learner", "[ppo]\n", 3)),
+            trained_on: Some("2 generated references".to_owned()),
         }
     }
 
@@ -358,7 +395,7 @@ mod tests {
     fn file_starts_with_magic_and_version() {
         let bytes = sut().to_bytes().unwrap();
         assert_eq!(&bytes[..8], b"STAPPOL\0");
-        assert_eq!(&bytes[8..10], &[3, 0]);
+        assert_eq!(&bytes[8..10], &[4, 0]);
     }
 
     #[test]
@@ -370,6 +407,7 @@ mod tests {
             weights: PolicyWeights::initial(PolicyLayout::new(6, Activation::Relu), 1).unwrap(),
             training_rig_seed: None,
             provenance: None,
+            trained_on: None,
         };
         file.save(&path).unwrap();
         assert_eq!(PolicyFile::load(&path).unwrap(), file);
@@ -434,12 +472,12 @@ mod tests {
             err,
             PolicyFileError::UnsupportedVersion {
                 found: 1,
-                supported: 3
+                supported: 4
             }
         ));
         assert_eq!(
             err.to_string(),
-            "unsupported policy file version 1 (this build reads versions 2 to 3)"
+            "unsupported policy file version 1 (this build reads versions 2 to 4)"
         );
     }
 
@@ -461,11 +499,14 @@ mod tests {
         let writer = file.provenance.clone().unwrap();
         assert_eq!(
             file.origin(),
-            format!("version 42, trained on rig seed 5, written by {writer}")
+            format!(
+                "version 42, trained on rig seed 5 (2 generated references), written by {writer}"
+            )
         );
         let v2 = PolicyFile {
             training_rig_seed: None,
             provenance: None,
+            trained_on: None,
             ..file
         };
         assert_eq!(
@@ -496,6 +537,36 @@ mod tests {
             loaded,
             PolicyFile {
                 provenance: None,
+                trained_on: None,
+                ..file
+            }
+        );
+    }
+
+    #[test]
+    fn a_version_3_file_loads_without_the_references() {
+        #[derive(Serialize)]
+        struct V3<'a> {
+            layout: &'a PolicyLayout,
+            weights_version: u64,
+            params: &'a [f32],
+            training_rig_seed: Option<u64>,
+            provenance: Option<&'a Provenance>,
+        }
+        let file = sut();
+        let body = postcard::to_allocvec(&V3 {
+            layout: file.weights.layout(),
+            weights_version: file.weights_version,
+            params: file.weights.params(),
+            training_rig_seed: file.training_rig_seed,
+            provenance: file.provenance.as_ref(),
+        })
+        .unwrap();
+        let loaded = PolicyFile::from_bytes(&frame(3, &body)).unwrap();
+        assert_eq!(
+            loaded,
+            PolicyFile {
+                trained_on: None,
                 ..file
             }
         );
@@ -553,6 +624,7 @@ mod tests {
             params,
             training_rig_seed: None,
             provenance: None,
+            trained_on: None,
         }
     }
 
