@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use integration_tests::{controller_binary, train_one_episode, unique_prefix};
+use integration_tests::{controller_binary, learner_binary, train_one_episode, unique_prefix};
 use rt_controller::training::setup::initial_layout;
 use shared::config::Settings;
 use shared::policy::{PolicyFile, PolicyWeights};
@@ -128,6 +128,102 @@ fn tap_with_json_prints_the_six_means_as_its_last_line_and_saves_the_clips() {
     }
 }
 
+/// Least success of the shipped generalist on the bundled single tap, over
+/// [`GENERALIST_EPISODES`] deterministic episodes on fresh noise: below what it measured when
+/// it was shipped (policies/README.md), so only a policy that no longer plays the tap fails.
+const GENERALIST_SUCCESS_MIN: f64 = 0.5;
+
+/// Episodes the shipped generalist plays in its test.
+const GENERALIST_EPISODES: &str = "20";
+
+#[test]
+fn the_shipped_generalist_has_the_default_presets_policy_layout() {
+    let file = PolicyFile::from_bytes(rt_controller::cli::tap::SHIPPED_GENERALIST).unwrap();
+    assert_eq!(
+        file.weights.layout(),
+        &initial_layout(&Settings::default()),
+        "policies/generalist.bin no longer fits the default preset's layout: train it again \
+         with scripts/train-generalist"
+    );
+}
+
+#[test]
+fn tap_without_a_policy_plays_the_shipped_generalist_and_it_taps_the_bundled_single_tap() {
+    let output = run(&[
+        "tap",
+        "--reference",
+        REFERENCE,
+        "--episodes",
+        GENERALIST_EPISODES,
+        "--json",
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    // It loaded under the current layout, and says which policy it plays.
+    assert!(
+        stderr(&output)
+            .lines()
+            .any(|l| l.starts_with("policy the shipped generalist (policies/generalist.bin): ")),
+        "{}",
+        stderr(&output)
+    );
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let value: serde_json::Value =
+        serde_json::from_str(stdout.lines().last().expect("a last line")).unwrap();
+    let success = value["success_rate"].as_f64().unwrap();
+    assert!(
+        success >= GENERALIST_SUCCESS_MIN,
+        "the shipped generalist matched the bundled single tap in {success:.2} of its \
+         episodes, below {GENERALIST_SUCCESS_MIN}: {value}"
+    );
+}
+
+#[test]
+fn tap_fine_tunes_the_policy_on_the_reference_first_and_judges_the_clone() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = policy_file(dir.path());
+    let run_dir = dir.path().join("fine-tune");
+    let output = run(&[
+        "tap",
+        "--policy",
+        &policy,
+        "--reference",
+        REFERENCE,
+        "--episodes",
+        "2",
+        "--fine-tune",
+        "20",
+        "--run-dir",
+        &run_dir.display().to_string(),
+        "--learner",
+        &learner_binary().display().to_string(),
+        "--json",
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let value: serde_json::Value =
+        serde_json::from_str(stdout.lines().last().expect("a last line")).unwrap();
+    // Every episode of the fine-tune counted; the learner's clone played some and is judged.
+    let fine_tune = &value["fine_tune"];
+    assert_eq!(fine_tune["episodes"], 20, "{value}");
+    assert!(
+        fine_tune["policy_episodes"].as_u64().unwrap() >= 1,
+        "{value}"
+    );
+    assert!(fine_tune["policy_version"].as_u64().unwrap() > 3, "{value}");
+    let tuned = PolicyFile::load(run_dir.join("learner").join("policy.bin")).unwrap();
+    assert_eq!(
+        Some(tuned.weights_version),
+        fine_tune["policy_version"].as_u64()
+    );
+    assert!(
+        stderr(&output).lines().any(|l| l.contains("policy v")
+            && l.ends_with(&format!("policy v{}", tuned.weights_version))),
+        "the judged episodes are the clone's: {}",
+        stderr(&output)
+    );
+    assert!(run_dir.join("controller").join("episodes.log").exists());
+}
+
 #[test]
 fn tap_without_a_policy_file_says_which_file_is_missing() {
     let output = run(&[
@@ -197,7 +293,7 @@ fn bad_flags_are_refused_with_usage_errors() {
         &["train", "--episodes", "0"],
         &["train", "--hand", "usb:/dev/ttyUSB0"],
         &["train", "--audio", "cpal:"],
-        &["tap", "--reference", REFERENCE],
+        &["tap"],
     ];
     for args in cases {
         let output = run(args);

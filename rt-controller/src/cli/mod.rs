@@ -1,7 +1,8 @@
 //! The subcommands' arguments and their thin runners over the library.
 //!
 //! - [`train`]: training episodes published for the learner ([`crate::training`]); [`tap`]: a
-//!   trained policy judged against a reference. Both run a [`crate::training::Session`] on a
+//!   trained policy judged against a reference, after [`fine_tune`] fitted it to the reference
+//!   on the rig when asked. Both run a [`crate::training::Session`] on a
 //!   [`crate::rig::Rig`] and share [`options`]; `train` keeps its files in a
 //!   [`crate::training::run_dir::RunDir`].
 //! - [`inspect`]: a WAV's sound features as text, JSON or a PNG plot; [`dtw`]: the normalised
@@ -21,6 +22,7 @@
 pub mod calibrate;
 pub mod devices;
 pub mod dtw;
+pub mod fine_tune;
 pub mod inspect;
 pub mod link;
 pub mod options;

@@ -1,6 +1,9 @@
 //! `rt-controller tap`: a trained policy plays a reference, and how well it matched.
 //! [`TapArgs`] are the options, [`run`] the command, [`TapReport`] what it reports.
 //!
+//! Without `--policy` it plays [`SHIPPED_GENERALIST`], one policy trained across generated
+//! references, so a reference never trained on can be played at once.
+//!
 //! Before the first episode on each rig one probe, the scripted tap at the velocity limit,
 //! finds the pad and measures how loud the rig can tap. Each of `--episodes` episodes then
 //! takes the policy's mean action (no sampling) on the rig
@@ -27,6 +30,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use shared::policy::PolicyFile;
 
+use super::fine_tune::{FineTuneRequest, fine_tune};
 use super::options::{DeviceArgs, SettingsArgs, describe, load_reference};
 use crate::control::EpisodeReport;
 use crate::evaluation::{
@@ -34,13 +38,23 @@ use crate::evaluation::{
 };
 use crate::shutdown::{StopFlag, install_signal_handler};
 use crate::training::setup::check_playable;
+use crate::warm_start::RigFit;
+
+/// The policy `tap` plays without `--policy`: one generalist trained across generated
+/// references for the default preset's nominal simulated rig (`scripts/train-generalist`).
+pub const SHIPPED_GENERALIST: &[u8] = include_bytes!("../../../policies/generalist.bin");
+
+/// How `tap` names [`SHIPPED_GENERALIST`].
+pub const SHIPPED_GENERALIST_NAME: &str = "the shipped generalist (policies/generalist.bin)";
 
 /// Options of `tap`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct TapArgs {
-    /// The trained policy (a policy file).
+    /// The trained policy (a policy file) [default: the shipped generalist,
+    /// policies/generalist.bin, trained across generated references for the default preset's
+    /// nominal rig by scripts/train-generalist].
     #[arg(long, value_name = "FILE")]
-    pub policy: PathBuf,
+    pub policy: Option<PathBuf>,
     /// The reference tap to reproduce (WAV).
     #[arg(long, value_name = "WAV")]
     pub reference: PathBuf,
@@ -73,6 +87,22 @@ pub struct TapArgs {
     /// Write each episode's figures to FILE, one JSON object per line.
     #[arg(long, value_name = "FILE")]
     pub jsonl: Option<PathBuf>,
+    /// First fit the policy to the reference on this rig in N episodes, every one counted:
+    /// the warm start's probes and demonstrations, which a learner process clones into the
+    /// policy, then the clone. The fine-tuned policy is the one judged.
+    #[arg(long, value_name = "N", conflicts_with = "after_episodes",
+          value_parser = clap::value_parser!(u64).range(1..))]
+    pub fine_tune: Option<u64>,
+    /// The fine-tune's warm start starts from this rig fit (RUN_DIR/rig-fit.toml of an earlier
+    /// calibration on the rig), so it needs fewer probes.
+    #[arg(long, value_name = "FILE", requires = "fine_tune")]
+    pub rig_fit: Option<PathBuf>,
+    /// The fine-tune's run directory [default: runs/<UTC date-time>-fine-tune].
+    #[arg(long, value_name = "DIR", requires = "fine_tune")]
+    pub run_dir: Option<PathBuf>,
+    /// The learner's binary for the fine-tune [default: `learner` beside this program].
+    #[arg(long, value_name = "FILE", requires = "fine_tune")]
+    pub learner: Option<PathBuf>,
     /// Where the settings come from (those the policy was trained with).
     #[command(flatten)]
     pub settings: SettingsArgs,
@@ -86,25 +116,34 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
     let stop = StopFlag::new();
     install_signal_handler(&stop).context("installing the Ctrl-C handler")?;
     let settings = args.settings.load()?;
-    if !args.policy.exists() {
-        bail!("the policy file {} does not exist", args.policy.display());
-    }
-    let file = PolicyFile::load(&args.policy)
-        .with_context(|| format!("loading the policy {}", args.policy.display()))?;
+    let (file, name) = match &args.policy {
+        Some(path) => {
+            if !path.exists() {
+                bail!("the policy file {} does not exist", path.display());
+            }
+            let file = PolicyFile::load(path)
+                .with_context(|| format!("loading the policy {}", path.display()))?;
+            (file, path.display().to_string())
+        }
+        None => (
+            PolicyFile::from_bytes(SHIPPED_GENERALIST)
+                .context("reading the shipped generalist policy")?,
+            SHIPPED_GENERALIST_NAME.to_owned(),
+        ),
+    };
     let layout = settings.observation.layout();
     if file.weights.layout().obs_dim != layout.dim() {
         bail!(
-            "the policy {} takes {} observation entries but the settings build {} \
+            "the policy {name} takes {} observation entries but the settings build {} \
              (`observation.mode` = {:?}, `observation.lookahead_steps` = {}); give the settings \
              it was trained with (--config or --preset)",
-            args.policy.display(),
             file.weights.layout().obs_dim,
             layout.dim(),
             layout.mode,
             layout.lookahead_steps
         );
     }
-    let origin = format!("policy {}: {}", args.policy.display(), file.origin());
+    let origin = format!("policy {name}: {}", file.origin());
     if args.json {
         eprintln!("{origin}");
     } else {
@@ -113,6 +152,32 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
     let reference = load_reference(&args.reference, &settings)?;
     check_playable(&reference, &settings, &args.devices.hand)
         .with_context(|| format!("the reference {}", args.reference.display()))?;
+    let (file, fine_tuned) = match args.fine_tune {
+        Some(episodes) => {
+            let request = FineTuneRequest {
+                episodes,
+                policy: &file,
+                reference: &args.reference,
+                settings: &settings,
+                seed: args.seed,
+                devices: &args.devices,
+                rig_fit: args
+                    .rig_fit
+                    .as_deref()
+                    .map(RigFit::load)
+                    .transpose()
+                    .context("the fine-tune's --rig-fit")?,
+                run_dir: args.run_dir.clone(),
+                learner: args.learner.clone(),
+            };
+            let (tuned, played) = fine_tune(&request, stop.clone())?;
+            (tuned, Some(played))
+        }
+        None => (file, None),
+    };
+    let after_episodes = fine_tuned
+        .as_ref()
+        .map_or(args.after_episodes, |played| played.episodes);
     if let Some(dir) = &args.save_wav {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating the WAV directory {}", dir.display()))?;
@@ -132,10 +197,11 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
         save_wav: args.save_wav.as_deref(),
     };
     let mut rows = Vec::new();
-    let episodes = evaluation.training_rig(args.seed, args.after_episodes, &output, &mut rows)?;
+    let episodes = evaluation.training_rig(args.seed, after_episodes, &output, &mut rows)?;
     let mut report = TapReport {
         training_rig: TapSummary::of(&episodes, &settings.success.criterion()),
         held_out: None,
+        fine_tune: fine_tuned,
     };
     if args.held_out_rigs > 0 {
         let output = EpisodeOutput {

@@ -30,7 +30,7 @@ use crate::training::{Played, Session, reference_heard_on};
 
 pub use held_out::{HeldOut, HeldOutRig};
 pub use reach::Reach;
-pub use summary::{EpisodeRow, TapReport, TapSummary};
+pub use summary::{EpisodeRow, FineTuneSummary, TapReport, TapSummary};
 
 /// Where an evaluation says what it does: the `tap` command's output, a test.
 pub trait EvaluationObserver {

@@ -47,8 +47,9 @@ impl Evaluation<'_> {
 pub fn out_of_reach(short_db: f64, what: &str) -> String {
     format!(
         "the reference's level is out of reach on this rig: {what} sounds {short_db:+.1} dB \
-         from the reference's beat, beyond the success bound, so no episode can match it \
-         (record the reference softer, or move the microphone closer to the pad)"
+         from the reference's beat, beyond the success bound, so its episodes cannot be \
+         expected to match (record the reference softer, or move the microphone closer to the \
+         pad)"
     )
 }
 

@@ -96,6 +96,19 @@ impl EpisodeRow {
     }
 }
 
+/// What `tap --fine-tune` played before judging, in `tap --json`'s `fine_tune`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FineTuneSummary {
+    /// Episodes the hand played, probes and demonstrations included.
+    pub episodes: u64,
+    /// Of those, episodes the fine-tuned policy played.
+    pub policy_episodes: u64,
+    /// Version of the fine-tuned policy.
+    pub policy_version: u64,
+    /// Where the fine-tuned policy is.
+    pub policy: std::path::PathBuf,
+}
+
 /// What `tap` reports: the training rig, and the held-out rigs when asked for.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TapReport {
@@ -105,6 +118,9 @@ pub struct TapReport {
     /// The held-out rigs.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub held_out: Option<HeldOut>,
+    /// What the fine-tune before them played (`tap --fine-tune`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fine_tune: Option<FineTuneSummary>,
 }
 
 #[cfg(test)]
@@ -176,6 +192,7 @@ mod tests {
         let report = TapReport {
             training_rig: summary,
             held_out: None,
+            fine_tune: None,
         };
         let value: serde_json::Value = serde_json::to_value(&report).unwrap();
         let mut keys: Vec<&str> = value
