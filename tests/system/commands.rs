@@ -23,6 +23,12 @@ fn stderr(output: &Output) -> String {
     String::from_utf8_lossy(&output.stderr).into_owned()
 }
 
+/// The JSON object `tap --json` prints as its last line on stdout.
+fn summary_json(output: &Output) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    serde_json::from_str(stdout.lines().last().expect("a last line")).unwrap()
+}
+
 /// What [`policy_file`] records as its writer.
 fn provenance() -> Provenance {
     Provenance::of_this_build("learner", "[ppo]\nseed = 11\n", 11)
@@ -66,9 +72,7 @@ fn tap_with_json_prints_the_six_means_as_its_last_line_and_saves_the_clips() {
         &rows_arg,
     ]);
     assert!(output.status.success(), "{}", stderr(&output));
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let last = stdout.lines().last().expect("a last line");
-    let value: serde_json::Value = serde_json::from_str(last).unwrap();
+    let value = summary_json(&output);
     let mut keys: Vec<&str> = value
         .as_object()
         .unwrap()
@@ -166,9 +170,7 @@ fn tap_without_a_policy_plays_the_shipped_generalist_and_it_taps_the_bundled_sin
         "{}",
         stderr(&output)
     );
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let value: serde_json::Value =
-        serde_json::from_str(stdout.lines().last().expect("a last line")).unwrap();
+    let value = summary_json(&output);
     let success = value["success_rate"].as_f64().unwrap();
     assert!(
         success >= GENERALIST_SUCCESS_MIN,
@@ -199,9 +201,7 @@ fn tap_fine_tunes_the_policy_on_the_reference_first_and_judges_the_clone() {
         "--json",
     ]);
     assert!(output.status.success(), "{}", stderr(&output));
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let value: serde_json::Value =
-        serde_json::from_str(stdout.lines().last().expect("a last line")).unwrap();
+    let value = summary_json(&output);
     // Every episode of the fine-tune counted; the learner's clone played some and is judged.
     let fine_tune = &value["fine_tune"];
     assert_eq!(fine_tune["episodes"], 20, "{value}");

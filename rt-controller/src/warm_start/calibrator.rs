@@ -750,26 +750,21 @@ mod tests {
 
     #[test]
     fn a_full_speed_probe_far_below_the_reference_says_its_level_is_out_of_reach() {
-        let mut sut = calibrator(0.3);
-        let outcome = sut
-            .observe(
-                &tap_clip(0.301, louder(-9.0)),
-                &summary(-9.0, false),
-                Some(0.6),
-            )
-            .unwrap();
-        let short = outcome.short_at_full_speed_db.unwrap();
-        assert!((short + 9.0).abs() < 1.0, "{outcome:?}");
+        // The first probe strikes at the velocity limit, `db` from the reference.
+        let shortfall = |db: f64| {
+            calibrator(0.3)
+                .observe(
+                    &tap_clip(0.301, louder(db)),
+                    &summary(db as f32, false),
+                    Some(0.6),
+                )
+                .unwrap()
+                .short_at_full_speed_db
+        };
+        let short = shortfall(-9.0).unwrap();
+        assert!((short + 9.0).abs() < 1.0, "{short}");
         // Within the bound it is not.
-        let mut sut = calibrator(0.3);
-        let outcome = sut
-            .observe(
-                &tap_clip(0.301, louder(-1.0)),
-                &summary(-1.0, false),
-                Some(0.6),
-            )
-            .unwrap();
-        assert_eq!(outcome.short_at_full_speed_db, None);
+        assert_eq!(shortfall(-1.0), None);
     }
 
     #[test]
