@@ -224,6 +224,66 @@ fn tap_fine_tunes_the_policy_on_the_reference_first_and_judges_the_clone() {
     assert!(run_dir.join("controller").join("episodes.log").exists());
 }
 
+/// The probes a fine-tune's warm start played, from its `calibrated after N probes` line.
+fn calibration_probes(output: &Output) -> usize {
+    let text = stderr(output);
+    let line = text
+        .lines()
+        .find(|l| l.contains("warm start: calibrated after "))
+        .unwrap_or_else(|| panic!("no finished calibration: {text}"));
+    line.split("calibrated after ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no probe count in {line}"))
+}
+
+#[test]
+fn a_second_fine_tune_on_the_rig_starts_from_the_first_ones_rig_fit_and_probes_less() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = policy_file(dir.path());
+    let learner = learner_binary().display().to_string();
+    let fine_tune = |run_dir: &Path, extra: &[&str]| {
+        let run_dir = run_dir.display().to_string();
+        let base = [
+            "tap",
+            "--policy",
+            &policy,
+            "--reference",
+            REFERENCE,
+            "--episodes",
+            "1",
+            "--fine-tune",
+            "20",
+            "--run-dir",
+            &run_dir,
+            "--learner",
+            &learner,
+            "--json",
+        ];
+        let output = run(&base.iter().chain(extra).copied().collect::<Vec<_>>());
+        assert!(output.status.success(), "{}", stderr(&output));
+        output
+    };
+    let first_dir = dir.path().join("first");
+    let first = fine_tune(&first_dir, &[]);
+    // The finished calibration wrote the rig's models.
+    let fit_path = first_dir.join("controller").join("rig-fit.toml");
+    let fit = rt_controller::warm_start::RigFit::load(&fit_path).unwrap();
+    assert!(
+        fit.level_slope_db_per_decade > 0.0 && fit.travel_rad > 0.0,
+        "{fit:?}"
+    );
+    // From them, the slope probes are skipped: fewer probes to a finished calibration.
+    let fit_arg = fit_path.display().to_string();
+    let second = fine_tune(&dir.path().join("second"), &["--rig-fit", &fit_arg]);
+    let (before, after) = (calibration_probes(&first), calibration_probes(&second));
+    assert!(
+        after < before,
+        "{after} probes from the fit, {before} without"
+    );
+}
+
 #[test]
 fn tap_without_a_policy_file_says_which_file_is_missing() {
     let output = run(&[

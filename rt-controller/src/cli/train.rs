@@ -45,7 +45,7 @@ use crate::training::TrainSummary;
 use crate::training::launch::PreparedRun;
 use crate::training::session::heard_offset_note;
 use crate::training::setup::{TrainOptions, enter_realtime};
-use crate::warm_start::{RIG_FIT_FILE, RigFit};
+use crate::warm_start::RigFit;
 
 /// Options of `train`.
 #[derive(Debug, Clone, clap::Args)]
@@ -186,16 +186,10 @@ fn train_with(
             eprintln!("warning: {warning}");
         }
     }
-    let run_dir = connected.run_dir().to_owned();
     let started = connected.start(stop)?;
     let progress = Progress::new(args.episodes, started.prefix(), started.outbox());
     let summary = started.train(&progress)?;
     progress.finish(&summary);
-    if let Some(fit) = &summary.rig_fit {
-        let path = run_dir.join(RIG_FIT_FILE);
-        fit.save(&path)?;
-        println!("the rig's fit: {}", path.display());
-    }
     Ok(summary)
 }
 

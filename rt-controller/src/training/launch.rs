@@ -6,7 +6,7 @@
 //! | [`PreparedRun::prepare`] | [`PreparedRun`] | creates the run directory, writes the settings, the provenance and the reference into it ([`RunDir`]), loads the reference, the first policy ([`initial_policy`]) and the rig, and moves the reference to the level the rig hears it at ([`reference_heard_on`], written over the run's copy) |
 //! | [`PreparedRun::connect`] | [`ConnectedRun`] | starts the publisher thread (iceoryx2 services under the prefix, the episode log in the run directory), opens the weights subscriber, builds the loop configuration |
 //! | [`ConnectedRun::start`] | [`StartedRun`] | starts the loop on the rig ([`Session::start`]) |
-//! | [`StartedRun::train`] | [`TrainSummary`] | plays the run ([`super::train`], by [`training_plan`]), shuts the hand down and stops the publisher |
+//! | [`StartedRun::train`] | [`TrainSummary`] | plays the run ([`super::train`], by [`training_plan`]), shuts the hand down, stops the publisher and writes a finished calibration's rig fit into the run directory |
 
 use std::path::{Path, PathBuf};
 
@@ -29,6 +29,7 @@ use crate::ipc::weights::WeightsSubscriber;
 use crate::policy_slot::PolicySlot;
 use crate::rig::{Rig, RigClock};
 use crate::shutdown::StopFlag;
+use crate::warm_start::RIG_FIT_FILE;
 
 /// How a run loads a reference WAV for its settings' episode (the command's loader, which says
 /// what it changed).
@@ -203,6 +204,7 @@ impl ConnectedRun {
         match started {
             Ok(session) => Ok(StartedRun {
                 options: prepared.options,
+                run_dir: prepared.run_dir,
                 reference: prepared.reference,
                 session,
                 publisher,
@@ -220,6 +222,7 @@ impl ConnectedRun {
 #[derive(Debug)]
 pub struct StartedRun {
     options: TrainOptions,
+    run_dir: RunDir,
     reference: ReferenceTap,
     session: Session,
     publisher: TransitionPublisher,
@@ -239,7 +242,8 @@ impl StartedRun {
 
     /// Plays the run, telling `observer`; then walks the finger to rest, leaves API mode,
     /// publishes what is queued and stops the publisher. The summary counts what the
-    /// publisher sent and dropped.
+    /// publisher sent and dropped. A finished calibration's rig fit is written to the run
+    /// directory ([`RIG_FIT_FILE`]), and `observer` told where.
     pub fn train(mut self, observer: &dyn TrainingObserver) -> anyhow::Result<TrainSummary> {
         let plan = training_plan(
             &self.options,
@@ -256,6 +260,11 @@ impl StartedRun {
         summary.policy_version = self.session.control.policy().version();
         summary.transitions_sent = stats.transitions_sent;
         summary.episodes_dropped = stats.dropped.episodes;
+        if let Some(fit) = &summary.rig_fit {
+            let path = self.run_dir.path().join(RIG_FIT_FILE);
+            fit.save(&path)?;
+            observer.note(&format!("the rig's fit: {}", path.display()));
+        }
         Ok(summary)
     }
 }
