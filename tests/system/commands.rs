@@ -184,23 +184,7 @@ fn tap_fine_tunes_the_policy_on_the_reference_first_and_judges_the_clone() {
     let dir = tempfile::tempdir().unwrap();
     let policy = policy_file(dir.path());
     let run_dir = dir.path().join("fine-tune");
-    let output = run(&[
-        "tap",
-        "--policy",
-        &policy,
-        "--reference",
-        REFERENCE,
-        "--episodes",
-        "2",
-        "--fine-tune",
-        "20",
-        "--run-dir",
-        &run_dir.display().to_string(),
-        "--learner",
-        &learner_binary().display().to_string(),
-        "--json",
-    ]);
-    assert!(output.status.success(), "{}", stderr(&output));
+    let output = fine_tune_on_the_bundled_single(&policy, &run_dir, "2", &[]);
     let value = summary_json(&output);
     // Every episode of the fine-tune counted; the learner's clone played some and is judged.
     let fine_tune = &value["fine_tune"];
@@ -224,6 +208,37 @@ fn tap_fine_tunes_the_policy_on_the_reference_first_and_judges_the_clone() {
     assert!(run_dir.join("controller").join("episodes.log").exists());
 }
 
+/// Runs `tap --fine-tune 20` of `policy` on the bundled single tap into `run_dir`, then
+/// `episodes` judged episodes, with `extra` options and `--json`; checks that it succeeded.
+fn fine_tune_on_the_bundled_single(
+    policy: &str,
+    run_dir: &Path,
+    episodes: &str,
+    extra: &[&str],
+) -> Output {
+    let run_dir = run_dir.display().to_string();
+    let learner = learner_binary().display().to_string();
+    let base = [
+        "tap",
+        "--policy",
+        policy,
+        "--reference",
+        REFERENCE,
+        "--episodes",
+        episodes,
+        "--fine-tune",
+        "20",
+        "--run-dir",
+        &run_dir,
+        "--learner",
+        &learner,
+        "--json",
+    ];
+    let output = run(&base.iter().chain(extra).copied().collect::<Vec<_>>());
+    assert!(output.status.success(), "{}", stderr(&output));
+    output
+}
+
 /// The probes a fine-tune's warm start played, from its `calibrated after N probes` line.
 fn calibration_probes(output: &Output) -> usize {
     let text = stderr(output);
@@ -242,28 +257,8 @@ fn calibration_probes(output: &Output) -> usize {
 fn a_second_fine_tune_on_the_rig_starts_from_the_first_ones_rig_fit_and_probes_less() {
     let dir = tempfile::tempdir().unwrap();
     let policy = policy_file(dir.path());
-    let learner = learner_binary().display().to_string();
     let fine_tune = |run_dir: &Path, extra: &[&str]| {
-        let run_dir = run_dir.display().to_string();
-        let base = [
-            "tap",
-            "--policy",
-            &policy,
-            "--reference",
-            REFERENCE,
-            "--episodes",
-            "1",
-            "--fine-tune",
-            "20",
-            "--run-dir",
-            &run_dir,
-            "--learner",
-            &learner,
-            "--json",
-        ];
-        let output = run(&base.iter().chain(extra).copied().collect::<Vec<_>>());
-        assert!(output.status.success(), "{}", stderr(&output));
-        output
+        fine_tune_on_the_bundled_single(&policy, run_dir, "1", extra)
     };
     let first_dir = dir.path().join("first");
     let first = fine_tune(&first_dir, &[]);

@@ -11,6 +11,7 @@ use shared::reference::{LengthFit, ReferenceTap};
 
 use crate::control::EpisodeReport;
 use crate::rig::{AudioSpec, HandSpec, Pace};
+use crate::warm_start::RigFit;
 
 /// A built-in settings preset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -91,6 +92,13 @@ pub struct DeviceArgs {
     /// always runs in real time.
     #[arg(long, value_enum, default_value_t = Pace::Fast)]
     pub pace: Pace,
+}
+
+/// Loads the rig fit a command's `--rig-fit` names, if it names one.
+pub fn load_rig_fit(path: Option<&Path>) -> anyhow::Result<Option<RigFit>> {
+    path.map(RigFit::load)
+        .transpose()
+        .context("the warm start's --rig-fit")
 }
 
 /// Loads the reference WAV at `path`, cut for `settings`' episode; says on stderr what the

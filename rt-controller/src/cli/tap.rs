@@ -31,14 +31,13 @@ use anyhow::{Context, bail};
 use shared::policy::PolicyFile;
 
 use super::fine_tune::{FineTuneRequest, fine_tune};
-use super::options::{DeviceArgs, SettingsArgs, describe, load_reference};
+use super::options::{DeviceArgs, SettingsArgs, describe, load_reference, load_rig_fit};
 use crate::control::EpisodeReport;
 use crate::evaluation::{
     EpisodeRow, Evaluation, EvaluationObserver, RigSession, TapReport, TapSummary,
 };
 use crate::shutdown::{StopFlag, install_signal_handler};
 use crate::training::setup::check_playable;
-use crate::warm_start::RigFit;
 
 /// The policy `tap` plays without `--policy`: one generalist trained across generated
 /// references for the default preset's nominal simulated rig (`scripts/train-generalist`).
@@ -161,12 +160,7 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
                 settings: &settings,
                 seed: args.seed,
                 devices: &args.devices,
-                rig_fit: args
-                    .rig_fit
-                    .as_deref()
-                    .map(RigFit::load)
-                    .transpose()
-                    .context("the fine-tune's --rig-fit")?,
+                rig_fit: load_rig_fit(args.rig_fit.as_deref())?,
                 run_dir: args.run_dir.clone(),
                 learner: args.learner.clone(),
             };

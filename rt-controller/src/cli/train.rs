@@ -38,14 +38,13 @@ use anyhow::Context;
 use shared::config::Settings;
 
 use super::link::ListenArgs;
-use super::options::{DeviceArgs, SettingsArgs, load_reference};
+use super::options::{DeviceArgs, SettingsArgs, load_reference, load_rig_fit};
 use super::progress::Progress;
 use crate::shutdown::{StopFlag, install_signal_handler};
 use crate::training::TrainSummary;
 use crate::training::launch::PreparedRun;
 use crate::training::session::heard_offset_note;
 use crate::training::setup::{TrainOptions, enter_realtime};
-use crate::warm_start::RigFit;
 
 /// Options of `train`.
 #[derive(Debug, Clone, clap::Args)]
@@ -111,12 +110,7 @@ impl TrainArgs {
             pace: self.devices.pace,
             policy: self.policy.clone(),
             lockstep: self.lockstep,
-            rig_fit: self
-                .rig_fit
-                .as_deref()
-                .map(RigFit::load)
-                .transpose()
-                .context("the warm start's --rig-fit")?,
+            rig_fit: load_rig_fit(self.rig_fit.as_deref())?,
         })
     }
 }

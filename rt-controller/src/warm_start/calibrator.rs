@@ -690,14 +690,17 @@ mod tests {
         assert!((fit.lag_s - lag_s).abs() < 0.002, "{fit:?} against {lag_s}");
     }
 
+    /// A rig fit for the tests: 24 dB per decade of speed, -30 dBFS at 1 rad/s.
+    const TEST_FIT: RigFit = RigFit {
+        level_slope_db_per_decade: 24.0,
+        level_at_1_rad_s_dbfs: -30.0,
+        travel_rad: 0.5,
+        lag_s: 0.01,
+    };
+
     #[test]
     fn a_calibration_from_a_rig_fit_sets_each_stroke_from_it_and_skips_the_slope_probes() {
-        let fit = RigFit {
-            level_slope_db_per_decade: 24.0,
-            level_at_1_rad_s_dbfs: -30.0,
-            travel_rad: 0.5,
-            lag_s: 0.01,
-        };
+        let fit = TEST_FIT;
         let mut sut = calibrator(0.3).starting_from(&fit);
         let reference_peak = sut.reference[0].peak_dbfs;
         let speed = sut.script().speeds_rad_s[0];
@@ -717,12 +720,7 @@ mod tests {
 
     #[test]
     fn probes_move_a_fits_level_and_keep_its_slope() {
-        let fit = RigFit {
-            level_slope_db_per_decade: 24.0,
-            level_at_1_rad_s_dbfs: -30.0,
-            travel_rad: 0.5,
-            lag_s: 0.01,
-        };
+        let fit = TEST_FIT;
         let mut sut = calibrator(0.3).starting_from(&fit);
         let speed = sut.script().speeds_rad_s[0];
         let aimed = 0.3 + sut.frame_offsets_s[0];
@@ -774,10 +772,8 @@ mod tests {
         let max = ControlSettings::default().velocity_limit_rad_s;
         // The fit's full-speed tap: 6 dB under the reference, then 1 dB under.
         let fit = |under_db: f64| RigFit {
-            level_slope_db_per_decade: 24.0,
             level_at_1_rad_s_dbfs: peak - under_db - 24.0 * max.log10(),
-            travel_rad: 0.5,
-            lag_s: 0.01,
+            ..TEST_FIT
         };
         let short = sut.short_by_fit_db(&fit(6.0)).unwrap();
         assert!((short + 6.0).abs() < 1e-9, "{short}");
