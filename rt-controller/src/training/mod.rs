@@ -164,6 +164,7 @@ impl Run<'_, '_> {
         mut window: MatchWindow,
     ) -> anyhow::Result<()> {
         let mut clean_steps_since_swap = 0_u64;
+        let mut version_noted = session.control.policy().version();
         while self.player.may_play() {
             let version_before = session.control.policy().version();
             if let Some(report) = self.player.play_one(session, self.observer)? {
@@ -171,6 +172,9 @@ impl Run<'_, '_> {
                 if EpisodeFlags(report.summary.flags).is_clean() {
                     clean_steps_since_swap += u64::from(report.recorded_steps);
                 }
+            }
+            if self.note_swap(session, &mut version_noted) {
+                clean_steps_since_swap = 0;
             }
             if !self.player.may_play() {
                 break;
@@ -199,14 +203,24 @@ impl Run<'_, '_> {
                     slot.version() > version_before
                 })?;
             }
-            let version = session.control.policy().version();
-            if version != version_before {
+            if self.note_swap(session, &mut version_noted) {
                 clean_steps_since_swap = 0;
-                self.observer
-                    .note(&format!("policy version {version} swapped in"));
             }
         }
         Ok(())
+    }
+
+    /// Says so when the policy playing is no longer the version last noted, as soon as the
+    /// swap is seen (before a stop can end the run), and returns whether it was.
+    fn note_swap(&self, session: &Session, version_noted: &mut u64) -> bool {
+        let version = session.control.policy().version();
+        if version == *version_noted {
+            return false;
+        }
+        *version_noted = version;
+        self.observer
+            .note(&format!("policy version {version} swapped in"));
+        true
     }
 
     /// Plays one probe, a full-speed stroke from rest to the upper joint limit, so the finger
