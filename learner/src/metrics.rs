@@ -63,9 +63,12 @@ pub const EPISODE_COLUMNS: [&str; 20] = [
 ];
 
 /// Who played an episode, as `episodes.csv` names it: `policy`, `probe` (the warm start's
-/// calibration) or `demonstration` (the warm start's script, for cloning).
+/// calibration), `demonstration` (the warm start's script, for cloning) or `labelled` (the
+/// policy, each step labelled with the script's target, for cloning).
 pub fn played_by(flags: EpisodeFlags) -> &'static str {
-    if flags.contains(EpisodeFlags::DEMONSTRATION) {
+    if flags.contains(EpisodeFlags::LABELLED) {
+        "labelled"
+    } else if flags.contains(EpisodeFlags::DEMONSTRATION) {
         "demonstration"
     } else if flags.contains(EpisodeFlags::SCRIPTED) {
         "probe"
@@ -372,6 +375,22 @@ mod tests {
             (probe[17], probe[18], probe[19]),
             ("", "probe", "1"),
             "{probe:?}"
+        );
+    }
+
+    #[test]
+    fn played_by_names_the_policy_the_probe_the_demonstration_and_the_labelled_episode() {
+        let names = [
+            EpisodeFlags::CLEAN,
+            EpisodeFlags::SCRIPTED,
+            EpisodeFlags::CLEAN_DEMONSTRATION,
+            EpisodeFlags::LABELLED_DEMONSTRATION,
+            EpisodeFlags::LABELLED_DEMONSTRATION.with(EpisodeFlags::AUDIO_GAP),
+        ]
+        .map(played_by);
+        assert_eq!(
+            names,
+            ["policy", "probe", "demonstration", "labelled", "labelled"]
         );
     }
 }

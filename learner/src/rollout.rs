@@ -118,9 +118,16 @@ impl Rollout {
     }
 }
 
+/// True for a demonstration the policy played and the script labelled
+/// ([`EpisodeFlags::LABELLED`]).
+pub fn is_labelled(demo: &[Transition]) -> bool {
+    demo.first()
+        .is_some_and(|t| t.episode_flags().contains(EpisodeFlags::LABELLED))
+}
+
 /// Checks one episode for [`Rollout::push_episode`] (`flags` = `CLEAN`) or for the
-/// demonstrations (`flags` = `CLEAN_DEMONSTRATION`): complete, in order, carrying exactly
-/// `flags` and of the right observation length.
+/// demonstrations (`flags` = `CLEAN_DEMONSTRATION` or `LABELLED_DEMONSTRATION`): complete, in
+/// order, carrying exactly `flags` and of the right observation length.
 fn check_episode(
     episode: &[Transition],
     obs_dim: usize,
@@ -244,17 +251,15 @@ impl RolloutCollector {
                 && version <= current_version
                 && current_version - version <= max_lag
         });
-        if episode
-            .iter()
-            .all(|s| s.episode_flags().is_clean_demonstration())
-        {
-            match check_episode(
-                &episode,
-                self.rollout.obs_dim(),
-                EpisodeFlags::CLEAN_DEMONSTRATION,
-            ) {
+        let demonstration = episode
+            .first()
+            .map(Transition::episode_flags)
+            .filter(|f| f.is_clean_demonstration());
+        if let Some(flags) = demonstration {
+            match check_episode(&episode, self.rollout.obs_dim(), flags) {
                 Ok(()) => self.demonstrations.push(episode),
                 Err(EpisodeError::ObsLen { .. }) => self.dropped.malformed += 1,
+                Err(EpisodeError::Flagged { .. }) => self.dropped.flagged += 1,
                 Err(_) => self.dropped.incomplete += 1,
             }
         } else if episode.iter().any(|s| s.flags != 0) {
@@ -309,9 +314,15 @@ impl RolloutCollector {
         episodes
     }
 
-    /// The warm start's demonstrations once `n` have arrived, taken out of the collector.
+    /// The warm start's demonstrations once `n` played by the script have arrived, taken out
+    /// of the collector with the labelled ones before them (the controller plays those first).
     pub fn take_demonstrations_if(&mut self, n: usize) -> Option<Vec<Vec<Transition>>> {
-        (n > 0 && self.demonstrations.len() >= n).then(|| std::mem::take(&mut self.demonstrations))
+        let scripted = self
+            .demonstrations
+            .iter()
+            .filter(|demo| !is_labelled(demo))
+            .count();
+        (n > 0 && scripted >= n).then(|| std::mem::take(&mut self.demonstrations))
     }
 
     /// The rollout once it holds at least `n_steps` transitions; a new empty one takes its place.
@@ -353,6 +364,40 @@ mod tests {
         let demos = sut.take_demonstrations_if(2).expect("both demonstrations");
         assert_eq!(demos.len(), 2);
         assert!(sut.take_demonstrations_if(2).is_none());
+    }
+
+    #[test]
+    fn labelled_demonstrations_are_kept_and_released_with_the_scripts_own() {
+        let mut sut = RolloutCollector::new(2, 1);
+        let flags = [
+            EpisodeFlags::LABELLED_DEMONSTRATION,
+            EpisodeFlags::LABELLED_DEMONSTRATION,
+            EpisodeFlags::CLEAN_DEMONSTRATION,
+        ];
+        for (e, flags) in (0..).zip(flags) {
+            let mut ep = episode(e, 5, 1);
+            ep.iter_mut().for_each(|t| t.flags = flags.0);
+            feed(&mut sut, &ep, 1);
+            if e == 1 {
+                assert!(
+                    sut.take_demonstrations_if(1).is_none(),
+                    "labelled episodes alone release nothing"
+                );
+            }
+        }
+        let mut mixed = episode(3, 5, 1);
+        mixed
+            .iter_mut()
+            .for_each(|t| t.flags = EpisodeFlags::LABELLED_DEMONSTRATION.0);
+        mixed[4].flags = EpisodeFlags::LABELLED_DEMONSTRATION
+            .with(EpisodeFlags::SAFETY_TRIP)
+            .0;
+        feed(&mut sut, &mixed, 1);
+        assert_eq!(sut.dropped().flagged, 1);
+        assert_eq!(sut.n_transitions(), 0);
+        let demos = sut.take_demonstrations_if(1).expect("all three");
+        assert_eq!(demos.len(), 3);
+        assert_eq!(demos.iter().filter(|d| is_labelled(d)).count(), 2);
     }
 
     #[test]

@@ -14,7 +14,8 @@ use rt_controller::audio::AudioSource;
 use rt_controller::clock::Clock;
 use rt_controller::control::scoring::{EpisodeScorer, StepScorer, WeightsSource};
 use rt_controller::control::{
-    ControlLoop, EpisodeReport, Hooks, LoopError, ReferenceTracks, ResetFailure,
+    ControlLoop, EpisodeReport, Hooks, LoopError, ReferenceTracks, ResetFailure, ScriptRole,
+    ScriptedEpisode,
 };
 use rt_controller::hand::Hand;
 use rt_controller::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
@@ -22,6 +23,7 @@ use rt_controller::ipc::weights::{WeightsPoll, WeightsSubscriber};
 use rt_controller::policy_slot::PolicySlot;
 use rt_controller::safety::{SafetyLimits, TripReason, WatchdogLimits};
 use rt_controller::score::{AmplitudeScorer, ModeScorer};
+use rt_controller::script::{OpenLoopPolicy, ScriptedTap};
 use rt_controller::shutdown::StopFlag;
 use rt_controller::sim::{SimMicrophone, sample_at_or_after_ns};
 use shared::config::ObservationSettings;
@@ -977,4 +979,45 @@ fn eq_3_and_4_are_paid_at_the_steps_of_the_references_attacks_or_at_the_last_ste
         paid_at(&transitions, |t| t.reward_hit),
         [(N_STEPS - 1, summary.reward_hit)]
     );
+}
+
+#[test]
+fn a_labelled_episode_plays_the_policy_and_records_the_scripts_clean_targets() {
+    let mut fixture = deterministic();
+    fixture.settings.control.action_mode = shared::config::ActionMode::Absolute;
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, _world) = fixture.started(fixture.constant_policy(0.3), outbox.clone());
+    let script = ScriptedTap::single_stroke_between(REST_RAD, 0.8, 0.2, 6.0);
+    sut.set_script(Some(ScriptedEpisode {
+        script,
+        noise_rad: 0.05,
+        role: ScriptRole::Labels,
+    }));
+    run_steps(&mut sut, &mut fixture.scorers());
+    let (transitions, summaries) = published(&outbox);
+    assert_eq!(transitions.len(), N_STEPS as usize);
+    let settled = &transitions[10..];
+    for t in &transitions {
+        let t_s = f64::from(t.step) * f64::from(PERIOD_NS as u32) * 1e-9;
+        assert!(
+            (t.action - script.target_rad(t_s) as f32).abs() < 1e-6,
+            "step {}: the label is the script's clean target",
+            t.step
+        );
+        assert_eq!(t.log_prob, 0.0);
+        assert_eq!(t.episode_flags(), EpisodeFlags::LABELLED_DEMONSTRATION);
+    }
+    for t in settled {
+        assert!(
+            (t.commanded_rad - 0.3).abs() < 1e-5,
+            "step {}: the policy's target is played, not the script's ({})",
+            t.step,
+            t.commanded_rad
+        );
+    }
+    assert!(
+        transitions.iter().any(|t| (t.action - 0.3).abs() > 0.1),
+        "the script's stroke differs from the policy's constant target"
+    );
+    assert_eq!(summaries[0].flags, EpisodeFlags::LABELLED_DEMONSTRATION.0);
 }

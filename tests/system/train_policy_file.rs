@@ -6,6 +6,9 @@
 //!   in rise above the file's, one per update.
 //! - A learner started afresh beside it refuses the run at the first episode, naming
 //!   `--policy`, instead of dropping every episode as stale.
+//! - With `warm_start.labelled_episodes`, the warm start runs beside the file's policy: the
+//!   probes, the policy's labelled episodes, the script's demonstrations, then the clone of
+//!   both.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -16,6 +19,7 @@ use rt_controller::clock::{Clock, MonotonicClock};
 use rt_controller::training::setup::initial_layout;
 use shared::config::Settings;
 use shared::episode_log::{EpisodeLogReader, LogRecord};
+use shared::msg::EpisodeFlags;
 use shared::policy::{PolicyFile, PolicyWeights};
 
 const S: u64 = 1_000_000_000;
@@ -160,4 +164,85 @@ fn a_fresh_learner_beside_a_policy_file_refuses_naming_the_fix() {
     );
     assert!(message.contains("learner serve --policy FILE"), "{message}");
     controller.assert_exited_zero("controller");
+}
+
+/// Settings of the labelled run: the warm start on, two labelled episodes and two
+/// demonstrations, a short clone, the same small network.
+const LABELLED_CONFIG: &str = "[warm_start]\nlabelled_episodes = 2\ndemo_episodes = 2\nbc_epochs = 20\n\
+                               [ppo]\nn_steps = 100\nminibatch_size = 50\nupdate_epochs = 2\n\
+                               hidden = [32, 32]\n";
+
+#[test]
+fn a_policy_file_with_labelled_episodes_plays_them_before_the_demonstrations_and_is_cloned() {
+    let prefix = unique_prefix("policy-file-labelled");
+    let dir = tempfile::tempdir().unwrap();
+    let (_, policy) = config_and_policy(dir.path());
+    let config = dir.path().join("labelled.toml");
+    std::fs::write(&config, LABELLED_CONFIG).unwrap();
+    let (learner_dir, controller_dir) = (dir.path().join("learner"), dir.path().join("train"));
+    let _ = (learner_binary(), controller_binary());
+    let policy_arg = policy.display().to_string();
+
+    let learner = learner(
+        &prefix,
+        &config,
+        &learner_dir,
+        &["--policy", &policy_arg, "--clone-only"],
+    );
+    let controller = Running::spawn(
+        Command::new(controller_binary())
+            .args(["train", "--seed", "3", "--prefix", &prefix])
+            .args(["--episodes", "18", "--config"])
+            .arg(&config)
+            .arg("--policy")
+            .arg(&policy)
+            .arg("--run-dir")
+            .arg(&controller_dir),
+    )
+    .finish(TIMEOUT_NS);
+    learner.signal(libc::SIGINT);
+    let learner = learner.finish(60 * S);
+    controller.assert_exited_zero("controller");
+    learner.assert_exited_zero("learner");
+
+    let summaries: Vec<_> = EpisodeLogReader::read(&controller_dir.join("episodes.log"))
+        .unwrap()
+        .records
+        .into_iter()
+        .filter_map(|r| match r {
+            LogRecord::Summary(s) => Some(s),
+            LogRecord::Transition(_) => None,
+        })
+        .collect();
+    let kinds: Vec<EpisodeFlags> = summaries.iter().map(|s| EpisodeFlags(s.flags)).collect();
+    let labelled: Vec<usize> = (0..kinds.len())
+        .filter(|&k| kinds[k] == EpisodeFlags::LABELLED_DEMONSTRATION)
+        .collect();
+    assert_eq!(labelled.len(), 2, "{kinds:?}");
+    assert!(
+        labelled
+            .iter()
+            .all(|&k| summaries[k].policy_version == FILE_VERSION),
+        "the file's policy plays the labelled episodes"
+    );
+    let first_demo = kinds
+        .iter()
+        .position(|f| f.contains(EpisodeFlags::CLEAN_DEMONSTRATION))
+        .expect("the script's demonstrations");
+    assert!(labelled[1] < first_demo, "{kinds:?}");
+    assert!(
+        kinds[..labelled[0]]
+            .iter()
+            .all(|f| f.contains(EpisodeFlags::SCRIPTED)),
+        "probes first: {kinds:?}"
+    );
+    let last = summaries.last().unwrap();
+    assert!(
+        EpisodeFlags(last.flags).faults().is_clean()
+            && !EpisodeFlags(last.flags).contains(EpisodeFlags::SCRIPTED)
+            && last.policy_version > FILE_VERSION,
+        "the clone plays last: {last:?}"
+    );
+    let csv = std::fs::read_to_string(learner_dir.join("episodes.csv")).unwrap();
+    assert_eq!(csv.matches(",labelled,").count(), 2, "{csv}");
 }

@@ -28,7 +28,7 @@
 pub mod logs;
 pub mod replay;
 
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::num::NonZeroU32;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -38,10 +38,10 @@ use thiserror::Error;
 use self::logs::{LogFile, LogReadError, LogReport, read_logs};
 use self::replay::{Replay, ReplayEvent, ReplayPlan};
 use shared::config::WarmStartSettings;
-use shared::msg::SuccessCriterion;
+use shared::msg::{SuccessCriterion, Transition};
 
 use crate::bc::BcStats;
-use crate::rollout::DropCounts;
+use crate::rollout::{DropCounts, is_labelled};
 use crate::session::{Progress, SessionError, SessionOptions, SessionSummary, TrainingSession};
 
 /// What [`OfflineTraining::open`] needs to know.
@@ -91,9 +91,12 @@ pub struct OfflineSummary {
 /// How a distillation ended.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DistillSummary {
-    /// Demonstration episodes cloned.
+    /// Demonstration episodes cloned, labelled ones included.
     pub demonstrations: usize,
-    /// Clean demonstrations left out: they did not match their reference.
+    /// Of them, the policy's episodes labelled by the script.
+    pub labelled: usize,
+    /// Clean demonstrations left out: they, or for a labelled one the script that labelled it,
+    /// did not match their reference.
     pub missed_demonstrations: usize,
     /// What cloning achieved.
     pub clone: BcStats,
@@ -198,7 +201,8 @@ impl OfflineTraining {
     /// ([`TrainingSession::clone_demonstrations`]), writing `policy.bin`, `episodes.csv` and a
     /// checkpoint; no PPO update runs. A demonstration of a script that missed its reference
     /// (a calibration that ran out of probes) would teach the policy a wrong tap for what its
-    /// observation shows, so it is left out and counted.
+    /// observation shows, so it is left out and counted. A labelled episode is judged by its
+    /// script, not by what the policy played ([`split_by_match`]).
     pub fn distill(
         self,
         warm: &WarmStartSettings,
@@ -224,11 +228,8 @@ impl OfflineTraining {
                 }
             }
         }
-        let (demos, missed): (Vec<_>, Vec<_>) =
-            replay.take_demonstrations().into_iter().partition(|demo| {
-                demo.first()
-                    .is_some_and(|t| matched.contains(&(t.run_id, t.episode)))
-            });
+        let (demos, missed) = split_by_match(replay.take_demonstrations(), &matched);
+        let labelled = demos.iter().filter(|demo| is_labelled(demo)).count();
         if demos.is_empty() {
             return Err(OfflineError::NoDemonstrations {
                 missed: missed.len(),
@@ -247,12 +248,47 @@ impl OfflineTraining {
         let (clone, _) = session.clone_demonstrations(&demos, warm)?;
         Ok(DistillSummary {
             demonstrations: demos.len(),
+            labelled,
             missed_demonstrations: missed.len(),
             clone,
             dropped: replay.dropped(),
             session: session.finish()?,
         })
     }
+}
+
+/// Splits `demos` (in the order played) into those to clone and those left out. One the
+/// script played is kept when it matched its reference (`matched` holds the `(run_id,
+/// episode)` of those that did). A labelled one is kept when the next demonstration its run's
+/// script played did: the controller plays a warm start's labelled episodes just before its
+/// demonstrations, so that is the script that labelled it, and what the policy itself played
+/// does not matter.
+fn split_by_match(
+    demos: Vec<Vec<Transition>>,
+    matched: &HashSet<(u64, u32)>,
+) -> (Vec<Vec<Transition>>, Vec<Vec<Transition>>) {
+    let mut next_script_matched: HashMap<u64, bool> = HashMap::new();
+    let mut keep = vec![false; demos.len()];
+    for (index, demo) in demos.iter().enumerate().rev() {
+        let Some(first) = demo.first() else {
+            continue;
+        };
+        keep[index] = if is_labelled(demo) {
+            next_script_matched
+                .get(&first.run_id)
+                .copied()
+                .unwrap_or(false)
+        } else {
+            let script_matched = matched.contains(&(first.run_id, first.episode));
+            next_script_matched.insert(first.run_id, script_matched);
+            script_matched
+        };
+    }
+    let (kept, missed): (Vec<_>, Vec<_>) = demos.into_iter().zip(keep).partition(|(_, k)| *k);
+    (
+        kept.into_iter().map(|(demo, _)| demo).collect(),
+        missed.into_iter().map(|(demo, _)| demo).collect(),
+    )
 }
 
 #[cfg(test)]
@@ -364,6 +400,46 @@ mod tests {
         let episodes =
             std::fs::read_to_string(options.session.run_dir.join(EPISODES_FILE)).unwrap();
         assert_eq!(episodes.lines().count(), 1 + 4 + 3);
+    }
+
+    /// A one-step demonstration of episode `episode` of run `run_id`, labelled or played by
+    /// the script.
+    fn demo(run_id: u64, episode: u32, labelled: bool) -> Vec<Transition> {
+        let flags = if labelled {
+            EpisodeFlags::LABELLED_DEMONSTRATION
+        } else {
+            EpisodeFlags::CLEAN_DEMONSTRATION
+        };
+        vec![Transition {
+            run_id,
+            episode,
+            flags: flags.0,
+            ..Transition::default()
+        }]
+    }
+
+    #[test]
+    fn a_labelled_episode_is_judged_by_the_next_demonstration_of_its_run_s_script() {
+        let demos = vec![
+            demo(1, 1, true),
+            demo(2, 1, true),
+            demo(1, 2, true),
+            demo(1, 3, false),
+            demo(2, 2, false),
+            demo(1, 9, true),
+            demo(1, 10, false),
+            demo(3, 1, true),
+        ];
+        let matched = HashSet::from([(1, 3)]);
+        let (kept, missed) = split_by_match(demos, &matched);
+        let ids = |demos: &[Vec<Transition>]| {
+            demos
+                .iter()
+                .map(|d| (d[0].run_id, d[0].episode))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(ids(&kept), [(1, 1), (1, 2), (1, 3)]);
+        assert_eq!(ids(&missed), [(2, 1), (2, 2), (1, 9), (1, 10), (3, 1)]);
     }
 
     #[test]

@@ -4,22 +4,26 @@
 
 use std::path::Path;
 
+use shared::msg::EpisodeFlags;
+
 use super::ReportError;
 use super::csv_table::CsvTable;
 
-/// The flag bits of a warm-start episode (`EpisodeFlags::SCRIPTED | DEMONSTRATION`): who
-/// played it, not a fault.
-const SCRIPT_FLAGS: u64 = 0xC0;
-/// `EpisodeFlags::SCRIPTED`: the warm start's script played the episode.
-const SCRIPTED_FLAG: u64 = 0x40;
+/// The flag bits of a warm-start episode (`SCRIPTED | DEMONSTRATION | LABELLED`): who played
+/// it, not a fault.
+const SCRIPT_FLAGS: u64 = (EpisodeFlags::CLEAN_DEMONSTRATION.0 | EpisodeFlags::LABELLED.0) as u64;
+/// `SCRIPTED | LABELLED`: the warm start's script played the episode, or labelled what the
+/// policy played.
+const SCRIPTED_FLAG: u64 = (EpisodeFlags::SCRIPTED.0 | EpisodeFlags::LABELLED.0) as u64;
 
 /// What the report reads from `episodes.csv`, one entry per row in file order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeMetrics {
     /// Episode returns (the `return` column).
     pub returns: Vec<f64>,
-    /// True for the warm start's probes and demonstrations (the `played_by` column, or the
-    /// `SCRIPTED` flag in files without it): the script played them, not the policy.
+    /// True for the warm start's probes, demonstrations and labelled episodes (the `played_by`
+    /// column, or the `SCRIPTED` and `LABELLED` flags in files without it): the script played
+    /// them, or labelled them for cloning.
     pub scripted: Vec<bool>,
     /// Whether each episode matched its reference (`success`), if recorded.
     pub success: Option<Vec<bool>>,

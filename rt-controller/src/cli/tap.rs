@@ -46,6 +46,11 @@ pub const SHIPPED_GENERALIST: &[u8] = include_bytes!("../../../policies/generali
 /// How `tap` names [`SHIPPED_GENERALIST`].
 pub const SHIPPED_GENERALIST_NAME: &str = "the shipped generalist (policies/generalist.bin)";
 
+/// The fine-tune's labelled episodes by default: in 20-episode fine-tunes of the shipped
+/// generalist on the four real references, seeds 1 to 3, four of them raised the mean success
+/// from 0.84 (the demonstrations alone) to 0.92 (`policies/README.md`).
+pub const FINE_TUNE_LABELLED_EPISODES: u32 = 4;
+
 /// Options of `tap`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct TapArgs {
@@ -87,8 +92,9 @@ pub struct TapArgs {
     #[arg(long, value_name = "FILE")]
     pub jsonl: Option<PathBuf>,
     /// First fit the policy to the reference on this rig in N episodes, every one counted:
-    /// the warm start's probes and demonstrations, which a learner process clones into the
-    /// policy, then the clone. The fine-tuned policy is the one judged.
+    /// the warm start's probes, the policy's labelled episodes (`--fine-tune-labelled`) and
+    /// the script's demonstrations, which a learner process clones into the policy, then the
+    /// clone. The fine-tuned policy is the one judged.
     #[arg(long, value_name = "N", conflicts_with = "after_episodes",
           value_parser = clap::value_parser!(u64).range(1..))]
     pub fine_tune: Option<u64>,
@@ -96,6 +102,12 @@ pub struct TapArgs {
     /// calibration on the rig), so it needs fewer probes.
     #[arg(long, value_name = "FILE", requires = "fine_tune")]
     pub rig_fit: Option<PathBuf>,
+    /// Episodes of the fine-tune the policy plays after the probes, each step labelled with the
+    /// script's target there and cloned with the demonstrations (DAgger: the clone also learns
+    /// the states the policy reaches on this reference); 0: the demonstrations alone.
+    #[arg(long, value_name = "L", default_value_t = FINE_TUNE_LABELLED_EPISODES,
+          requires = "fine_tune", value_parser = clap::value_parser!(u32).range(0..=200))]
+    pub fine_tune_labelled: u32,
     /// The fine-tune's run directory [default: runs/<UTC date-time>-fine-tune].
     #[arg(long, value_name = "DIR", requires = "fine_tune")]
     pub run_dir: Option<PathBuf>,
@@ -161,6 +173,7 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
                 seed: args.seed,
                 devices: &args.devices,
                 rig_fit: load_rig_fit(args.rig_fit.as_deref())?,
+                labelled_episodes: args.fine_tune_labelled,
                 run_dir: args.run_dir.clone(),
                 learner: args.learner.clone(),
             };

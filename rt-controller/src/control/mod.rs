@@ -177,26 +177,40 @@ pub struct StepReport {
     pub commanded_rad: f32,
 }
 
-/// An episode the warm start's script plays instead of the policy ([`ControlLoop::set_script`]).
+/// What the warm start's script does in an episode ([`ScriptedEpisode::role`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScriptRole {
+    /// A calibration probe: the script plays ([`EpisodeFlags::SCRIPTED`]).
+    Probe,
+    /// A demonstration for behaviour cloning: the script plays, and each transition's `action`
+    /// is its clean target ([`EpisodeFlags::CLEAN_DEMONSTRATION`]).
+    Demonstration,
+    /// A labelled demonstration: the policy plays, and each transition's `action` is the
+    /// script's clean target at that step, not the policy's
+    /// ([`EpisodeFlags::LABELLED_DEMONSTRATION`]).
+    Labels,
+}
+
+/// An episode of the warm start's script ([`ControlLoop::set_script`]): played by it instead
+/// of the policy, or labelling what the policy plays.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScriptedEpisode {
     /// The script: its target at each step's time into the episode is the step's action.
     pub script: ScriptedTap,
-    /// Standard deviation of the noise added to the played target (rad); the transition's
-    /// `action` keeps the clean target.
+    /// Standard deviation of the noise added to the played target (rad) where the script
+    /// plays; the transition's `action` keeps the clean target.
     pub noise_rad: f32,
-    /// A demonstration for behaviour cloning ([`EpisodeFlags::DEMONSTRATION`]) rather than a
-    /// calibration probe.
-    pub demonstration: bool,
+    /// Probe, demonstration or labels.
+    pub role: ScriptRole,
 }
 
 impl ScriptedEpisode {
-    /// The flags every episode played by this script carries.
+    /// The flags every episode of this script carries.
     pub fn flags(&self) -> EpisodeFlags {
-        if self.demonstration {
-            EpisodeFlags::CLEAN_DEMONSTRATION
-        } else {
-            EpisodeFlags::SCRIPTED
+        match self.role {
+            ScriptRole::Probe => EpisodeFlags::SCRIPTED,
+            ScriptRole::Demonstration => EpisodeFlags::CLEAN_DEMONSTRATION,
+            ScriptRole::Labels => EpisodeFlags::LABELLED_DEMONSTRATION,
         }
     }
 }
@@ -404,16 +418,30 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
     }
 
     /// The action, its log-probability and the joint target it means: the script's target
-    /// (with its exploration noise) in a scripted episode, else a sample of the policy.
+    /// (with its exploration noise) in a scripted episode, else a sample of the policy; where
+    /// the script labels, the policy's target with the script's clean action.
     fn decide(&mut self, step: u32, obs_len: usize) -> (f32, f32, f32) {
         let origin_rad = self.action_origin_rad();
-        if let Some(scripted) = &self.script {
+        let scripted = self.script.map(|scripted| {
             let t_s = f64::from(step) * f64::from(self.period_s);
-            let clean_rad = scripted.script.target_rad(t_s) as f32;
+            (scripted, scripted.script.target_rad(t_s) as f32)
+        });
+        if let Some((scripted, clean_rad)) = scripted
+            && scripted.role != ScriptRole::Labels
+        {
             let noise: f32 = self.rng.sample(StandardNormal);
             let action = clean_rad - origin_rad;
             return (action, 0.0, clean_rad + scripted.noise_rad * noise);
         }
+        let (action, log_prob, target_rad) = self.policy_decision(step, obs_len, origin_rad);
+        match scripted {
+            Some((_, clean_rad)) => (clean_rad - origin_rad, 0.0, target_rad),
+            None => (action, log_prob, target_rad),
+        }
+    }
+
+    /// The policy's action, its log-probability and the joint target it means.
+    fn policy_decision(&mut self, step: u32, obs_len: usize, origin_rad: f32) -> (f32, f32, f32) {
         let noise_z = match self.config.action_mode {
             ActionMode::Stochastic => {
                 if step.is_multiple_of(self.config.noise_hold_steps.max(1)) {
@@ -534,6 +562,19 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
     /// Call between episodes.
     pub fn set_script(&mut self, script: Option<ScriptedEpisode>) {
         self.script = script;
+    }
+
+    /// Trades the reference tracks the observation looks ahead into for `tracks`, which then
+    /// hold the ones it had: a move, nothing allocated. Refused, returning false, unless both
+    /// tracks hold one value per step. Call between episodes.
+    pub fn swap_reference(&mut self, tracks: &mut ReferenceTracks) -> bool {
+        let n_steps = self.config.n_steps as usize;
+        let fits = |t: &ReferenceTracks| t.amp_dbfs.len() == n_steps && t.onset.len() == n_steps;
+        if !fits(tracks) || !fits(&self.config.reference) {
+            return false;
+        }
+        std::mem::swap(&mut self.config.reference, tracks);
+        true
     }
 
     /// The script playing the episodes, if any.

@@ -6,7 +6,7 @@
 use shared::config::ControlSettings;
 
 use super::{Evaluation, RigSession, play_one};
-use crate::control::ScriptedEpisode;
+use crate::control::{ScriptRole, ScriptedEpisode};
 use crate::script::ScriptedTap;
 
 /// Start of the reach probe's stroke (s): its tap sounds well inside the episode.
@@ -63,7 +63,7 @@ pub fn full_speed_probe(control: &ControlSettings) -> ScriptedEpisode {
             control.velocity_limit_rad_s,
         ),
         noise_rad: 0.0,
-        demonstration: false,
+        role: ScriptRole::Probe,
     }
 }
 

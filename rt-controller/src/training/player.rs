@@ -57,6 +57,12 @@ impl<'a> EpisodePlayer<'a> {
         !self.summary.stopped && self.episodes.is_none_or(|n| self.summary.episodes < n)
     }
 
+    /// Episodes left in the budget (none: no budget).
+    pub fn remaining(&self) -> Option<u64> {
+        self.episodes
+            .map(|n| n.saturating_sub(self.summary.episodes))
+    }
+
     /// The weights source, for waits between episodes.
     pub fn weights(&mut self) -> &mut dyn WeightsSource {
         &mut *self.weights

@@ -1,15 +1,16 @@
 //! The warm start of a training run (`[warm_start]`, see [`crate::warm_start`]): calibration
-//! probes until the scripted tap matches the reference ([`calibrate`]), then the
+//! probes until the scripted tap matches the reference ([`calibrate`]), the policy's episodes
+//! labelled by the script where trained weights are in play ([`label`]), then the
 //! demonstrations the learner clones ([`demonstrate`]).
 
 use anyhow::Context;
 use shared::config::WarmStartSettings;
-use shared::msg::EpisodeFlags;
+use shared::msg::{EpisodeFlags, WeightsOrigin};
 
 use super::TrainingObserver;
 use super::player::EpisodePlayer;
 use super::session::Session;
-use crate::control::ScriptedEpisode;
+use crate::control::{EpisodeReport, ScriptRole, ScriptedEpisode};
 use crate::evaluation::reach::out_of_reach;
 use crate::warm_start::{Calibrator, ProbeOutcome};
 
@@ -48,14 +49,12 @@ pub fn calibrate(
     calibrator.recalibrate();
     let mut probes = 0;
     while probes < settings.max_calibration_episodes && !calibrator.is_done() && player.may_play() {
-        session.control.set_script(Some(ScriptedEpisode {
+        let probe = ScriptedEpisode {
             script: *calibrator.script(),
             noise_rad: 0.0,
-            demonstration: false,
-        }));
-        let played = player.play_one(session, observer);
-        session.control.set_script(None);
-        let Some(report) = played? else {
+            role: ScriptRole::Probe,
+        };
+        let Some(report) = play_scripted(session, player, observer, probe)? else {
             continue;
         };
         probes += 1;
@@ -94,6 +93,53 @@ pub fn calibrate(
     Ok(Calibration { probes, calibrated })
 }
 
+/// Plays `warm_start.labelled_episodes` episodes of the policy in use through `player`, each
+/// step labelled with the fitted script's clean target, and tells `observer` how many were
+/// clean. They leave the budget room for the demonstrations and one episode of their clone. None are played
+/// while the policy in use is untrained weights nobody published.
+pub fn label(
+    session: &mut Session,
+    player: &mut EpisodePlayer<'_>,
+    observer: &dyn TrainingObserver,
+    warm: &WarmStart,
+) -> anyhow::Result<()> {
+    let wanted = warm.settings.labelled_episodes;
+    if wanted == 0 || session.control.policy().origin() == WeightsOrigin::Initial {
+        return Ok(());
+    }
+    let script = *warm.calibrator.script();
+    let mut clean = 0;
+    let mut played = 0;
+    let kept_for_demonstrations = u64::from(warm.settings.demo_episodes) + 1;
+    while played < wanted
+        && player.may_play()
+        && player
+            .remaining()
+            .is_none_or(|left| left > kept_for_demonstrations)
+    {
+        let labels = ScriptedEpisode {
+            script,
+            noise_rad: 0.0,
+            role: ScriptRole::Labels,
+        };
+        let Some(report) = play_scripted(session, player, observer, labels)? else {
+            continue;
+        };
+        played += 1;
+        if EpisodeFlags(report.summary.flags).is_clean_demonstration() {
+            clean += 1;
+        }
+        if report.stopped {
+            break;
+        }
+    }
+    observer.note(&format!(
+        "warm start: policy version {} played {clean} episodes labelled by the script",
+        session.control.policy().version()
+    ));
+    Ok(())
+}
+
 /// Plays `warm_start.demo_episodes` clean demonstrations of the fitted script through
 /// `player` (at most twice as many attempts), within its budget; returns how many were clean.
 pub fn demonstrate(
@@ -110,15 +156,13 @@ pub fn demonstrate(
         && attempts < 2 * settings.demo_episodes
         && player.may_play()
     {
-        session.control.set_script(Some(ScriptedEpisode {
+        let demonstration = ScriptedEpisode {
             script,
             noise_rad: settings.demo_noise_rad as f32,
-            demonstration: true,
-        }));
+            role: ScriptRole::Demonstration,
+        };
         attempts += 1;
-        let played = player.play_one(session, observer);
-        session.control.set_script(None);
-        let Some(report) = played? else {
+        let Some(report) = play_scripted(session, player, observer, demonstration)? else {
             continue;
         };
         if EpisodeFlags(report.summary.flags).is_clean_demonstration() {
@@ -132,6 +176,20 @@ pub fn demonstrate(
         "warm start: {clean} demonstrations played for the learner to clone"
     ));
     Ok(clean)
+}
+
+/// Plays one episode of `scripted` through `player` and reports it ([`EpisodePlayer::play_one`]);
+/// the episodes after it are the policy's again.
+pub fn play_scripted(
+    session: &mut Session,
+    player: &mut EpisodePlayer<'_>,
+    observer: &dyn TrainingObserver,
+    scripted: ScriptedEpisode,
+) -> anyhow::Result<Option<EpisodeReport>> {
+    session.control.set_script(Some(scripted));
+    let played = player.play_one(session, observer);
+    session.control.set_script(None);
+    played
 }
 
 /// One probe in a line.

@@ -26,6 +26,13 @@ pub struct WarmStartSettings {
     /// Standard deviation of the noise on the demonstrated targets (rad), so the clone also
     /// sees states next to the script's and learns to come back.
     pub demo_noise_rad: f64,
+    /// Labelled episodes before the demonstrations, when trained weights are in play (a policy
+    /// file the run started from, or the clone at a refresh): the policy plays them, and each
+    /// step is labelled with the fitted script's clean target there, so the clone learns what
+    /// to do in the states the policy itself reaches, not only in the script's (DAgger). A
+    /// label is right wherever the script is: it is a function of the time into the episode
+    /// alone. 0: none.
+    pub labelled_episodes: u32,
     /// Passes of behaviour cloning over the demonstrations (epochs).
     pub bc_epochs: u32,
     /// Adam step size of behaviour cloning.
@@ -54,6 +61,7 @@ impl Default for WarmStartSettings {
             max_calibration_episodes: 12,
             demo_episodes: 6,
             demo_noise_rad: 0.01,
+            labelled_episodes: 0,
             bc_epochs: 200,
             bc_learning_rate: 1e-3,
             log_std: -5.5,
@@ -83,6 +91,12 @@ impl WarmStartSettings {
         )?;
         check_range("warm_start.demo_episodes", self.demo_episodes, 1, 200)?;
         check_range("warm_start.demo_noise_rad", self.demo_noise_rad, 0.0, 0.2)?;
+        check_range(
+            "warm_start.labelled_episodes",
+            self.labelled_episodes,
+            0,
+            200,
+        )?;
         check_range("warm_start.bc_epochs", self.bc_epochs, 1, 10_000)?;
         check_range(
             "warm_start.bc_learning_rate",

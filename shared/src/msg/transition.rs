@@ -33,21 +33,30 @@ impl EpisodeFlags {
     pub const DEMONSTRATION: Self = Self(1 << 7);
     /// Both flags of a demonstration, as a clean demonstration carries them.
     pub const CLEAN_DEMONSTRATION: Self = Self((1 << 6) | (1 << 7));
+    /// A labelled demonstration (with [`Self::DEMONSTRATION`], without [`Self::SCRIPTED`]): the
+    /// policy played it, and each transition's `action` is the script's clean target at that
+    /// step, not what the policy did, for behaviour cloning only (DAgger: the states the policy
+    /// itself visits, with the script's answer).
+    pub const LABELLED: Self = Self(1 << 8);
+    /// Both flags of a labelled demonstration, as a clean one carries them.
+    pub const LABELLED_DEMONSTRATION: Self = Self((1 << 7) | (1 << 8));
 
     /// True when no flag is set.
     pub fn is_clean(self) -> bool {
         self.0 == 0
     }
 
-    /// The fault flags alone: `self` without [`Self::SCRIPTED`] and [`Self::DEMONSTRATION`].
+    /// The fault flags alone: `self` without [`Self::SCRIPTED`], [`Self::DEMONSTRATION`] and
+    /// [`Self::LABELLED`].
     #[must_use]
     pub fn faults(self) -> Self {
-        Self(self.0 & !Self::CLEAN_DEMONSTRATION.0)
+        Self(self.0 & !(Self::CLEAN_DEMONSTRATION.0 | Self::LABELLED.0))
     }
 
-    /// True for a demonstration without any fault flag.
+    /// True for a demonstration, played by the script or labelled by it, without any fault
+    /// flag.
     pub fn is_clean_demonstration(self) -> bool {
-        self == Self::CLEAN_DEMONSTRATION
+        self == Self::CLEAN_DEMONSTRATION || self == Self::LABELLED_DEMONSTRATION
     }
 
     /// True when every flag of `other` is set in `self`.
@@ -183,5 +192,21 @@ mod tests {
         assert!(!f.is_clean());
         assert!(f.contains(EpisodeFlags::AUDIO_GAP));
         assert!(!f.contains(EpisodeFlags::HAND_FAULT));
+    }
+
+    #[test]
+    fn script_played_and_labelled_demonstrations_are_demonstrations_and_no_fault() {
+        for demo in [
+            EpisodeFlags::CLEAN_DEMONSTRATION,
+            EpisodeFlags::LABELLED_DEMONSTRATION,
+        ] {
+            assert!(demo.is_clean_demonstration());
+            assert!(demo.faults().is_clean());
+            let late = demo.with(EpisodeFlags::DEADLINE_MISSED);
+            assert!(!late.is_clean_demonstration());
+            assert_eq!(late.faults(), EpisodeFlags::DEADLINE_MISSED);
+        }
+        assert!(!EpisodeFlags::SCRIPTED.is_clean_demonstration());
+        assert!(!EpisodeFlags::LABELLED.is_clean_demonstration());
     }
 }
