@@ -205,6 +205,11 @@ struct ServeArgs {
     /// --policy FILE`): PPO continues from its actor and version, the critic starts afresh.
     #[arg(long, value_name = "FILE", conflicts_with = "resume")]
     policy: Option<PathBuf>,
+    /// Which references the controller trains on, in words, recorded in the policy files (e.g.
+    /// "the 4 WAVs of refs/, after a distillation on 900 generated references") [default: the
+    /// --policy file's].
+    #[arg(long, value_name = "TEXT")]
+    trained_on: Option<String>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -357,6 +362,7 @@ fn run_serve(args: &ServeArgs) -> Result<()> {
                     .with_context(|| format!("loading the policy {}", path.display()))
             })
             .transpose()?,
+        trained_on: args.trained_on.clone(),
     };
     let link = args
         .link
@@ -505,10 +511,11 @@ fn run_distill(args: &DistillArgs) -> Result<()> {
     bar.finish_and_clear();
     let d = summary.dropped;
     eprintln!(
-        "cloned {} demonstrations ({} transitions, {} epochs; {} that missed their reference left \
-         out): action rmse {:.4} rad, value rmse {:.3}; dropped episodes: {} flagged, {} \
-         incomplete, {} malformed",
+        "cloned {} demonstrations, {} of them labelled ({} transitions, {} epochs; {} that missed \
+         their reference left out): action rmse {:.4} rad, value rmse {:.3}; dropped episodes: \
+         {} flagged, {} incomplete, {} malformed",
         summary.demonstrations,
+        summary.labelled,
         summary.clone.transitions,
         summary.clone.epochs,
         summary.missed_demonstrations,

@@ -61,6 +61,9 @@ pub struct ServeOptions {
     /// The policy to start from instead of the initial weights (the controller's `--policy`
     /// file), for a fresh session.
     pub policy: Option<PolicyFile>,
+    /// Which references the session trains on, in words, for its policy files
+    /// (`PolicyFile::trained_on`); none: the start policy file's, if it names them.
+    pub trained_on: Option<String>,
 }
 
 /// A failure of the training loop.
@@ -156,6 +159,10 @@ impl<'a, S: Service> Server<'a, S> {
                 learning_rate,
                 "starting from the controller's policy"
             );
+        }
+        let start_file_on = options.policy.as_ref().and_then(|p| p.trained_on.clone());
+        if let Some(references) = options.trained_on.clone().or(start_file_on) {
+            session.set_trained_on(references);
         }
         let layout = policy_layout(session.trainer());
         let ipc = LearnerIpc::<S>::open(&options.prefix, layout.n_params())?;

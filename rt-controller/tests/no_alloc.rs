@@ -8,7 +8,9 @@
 //!   weights poll), in both reward modes;
 //! - whole episodes with the real publisher thread and weights subscriber (iceoryx2 `local`
 //!   transport) while new weights arrive. Only the loop thread is counted: the publisher
-//!   thread allocates once per sample it sends (iceoryx2 wraps each loan's state in an `Arc`).
+//!   thread allocates once per sample it sends (iceoryx2 wraps each loan's state in an `Arc`);
+//! - whole episodes of a training session across two references (`train --references`), the
+//!   switch between them included.
 
 mod support;
 
@@ -18,12 +20,15 @@ use rt_controller::control::Hooks;
 use rt_controller::control::scoring::WeightsSource;
 use rt_controller::ipc::publisher::{Outbox, PublisherConfig, TransitionPublisher};
 use rt_controller::ipc::weights::{WeightsPoll, WeightsSubscriber};
+use rt_controller::rig::{AudioSpec, HandSpec, Pace, Rig};
 use rt_controller::score::{AmplitudeScorer, ModeScorer};
 use rt_controller::shutdown::StopFlag;
+use rt_controller::training::{Played, Session};
 use shared::alloc_count::{CountingAllocator, allocations_in};
 use shared::config::Settings;
 use shared::config::sim::SimSettings;
 use shared::msg::services;
+use shared::reference::ReferenceTap;
 use support::*;
 
 #[global_allocator]
@@ -168,4 +173,48 @@ fn whole_episodes_with_the_real_publisher_and_weights_subscriber_allocate_nothin
     );
     let stats = publisher.finish().unwrap();
     assert_eq!(stats.transitions_sent, 5 * u64::from(N_STEPS));
+}
+
+#[test]
+fn a_session_across_two_references_switches_between_episodes_without_allocating() {
+    let fixture = Fixture::new();
+    let settings = &fixture.settings;
+    let control = &settings.control;
+    let double =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../references/double_tap.wav");
+    let double = ReferenceTap::load(&double, control.control_hz, control.episode_duration_s)
+        .unwrap()
+        .0;
+    let rig = Rig::build(&HandSpec::Sim, &AudioSpec::Sim, Pace::Fast, settings, 3).unwrap();
+    let outbox = Outbox::detached(2 * 64);
+    let mut sut = Session::start(
+        rig,
+        settings,
+        &fixture.reference,
+        fixture.config(),
+        fixture.constant_policy(0.9),
+        outbox.clone(),
+        StopFlag::new(),
+    )
+    .unwrap();
+    sut.add_references(settings, &[double]).unwrap();
+    let mut play = || {
+        let (played, allocations) = allocations_in(|| sut.play(None).unwrap());
+        while outbox.queue().pop().is_some() {}
+        let Played::Episode(report) = played else {
+            panic!("no episode: {played:?}");
+        };
+        (report.summary.reference_beat_count, allocations)
+    };
+    for beats in [1, 2] {
+        assert_eq!(play().0, beats, "warm-up");
+    }
+    for episode in 0..4 {
+        let (beats, allocations) = play();
+        assert_eq!(beats, 1 + episode % 2, "the references in turn");
+        assert_eq!(
+            allocations, 0,
+            "allocations in episode {episode} and its switch"
+        );
+    }
 }

@@ -206,6 +206,14 @@ fn tap_fine_tunes_the_policy_on_the_reference_first_and_judges_the_clone() {
         stderr(&output)
     );
     assert!(run_dir.join("controller").join("episodes.log").exists());
+    // The policy played labelled episodes before the demonstrations, and the learner got them.
+    assert!(
+        stderr(&output).contains("episodes labelled by the script"),
+        "{}",
+        stderr(&output)
+    );
+    let learned = std::fs::read_to_string(run_dir.join("learner").join("episodes.csv")).unwrap();
+    assert!(learned.contains(",labelled,"), "{learned}");
 }
 
 /// Runs `tap --fine-tune 20` of `policy` on the bundled single tap into `run_dir`, then
@@ -261,7 +269,7 @@ fn a_second_fine_tune_on_the_rig_starts_from_the_first_ones_rig_fit_and_probes_l
         fine_tune_on_the_bundled_single(&policy, run_dir, "1", extra)
     };
     let first_dir = dir.path().join("first");
-    let first = fine_tune(&first_dir, &[]);
+    let first = fine_tune(&first_dir, &["--fine-tune-labelled", "0"]);
     // The finished calibration wrote the rig's models.
     let fit_path = first_dir.join("controller").join("rig-fit.toml");
     let fit = rt_controller::warm_start::RigFit::load(&fit_path).unwrap();
@@ -271,12 +279,68 @@ fn a_second_fine_tune_on_the_rig_starts_from_the_first_ones_rig_fit_and_probes_l
     );
     // From them, the slope probes are skipped: fewer probes to a finished calibration.
     let fit_arg = fit_path.display().to_string();
-    let second = fine_tune(&dir.path().join("second"), &["--rig-fit", &fit_arg]);
+    let second = fine_tune(
+        &dir.path().join("second"),
+        &["--rig-fit", &fit_arg, "--fine-tune-labelled", "0"],
+    );
     let (before, after) = (calibration_probes(&first), calibration_probes(&second));
     assert!(
         after < before,
         "{after} probes from the fit, {before} without"
     );
+}
+
+#[test]
+fn train_across_references_with_a_held_out_check_plays_both_and_writes_the_checks_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let held_out = dir.path().join("held-out-triple.wav");
+    let held_out_arg = held_out.display().to_string();
+    let synthesized = run(&[
+        "synthesize-reference",
+        "--times",
+        "0.25,0.5,0.75",
+        "--out",
+        &held_out_arg,
+    ]);
+    assert!(synthesized.status.success(), "{}", stderr(&synthesized));
+    let run_dir = dir.path().join("run");
+    let run_dir_arg = run_dir.display().to_string();
+    let double = concat!(env!("CARGO_MANIFEST_DIR"), "/../references/double_tap.wav");
+    let prefix = unique_prefix("across");
+    let output = run(&[
+        "train",
+        "--references",
+        REFERENCE,
+        double,
+        "--policy",
+        &policy_file(dir.path()),
+        "--held-out-references",
+        &held_out_arg,
+        "--held-out-episodes",
+        "1",
+        "--episodes",
+        "3",
+        "--run-dir",
+        &run_dir_arg,
+        "--prefix",
+        &prefix,
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    for expected in [
+        "and 1 more (reference-1.wav",
+        "held-out check: 1 references, 1 episodes each, every 5 policy versions",
+        "held-out check, policy version 3 after 1 episodes: success",
+    ] {
+        assert!(
+            stdout.contains(expected),
+            "missing {expected:?} in\n{stdout}"
+        );
+    }
+    let rows = std::fs::read_to_string(run_dir.join("held-out.csv")).unwrap();
+    assert_eq!(rows.lines().count(), 2, "{rows}");
+    assert!(rows.contains("1,3,held-out-triple.wav,3,1,"), "{rows}");
+    assert!(run_dir.join("reference-1.wav").exists());
 }
 
 #[test]

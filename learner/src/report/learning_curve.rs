@@ -3,7 +3,8 @@
 //! the warm start's probes and demonstrations apart (they are the script's taps, not the
 //! policy's), and a dashed vertical line where each PPO update happened. When the episodes
 //! record whether they matched the reference, a second panel below shows the moving share of
-//! the policy's episodes that did.
+//! the policy's episodes that did, and the success of each held-out check (references the run
+//! never trained on) where the run made them.
 
 use std::path::Path;
 
@@ -40,6 +41,8 @@ pub struct LearningCurve<'a> {
     pub match_share: Option<&'a [(f64, f64)]>,
     /// Positions of the PPO updates on the episode axis.
     pub update_markers: &'a [f64],
+    /// The held-out checks' success, `(episode, share)`, if the run made any.
+    pub held_out: &'a [(f64, f64)],
 }
 
 impl LearningCurve<'_> {
@@ -48,7 +51,8 @@ impl LearningCurve<'_> {
         if self.policy.is_empty() && self.scripted.is_empty() {
             return Err(PlotError::Nothing);
         }
-        let size = if self.match_share.is_some() {
+        let lower_panel = self.match_share.is_some() || !self.held_out.is_empty();
+        let size = if lower_panel {
             SIZE_PX
         } else {
             RETURNS_ONLY_PX
@@ -56,14 +60,13 @@ impl LearningCurve<'_> {
         let root = BitMapBackend::new(path, size).into_drawing_area();
         root.fill(&WHITE)?;
         let root = root.titled(title, ("sans-serif", 24))?;
-        match self.match_share {
-            Some(share) => {
-                let split = (f64::from(size.1) * RETURNS_SHARE) as u32;
-                let (top, bottom) = root.split_vertically(split);
-                self.draw_returns(&top)?;
-                self.draw_match_share(&bottom, share)?;
-            }
-            None => self.draw_returns(&root)?,
+        if lower_panel {
+            let split = (f64::from(size.1) * RETURNS_SHARE) as u32;
+            let (top, bottom) = root.split_vertically(split);
+            self.draw_returns(&top)?;
+            self.draw_match_share(&bottom, self.match_share.unwrap_or_default())?;
+        } else {
+            self.draw_returns(&root)?;
         }
         root.present()?;
         Ok(())
@@ -148,14 +151,17 @@ impl LearningCurve<'_> {
         area: &DrawingArea<BitMapBackend<'_>, Shift>,
         share: &[(f64, f64)],
     ) -> Result<(), PlotError> {
-        let [_, _, match_colour, ..] = PALETTE;
+        let [_, _, match_colour, held_out_colour] = PALETTE;
         let n = self.episodes.max(1) as f64;
         // A caption, not a legend: a legend inside the panel would hide the curve wherever it
         // runs, near 100 % or near 0.
-        let caption = format!(
-            "share of the last {} policy episodes that matched the reference",
+        let mut caption = format!(
+            "line: share of the last {} policy episodes that matched the reference",
             self.window
         );
+        if !self.held_out.is_empty() {
+            caption.push_str("; squares: success on the held-out references at each check");
+        }
         let mut chart = ChartBuilder::on(area)
             .margin(16)
             .caption(caption, LEGEND_FONT)
@@ -175,6 +181,16 @@ impl LearningCurve<'_> {
             .draw()?;
         let style = match_colour.stroke_width(3);
         chart.draw_series(LineSeries::new(share.iter().copied(), style))?;
+        if !self.held_out.is_empty() {
+            chart.draw_series(LineSeries::new(
+                self.held_out.iter().copied(),
+                held_out_colour.stroke_width(1),
+            ))?;
+            let square = held_out_colour.filled();
+            chart.draw_series(self.held_out.iter().map(|&point| {
+                EmptyElement::at(point) + Rectangle::new([(-5, -5), (5, 5)], square)
+            }))?;
+        }
         self.draw_update_markers(&mut chart, (0.0, 1.05), false)?;
         Ok(())
     }
@@ -267,6 +283,7 @@ mod tests {
             scripted: &[(1.0, 0.5), (2.0, 0.7)],
             match_share: None,
             update_markers: &[],
+            held_out: &[],
         };
         sut.draw(&path, "curve").unwrap();
         assert!(is_png(&path));
@@ -276,6 +293,12 @@ mod tests {
             ..sut
         };
         with_share.draw(&path, "curve").unwrap();
+        assert!(is_png(&path));
+        let with_held_out = LearningCurve {
+            held_out: &[(2.5, 0.25), (6.5, 0.75)],
+            ..with_share
+        };
+        with_held_out.draw(&path, "curve").unwrap();
         assert!(is_png(&path));
     }
 
@@ -290,6 +313,7 @@ mod tests {
             scripted: &[],
             match_share: None,
             update_markers: &[],
+            held_out: &[],
         };
         assert!(matches!(
             sut.draw(&dir.path().join("c.png"), "curve"),
@@ -318,6 +342,7 @@ mod tests {
             scripted: &[],
             match_share: None,
             update_markers: &[],
+            held_out: &[],
         };
         // Band reaches -10 and 110; 5 % of 120 is 6.
         assert_eq!(sut.y_range(), (-16.0, 116.0));

@@ -1,9 +1,10 @@
 //! `report.md`: [`render`] turns the [`ReportInputs`] into markdown, with sections Training,
-//! Configuration, Evaluation, Figures (each a [`Figure`] with its [`FigureStatus`]), Audio and
+//! Configuration, Evaluation, Held-out references (when the run checked any), Figures (each a [`Figure`] with its [`FigureStatus`]), Audio and
 //! Missing inputs. Paths are shown relative to the run directory.
 
 use super::FigureSpec;
 use super::evaluation::{EvalRows, Evaluation};
+use super::held_out::HeldOutChecks;
 use super::run_files::RunFiles;
 use super::run_metrics::{EpisodeMetrics, UpdateMetrics, monotonic_span_s, session_wall_time_s};
 use super::settings_summary::SettingsSummary;
@@ -44,6 +45,8 @@ pub struct ReportInputs<'a> {
     pub settings: &'a SettingsSummary,
     /// The evaluation files.
     pub evaluation: &'a Evaluation,
+    /// The held-out checks (none when the run made none).
+    pub held_out: &'a HeldOutChecks,
     /// The figures, in order.
     pub figures: &'a [Figure],
     /// What was missing or skipped.
@@ -65,6 +68,7 @@ pub fn render(inputs: &ReportInputs<'_>) -> String {
     training(&mut out, inputs);
     configuration(&mut out, inputs.settings, files);
     evaluation(&mut out, inputs.evaluation);
+    held_out(&mut out, inputs.held_out);
     figures(&mut out, inputs);
     audio(&mut out, files);
     out.push_str("\n## Missing inputs\n\n");
@@ -251,6 +255,42 @@ fn evaluation(out: &mut String, evaluation: &Evaluation) {
              `eval.json`).\n",
         ),
     }
+}
+
+fn held_out(out: &mut String, checks: &HeldOutChecks) {
+    if checks.checks.is_empty() {
+        return;
+    }
+    out.push_str(
+        "\n## Held-out references\n\nFrom `held-out.csv`: the policy's success on references \
+         the run never trained on, at each check (mean action, fresh noise, a simulated copy of \
+         the rig), against the episodes trained.\n\n",
+    );
+    let beats = checks.beat_counts();
+    let mut header = vec![
+        "episodes played".to_owned(),
+        "policy version".to_owned(),
+        "held-out episodes".to_owned(),
+        "success".to_owned(),
+    ];
+    header.extend(beats.iter().map(|b| format!("{b} beat(s)")));
+    let rows = checks.checks.iter().map(|check| {
+        let mut row = vec![
+            check.episodes_played.to_string(),
+            check.policy_version.to_string(),
+            check.episodes.to_string(),
+            format!("{:.2}", check.success_rate),
+        ];
+        row.extend(beats.iter().map(|b| {
+            check
+                .by_beats
+                .get(b)
+                .map_or_else(|| "-".to_owned(), |(_, share)| format!("{share:.2}"))
+        }));
+        row
+    });
+    let header: Vec<&str> = header.iter().map(String::as_str).collect();
+    table(out, &header, rows);
 }
 
 fn figures(out: &mut String, inputs: &ReportInputs<'_>) {

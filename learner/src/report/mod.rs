@@ -22,6 +22,7 @@
 //! | `*.toml` (top level) | `learner serve` writes `settings.toml` (`[ppo]`); a script may add the controller's settings | shown verbatim; the key settings are looked up in all of them (`preset`, `reward.mode`, `observation.mode`, `ppo.*`) | "not recorded" |
 //! | `eval.json` | `rt-controller tap --json` | one JSON object; nested objects are flattened to dotted keys; `success_rate`, `beat_count_accuracy`, `onset_error_ms`, `peak_error_db` and `dtw_norm` are listed first, the others after; an array of objects in it gives per-episode rows | no evaluation table |
 //! | `eval.jsonl` or `eval.csv` | the evaluation script | per-episode evaluation rows (one JSON object per line, or a CSV with a header) | rows from `eval.json`, if any |
+//! | `held-out.csv` | `rt-controller train --held-out-references` | one row per held-out reference and check; the report reads `episodes_played`, `policy_version`, `reference_beats`, `episodes` and `success_rate` | no held-out squares or table |
 //! | `reference.wav` | the run's setup | the reference tap | no overlays |
 //! | `eval/*.wav`, else `wav/*.wav` | the evaluation / the controller | generated clips, sorted by file name (zero-pad numbers); the last is the final episode | no overlays |
 //! | `policy.bin`, `checkpoints/update-NNNNNN/` | `learner serve` | listed | listed as missing |
@@ -30,11 +31,13 @@
 //! that does not parse, a WAV that does not decode) are errors naming the file.
 //!
 //! Modules, in the order the report is built: [`run_files`] (what the directory holds),
-//! [`csv_table`] and [`run_metrics`] (the CSVs), [`smoothing`] and [`learning_curve`] (Fig. 3),
+//! [`csv_table`], [`run_metrics`] and [`held_out`] (the CSVs), [`smoothing`] and
+//! [`learning_curve`] (Fig. 3),
 //! [`overlays`] (Figs 4 and 5), [`settings_summary`], [`evaluation`], [`markdown`].
 
 pub mod csv_table;
 pub mod evaluation;
+pub mod held_out;
 pub mod learning_curve;
 pub mod markdown;
 pub mod overlays;
@@ -51,6 +54,7 @@ use shared::wav::WavError;
 use thiserror::Error;
 
 use self::evaluation::Evaluation;
+use self::held_out::HeldOutChecks;
 use self::learning_curve::LearningCurve;
 use self::markdown::{Figure, FigureStatus, ReportInputs};
 use self::run_files::RunFiles;
@@ -219,6 +223,12 @@ pub fn generate(options: &ReportOptions) -> Result<ReportSummary, ReportError> {
             Vec::new()
         }
     };
+    let held_out = files
+        .held_out_csv
+        .as_deref()
+        .map(HeldOutChecks::read)
+        .transpose()?
+        .unwrap_or_default();
     let curve_path = out_dir.join(LEARNING_CURVE.file_name);
     LearningCurve {
         episodes: episodes.returns.len(),
@@ -228,6 +238,7 @@ pub fn generate(options: &ReportOptions) -> Result<ReportSummary, ReportError> {
         scripted: &episodes.scripted_returns(),
         match_share: match_share.as_deref(),
         update_markers: &markers,
+        held_out: &held_out.points(),
     }
     .draw(&curve_path, LEARNING_CURVE.title)
     .map_err(|source| ReportError::Plot {
@@ -276,6 +287,7 @@ pub fn generate(options: &ReportOptions) -> Result<ReportSummary, ReportError> {
         stats: &stats,
         settings: &settings,
         evaluation: &evaluation,
+        held_out: &held_out,
         figures: &figures,
         notes: &notes,
     });
@@ -471,6 +483,36 @@ mod tests {
                 "missing {expected:?} in\n{report}"
             );
         }
+    }
+
+    #[test]
+    fn held_out_checks_give_a_table_by_beat_count() {
+        let dir = tempfile::tempdir().unwrap();
+        write_csvs(dir.path());
+        std::fs::write(
+            dir.path().join("held-out.csv"),
+            "episodes_played,policy_version,reference,reference_beats,episodes,success_rate,\
+             attack_error_ms,peak_error_db\n\
+             0,1,a.wav,1,2,0.5,1.0,0.5\n\
+             0,1,b.wav,2,2,0.0,,1.5\n\
+             30,4,a.wav,1,2,1.0,1.0,0.5\n\
+             30,4,b.wav,2,2,0.5,2.0,1.0\n",
+        )
+        .unwrap();
+        generate(&options(dir.path())).unwrap();
+        let report = std::fs::read_to_string(dir.path().join(REPORT_MD)).unwrap();
+        for expected in [
+            "## Held-out references",
+            "| episodes played | policy version | held-out episodes | success | 1 beat(s) | 2 beat(s) |",
+            "| 0 | 1 | 4 | 0.25 | 0.50 | 0.00 |",
+            "| 30 | 4 | 4 | 0.75 | 1.00 | 0.50 |",
+        ] {
+            assert!(
+                report.contains(expected),
+                "missing {expected:?} in\n{report}"
+            );
+        }
+        assert!(is_png(&dir.path().join(LEARNING_CURVE.file_name)));
     }
 
     #[test]

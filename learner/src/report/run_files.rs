@@ -35,6 +35,8 @@ pub struct RunFiles {
     pub eval_json: Option<PathBuf>,
     /// `eval.jsonl`, else `eval.csv`.
     pub eval_rows: Option<PathBuf>,
+    /// `held-out.csv`.
+    pub held_out_csv: Option<PathBuf>,
     /// `reference.wav`.
     pub reference_wav: Option<PathBuf>,
     /// The clips of `eval/`, else of `wav/`.
@@ -96,6 +98,7 @@ impl RunFiles {
             settings_files: sorted_entries(run_dir, |p| p.is_file() && has_extension(p, "toml"))?,
             eval_json: file("eval.json"),
             eval_rows: file("eval.jsonl").or_else(|| file("eval.csv")),
+            held_out_csv: file("held-out.csv"),
             reference_wav: file("reference.wav"),
             episode_wavs,
             policy_file: file("policy.bin"),

@@ -5,9 +5,11 @@
 //! process that starts from the policy (`learner serve --policy FILE --clone-only`, two
 //! processes over iceoryx2 under a prefix of their own):
 //! 1. the warm start fits the scripted tap to the reference on the rig (its probes, from the
-//!    rig fit of `--rig-fit` when given) and plays its demonstrations;
-//! 2. the learner clones them into the policy, continuing from its weights, and publishes the
-//!    clone;
+//!    rig fit of `--rig-fit` when given); the policy then plays `--fine-tune-labelled`
+//!    episodes, each step labelled with the script's target there (DAgger); then the script
+//!    plays its demonstrations;
+//! 2. the learner clones them (and the labelled episodes) into the policy, continuing from its
+//!    weights, and publishes the clone;
 //! 3. the clone plays the episodes left.
 //!
 //! The clone the learner wrote (its `policy.bin`) is what `tap` then plays. The run
@@ -53,6 +55,8 @@ pub struct FineTuneRequest<'a> {
     pub devices: &'a DeviceArgs,
     /// The rig's models from an earlier calibration on it.
     pub rig_fit: Option<RigFit>,
+    /// Labelled episodes of the policy after the probes (`warm_start.labelled_episodes`).
+    pub labelled_episodes: u32,
     /// Run directory (none: `runs/<UTC date-time>-fine-tune`).
     pub run_dir: Option<PathBuf>,
     /// The learner's binary (none: `learner` beside this one).
@@ -75,18 +79,22 @@ pub fn fine_tune(
     request.policy.save(&start_policy)?;
     let mut settings = request.settings.clone();
     settings.ipc.service_prefix = format!("soundtap-fine-tune-{}", std::process::id());
+    settings.warm_start.labelled_episodes = request.labelled_episodes;
+    let labels_policy = request.labelled_episodes > 0;
     let options = TrainOptions {
         settings,
         episodes: Some(request.episodes),
         reference: Some(request.reference.to_owned()),
+        further_references: Vec::new(),
         seed: request.seed,
         run_dir: Some(run_dir.join("controller")),
         hand: request.devices.hand.clone(),
         audio: request.devices.audio.clone(),
         pace: request.devices.pace,
-        policy: None,
+        policy: labels_policy.then(|| start_policy.clone()),
         lockstep: false,
         rig_fit: request.rig_fit,
+        held_out: None,
     };
     let prefix = options.settings.ipc.service_prefix.clone();
     let connected = PreparedRun::prepare(options, &load_reference)?.connect()?;

@@ -3,7 +3,7 @@
 //!
 //! | step | gives | does |
 //! | --- | --- | --- |
-//! | [`PreparedRun::prepare`] | [`PreparedRun`] | creates the run directory, writes the settings, the provenance and the reference into it ([`RunDir`]), loads the reference, the first policy ([`initial_policy`]) and the rig, and moves the reference to the level the rig hears it at ([`reference_heard_on`], written over the run's copy) |
+//! | [`PreparedRun::prepare`] | [`PreparedRun`] | creates the run directory, writes the settings, the provenance and the reference into it ([`RunDir`]), loads the reference, the first policy ([`initial_policy`]) and the rig, and moves the reference to the level the rig hears it at ([`reference_heard_on`], written over the run's copy); the same for each further reference (`reference-<n>.wav`, as heard); loads the held-out references ([`HeldOutCheck`]) |
 //! | [`PreparedRun::connect`] | [`ConnectedRun`] | starts the publisher thread (iceoryx2 services under the prefix, the episode log in the run directory), opens the weights subscriber, builds the loop configuration |
 //! | [`ConnectedRun::start`] | [`StartedRun`] | starts the loop on the rig ([`Session::start`]) |
 //! | [`StartedRun::train`] | [`TrainSummary`] | plays the run ([`super::train`], by [`training_plan`]), shuts the hand down, stops the publisher and writes a finished calibration's rig fit into the run directory |
@@ -18,10 +18,12 @@ use shared::reference::ReferenceTap;
 
 use super::run_dir::RunDir;
 use super::setup::{
-    BUNDLED_REFERENCE, TrainOptions, check_playable, initial_policy, publisher_config,
-    training_plan,
+    BUNDLED_REFERENCE, TrainOptions, check_playable, check_references, initial_policy,
+    publisher_config, training_plan,
 };
-use super::{Session, TrainSummary, TrainingObserver, reference_heard_on};
+use super::{
+    HeldOutCheck, Session, TrainSummary, TrainingObserver, TrainingPlan, reference_heard_on,
+};
 use crate::clock::{MonotonicClock, unix_time_s};
 use crate::control::LoopConfig;
 use crate::ipc::publisher::{Outbox, TransitionPublisher};
@@ -42,9 +44,11 @@ pub struct PreparedRun {
     run_dir: RunDir,
     reference: ReferenceTap,
     reference_path: PathBuf,
+    further_references: Vec<ReferenceTap>,
     heard_offset_db: Option<f64>,
     policy: PolicySlot,
     rig: Rig,
+    held_out: Option<HeldOutCheck>,
 }
 
 impl PreparedRun {
@@ -52,6 +56,7 @@ impl PreparedRun {
     /// by `load_reference`) into it, loads the first policy and opens the rig.
     pub fn prepare(options: TrainOptions, load_reference: &LoadReference) -> anyhow::Result<Self> {
         let settings = &options.settings;
+        check_references(&options)?;
         let run_dir = RunDir::create(
             &options
                 .run_dir
@@ -74,6 +79,17 @@ impl PreparedRun {
         };
         check_playable(&reference, settings, &options.hand)
             .with_context(|| format!("the reference {}", reference_path.display()))?;
+        let further: Vec<ReferenceTap> = options
+            .further_references
+            .iter()
+            .map(|path| {
+                let tap = load_reference(path, settings)?;
+                check_playable(&tap, settings, &options.hand)
+                    .with_context(|| format!("the reference {}", path.display()))?;
+                Ok(tap)
+            })
+            .collect::<anyhow::Result<_>>()?;
+        let held_out = held_out_check(&options, &run_dir, load_reference)?;
         let policy = initial_policy(options.policy.as_deref(), settings, options.seed)?;
         let rig = Rig::build(
             &options.hand,
@@ -86,14 +102,22 @@ impl PreparedRun {
         if heard_offset_db.is_some() {
             run_dir.write_reference_samples(reference.samples())?;
         }
+        let mut further_references = Vec::with_capacity(further.len());
+        for (n, tap) in (1..).zip(further) {
+            let (heard, _) = reference_heard_on(&rig, settings, tap)?;
+            run_dir.write_further_reference(n, heard.samples())?;
+            further_references.push(heard);
+        }
         Ok(Self {
             options,
             run_dir,
             reference,
             reference_path,
+            further_references,
             heard_offset_db,
             policy,
             rig,
+            held_out,
         })
     }
 
@@ -140,6 +164,51 @@ impl PreparedRun {
     }
 }
 
+/// The held-out check `options` ask for, its references loaded and checked playable, its rows
+/// going to `run_dir`; a held-out reference that is also a training reference is refused.
+fn held_out_check(
+    options: &TrainOptions,
+    run_dir: &RunDir,
+    load_reference: &LoadReference,
+) -> anyhow::Result<Option<HeldOutCheck>> {
+    let Some(held_out) = &options.held_out else {
+        return Ok(None);
+    };
+    let settings = &options.settings;
+    let training: Vec<PathBuf> = options
+        .reference
+        .iter()
+        .chain(&options.further_references)
+        .filter_map(|path| path.canonicalize().ok())
+        .collect();
+    let mut references = Vec::with_capacity(held_out.references.len());
+    for path in &held_out.references {
+        if path
+            .canonicalize()
+            .is_ok_and(|canonical| training.contains(&canonical))
+        {
+            anyhow::bail!(
+                "the held-out reference {} is also a training reference: a held-out check \
+                 judges references the run never trains on",
+                path.display()
+            );
+        }
+        let tap = load_reference(path, settings)?;
+        check_playable(&tap, settings, &options.hand)
+            .with_context(|| format!("the held-out reference {}", path.display()))?;
+        references.push((path.clone(), tap));
+    }
+    HeldOutCheck::new(
+        settings,
+        (&options.hand, &options.audio),
+        options.seed,
+        references,
+        (held_out.every_versions, held_out.episodes),
+        run_dir.path(),
+    )
+    .map(Some)
+}
+
 /// A prepared run with its publisher thread, weights subscriber and loop configuration.
 #[derive(Debug)]
 pub struct ConnectedRun {
@@ -167,9 +236,19 @@ impl ConnectedRun {
         &self.prepared.reference_path
     }
 
+    /// How many references the run plays after the first, in turn ([`Session::add_references`]).
+    pub fn further_reference_count(&self) -> usize {
+        self.prepared.further_references.len()
+    }
+
     /// The run directory.
     pub fn run_dir(&self) -> &Path {
         self.prepared.run_dir.path()
+    }
+
+    /// The held-out check, if the run has one.
+    pub fn held_out(&self) -> Option<&HeldOutCheck> {
+        self.prepared.held_out.as_ref()
     }
 
     /// The iceoryx2 service prefix.
@@ -200,12 +279,17 @@ impl ConnectedRun {
             prepared.policy,
             publisher.outbox(),
             stop,
-        );
+        )
+        .and_then(|mut session| {
+            session.add_references(&prepared.options.settings, &prepared.further_references)?;
+            Ok(session)
+        });
         match started {
             Ok(session) => Ok(StartedRun {
                 options: prepared.options,
                 run_dir: prepared.run_dir,
                 reference: prepared.reference,
+                held_out: prepared.held_out,
                 session,
                 publisher,
                 weights,
@@ -224,6 +308,7 @@ pub struct StartedRun {
     options: TrainOptions,
     run_dir: RunDir,
     reference: ReferenceTap,
+    held_out: Option<HeldOutCheck>,
     session: Session,
     publisher: TransitionPublisher,
     weights: WeightsSubscriber<ipc::Service>,
@@ -245,12 +330,14 @@ impl StartedRun {
     /// publisher sent and dropped. A finished calibration's rig fit is written to the run
     /// directory ([`RIG_FIT_FILE`]), and `observer` told where.
     pub fn train(mut self, observer: &dyn TrainingObserver) -> anyhow::Result<TrainSummary> {
+        let held_out = self.held_out.take();
         let plan = training_plan(
             &self.options,
             &self.reference,
             self.session.reference_aim(),
             observer,
-        );
+        )
+        .map(|plan| TrainingPlan { held_out, ..plan });
         let trained = plan
             .and_then(|plan| super::train(&mut self.session, &mut self.weights, plan, observer));
         let shutdown = self.session.shutdown();
@@ -277,7 +364,8 @@ mod tests {
     use super::*;
     use crate::control::EpisodeReport;
     use crate::rig::{AudioSpec, HandSpec, Pace};
-    use crate::training::setup::initial_layout;
+    use crate::training::held_out_check::{HELD_OUT_FILE, HELD_OUT_HEADER};
+    use crate::training::setup::{HeldOutOptions, initial_layout};
 
     /// An observer that keeps nothing.
     struct Unobserved;
@@ -300,6 +388,7 @@ mod tests {
             settings,
             episodes: Some(1),
             reference: None,
+            further_references: Vec::new(),
             seed: 1,
             run_dir: Some(run_dir.to_owned()),
             hand: HandSpec::Sim,
@@ -308,18 +397,67 @@ mod tests {
             policy: None,
             lockstep: false,
             rig_fit: None,
+            held_out: None,
+        }
+    }
+
+    /// An observer that keeps its notes.
+    #[derive(Default)]
+    struct Notes(std::cell::RefCell<Vec<String>>);
+
+    impl TrainingObserver for Notes {
+        fn note(&self, line: &str) {
+            self.0.borrow_mut().push(line.to_owned());
+        }
+        fn episode(&self, _report: &EpisodeReport, _criterion: &SuccessCriterion) {}
+    }
+
+    /// An observer that keeps each episode's reference beat count.
+    #[derive(Default)]
+    struct ReferenceBeats(std::cell::RefCell<Vec<u32>>);
+
+    impl TrainingObserver for ReferenceBeats {
+        fn note(&self, _line: &str) {}
+        fn episode(&self, report: &EpisodeReport, _criterion: &SuccessCriterion) {
+            self.0
+                .borrow_mut()
+                .push(report.summary.reference_beat_count);
         }
     }
 
     fn train(options: TrainOptions) -> TrainSummary {
+        train_observed(options, &Unobserved)
+    }
+
+    fn train_observed(options: TrainOptions, observer: &dyn TrainingObserver) -> TrainSummary {
         PreparedRun::prepare(options, &load)
             .unwrap()
             .connect()
             .unwrap()
             .start(StopFlag::new())
             .unwrap()
-            .train(&Unobserved)
+            .train(observer)
             .unwrap()
+    }
+
+    /// A policy file of untrained weights of the default layout at version 9.
+    fn policy_file(dir: &Path) -> PathBuf {
+        let path = dir.join("policy.bin");
+        PolicyFile {
+            weights_version: 9,
+            weights: PolicyWeights::initial(initial_layout(&Settings::default()), 2).unwrap(),
+            training_rig_seed: None,
+            provenance: None,
+            trained_on: None,
+        }
+        .save(&path)
+        .unwrap();
+        path
+    }
+
+    /// The bundled double tap.
+    fn double_tap() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../references/double_tap.wav")
     }
 
     #[test]
@@ -335,20 +473,101 @@ mod tests {
     #[test]
     fn a_policy_file_is_started_from_with_its_version() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("policy.bin");
-        PolicyFile {
-            weights_version: 9,
-            weights: PolicyWeights::initial(initial_layout(&Settings::default()), 2).unwrap(),
-            training_rig_seed: None,
-            provenance: None,
-            trained_on: None,
-        }
-        .save(&path)
-        .unwrap();
         let sut = train(TrainOptions {
-            policy: Some(path),
+            policy: Some(policy_file(dir.path())),
             ..options(dir.path(), "policy")
         });
         assert_eq!(sut.policy_version, 9);
+    }
+
+    #[test]
+    fn a_run_across_references_plays_them_in_turn_and_keeps_each_as_heard() {
+        let dir = tempfile::tempdir().unwrap();
+        let observer = ReferenceBeats::default();
+        let sut = train_observed(
+            TrainOptions {
+                episodes: Some(5),
+                policy: Some(policy_file(dir.path())),
+                further_references: vec![double_tap()],
+                ..options(dir.path(), "across")
+            },
+            &observer,
+        );
+        assert_eq!(sut.episodes, 5);
+        assert_eq!(
+            observer.0.into_inner(),
+            [1, 2, 1, 2, 1],
+            "the single tap, then the double, in turn"
+        );
+        let heard = shared::wav::load_wav(&dir.path().join("reference-1.wav")).unwrap();
+        assert_eq!(heard.samples.len(), 44_100);
+    }
+
+    #[test]
+    fn a_held_out_check_plays_its_references_apart_and_publishes_none_of_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let observer = Notes::default();
+        let sut = train_observed(
+            TrainOptions {
+                episodes: Some(2),
+                policy: Some(policy_file(dir.path())),
+                held_out: Some(HeldOutOptions {
+                    references: vec![double_tap()],
+                    every_versions: 1,
+                    episodes: 2,
+                }),
+                ..options(dir.path(), "held-out")
+            },
+            &observer,
+        );
+        assert_eq!((sut.episodes, sut.transitions_sent), (2, 100));
+        let rows = std::fs::read_to_string(dir.path().join(HELD_OUT_FILE)).unwrap();
+        let rows: Vec<&str> = rows.lines().collect();
+        assert_eq!(rows.len(), 2, "{rows:?}");
+        assert_eq!(rows[0], HELD_OUT_HEADER);
+        // Checked before the first policy episode, after the probe that found the pad.
+        assert!(
+            rows[1].starts_with("1,9,double_tap.wav,2,2,"),
+            "{}",
+            rows[1]
+        );
+        let notes = observer.0.into_inner();
+        assert!(
+            notes
+                .iter()
+                .any(|n| n.starts_with("held-out check, policy version 9")),
+            "{notes:?}"
+        );
+    }
+
+    #[test]
+    fn a_held_out_reference_that_is_also_trained_on_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let options = TrainOptions {
+            policy: Some(policy_file(dir.path())),
+            further_references: vec![double_tap()],
+            held_out: Some(HeldOutOptions {
+                references: vec![double_tap()],
+                every_versions: 1,
+                episodes: 1,
+            }),
+            ..options(&dir.path().join("run"), "trained-on")
+        };
+        let message = format!("{:#}", PreparedRun::prepare(options, &load).unwrap_err());
+        assert!(message.contains("also a training reference"), "{message}");
+    }
+
+    #[test]
+    fn a_run_across_references_with_a_warm_start_is_refused_before_anything_is_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let run_dir = dir.path().join("run");
+        let options = TrainOptions {
+            further_references: vec![double_tap()],
+            ..options(&run_dir, "refused")
+        };
+        assert!(options.settings.warm_start.enabled);
+        let message = format!("{:#}", PreparedRun::prepare(options, &load).unwrap_err());
+        assert!(message.contains("no warm start"), "{message}");
+        assert!(!run_dir.exists());
     }
 }

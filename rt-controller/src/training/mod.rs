@@ -6,6 +6,8 @@
 //! - [`warm_start`]: the warm start's probes ([`warm_start::calibrate`]) and demonstrations
 //!   ([`warm_start::demonstrate`]).
 //! - [`refresh`]: [`refresh::MatchWindow`], whether the policy still matches.
+//! - [`held_out_check`]: [`HeldOutCheck`], references the run never trains on, played every
+//!   few policy versions.
 //! - [`setup`], [`launch`] and [`run_dir`]: a run from a command's [`setup::TrainOptions`],
 //!   launched in steps the command prints between ([`launch::PreparedRun`]), its files in a
 //!   [`run_dir::RunDir`].
@@ -22,11 +24,15 @@
 //!    lockstep mode ([`LearnerPace::Lockstep`], for a simulated rig faster than the learner)
 //!    the controller waits at rest after every rollout until the next policy arrives; freely
 //!    ([`LearnerPace::Free`], a real hand, slower than the learner) it never waits.
-//! 3. **The refresh.** When too few of the policy's last episodes match the reference
+//! 3. **The held-out check**, if the run has one: before a policy episode, a policy at least
+//!    `every_versions` versions newer than the last checked first plays the held-out
+//!    references on a simulated copy of the rig ([`HeldOutCheck`]).
+//! 4. **The refresh.** When too few of the policy's last episodes match the reference
 //!    (`warm_start.refresh_*`), the warm start runs again from its last fit, as in 1.
 //!
 //! A wait gives up with an error after [`TrainingPlan::learner_timeout_ns`] of wall time.
 
+pub mod held_out_check;
 pub mod launch;
 pub mod player;
 pub mod refresh;
@@ -40,9 +46,10 @@ use shared::msg::{EpisodeFlags, SuccessCriterion, WeightsOrigin};
 
 use crate::clock::MonotonicClock;
 use crate::control::scoring::WeightsSource;
-use crate::control::{EpisodeReport, ScriptedEpisode};
+use crate::control::{EpisodeReport, ScriptRole, ScriptedEpisode};
 use crate::policy_slot::PolicySlot;
 use crate::script::ScriptedTap;
+pub use held_out_check::HeldOutCheck;
 pub use player::{EpisodePlayer, TrainSummary};
 use refresh::MatchWindow;
 pub use session::{Played, Session, reference_heard_on};
@@ -91,6 +98,8 @@ pub struct TrainingPlan {
     pub starts_from_policy_file: bool,
     /// Longest wall-clock wait for the learner's next policy (ns).
     pub learner_timeout_ns: u64,
+    /// Held-out references played every few policy versions, if any.
+    pub held_out: Option<HeldOutCheck>,
 }
 
 /// Plays the run `plan` describes on `session`, taking the learner's weights from `weights`.
@@ -135,7 +144,7 @@ pub fn train(
     }
     run.play_policy(
         session,
-        plan.warm_start.as_mut(),
+        (plan.warm_start.as_mut(), plan.held_out.as_mut()),
         MatchWindow::new(window_len),
     )?;
     let mut summary = run.player.into_summary();
@@ -155,18 +164,28 @@ struct Run<'a, 'w> {
 }
 
 impl Run<'_, '_> {
-    /// Policy episodes until the budget is spent or a stop is requested, with the refresh and
-    /// the lockstep waits.
+    /// Policy episodes until the budget is spent or a stop is requested, with the held-out
+    /// checks, the refresh and the lockstep waits.
     fn play_policy(
         &mut self,
         session: &mut Session,
-        mut warm_start: Option<&mut WarmStart>,
+        (mut warm_start, mut held_out): (Option<&mut WarmStart>, Option<&mut HeldOutCheck>),
         mut window: MatchWindow,
     ) -> anyhow::Result<()> {
         let mut clean_steps_since_swap = 0_u64;
         let mut version_noted = session.control.policy().version();
         while self.player.may_play() {
             let version_before = session.control.policy().version();
+            if let Some(check) = held_out.as_deref_mut()
+                && check.is_due(version_before)
+            {
+                let result = check.run(
+                    session.control.policy(),
+                    self.player.summary().episodes,
+                    session.stop_flag(),
+                )?;
+                self.observer.note(&result.line());
+            }
             if let Some(report) = self.player.play_one(session, self.observer)? {
                 window.push(report.summary.judge(session.criterion()).success);
                 if EpisodeFlags(report.summary.flags).is_clean() {
@@ -235,12 +254,10 @@ impl Run<'_, '_> {
                 control.velocity_limit_rad_s,
             ),
             noise_rad: 0.0,
-            demonstration: false,
+            role: ScriptRole::Probe,
         };
         while self.player.may_play() && session.control.needs_pad() {
-            session.control.set_script(Some(probe));
-            let played = self.player.play_one(session, self.observer);
-            session.control.set_script(None);
+            let played = warm_start::play_scripted(session, &mut self.player, self.observer, probe);
             if played?.is_none() {
                 continue;
             }
@@ -257,10 +274,11 @@ impl Run<'_, '_> {
         Ok(())
     }
 
-    /// The warm start: probes, demonstrations, and the wait at rest for their clone, playing
-    /// the demonstrations again when the clone is long in coming.
+    /// The warm start: probes, the policy's labelled episodes, demonstrations, and the wait at
+    /// rest for their clone, playing the demonstrations again when the clone is long in coming.
     fn warm_up(&mut self, session: &mut Session, warm: &mut WarmStart) -> anyhow::Result<()> {
         warm_start::calibrate(session, &mut self.player, self.observer, warm)?;
+        warm_start::label(session, &mut self.player, self.observer, warm)?;
         let version_before = session.control.policy().newest_version();
         let give_up_ns = MonotonicClock::read_ns().saturating_add(self.timeout_ns);
         loop {

@@ -5,6 +5,7 @@
 //! | `controller.toml` | the resolved settings the controller ran with, every key written out |
 //! | `provenance.toml` | one record per start: code version, git commit, hash of `controller.toml`, seed (`shared::provenance`, shared with the learner when it writes into the same directory) |
 //! | `reference.wav` | the reference tap the run imitates: as given (or the bundled one), or as the simulated rig hears it (`sim.reference_through_rig`) |
+//! | `reference-<n>.wav` | with `train --references`, the `n`th reference after the first, as the rig hears it; episode `e` played reference `e mod count` (0: `reference.wav`) |
 //! | `episodes.log` | the episode log (`shared::episode_log`): every transition and summary |
 //!
 //! The learner may share the directory: these names are the controller's own. A directory
@@ -74,6 +75,14 @@ impl RunDir {
     /// Writes `samples` (mono, 44.1 kHz) as a 16-bit WAV to [`REFERENCE_FILE`].
     pub fn write_reference_samples(&self, samples: &[f32]) -> anyhow::Result<PathBuf> {
         let path = self.path.join(REFERENCE_FILE);
+        shared::wav::write_mono_i16(&path, samples, SAMPLE_RATE_HZ)?;
+        Ok(path)
+    }
+
+    /// Writes `samples` (mono, 44.1 kHz) as a 16-bit WAV to `reference-<n>.wav`: the `n`th
+    /// reference after the first of a run across several.
+    pub fn write_further_reference(&self, n: usize, samples: &[f32]) -> anyhow::Result<PathBuf> {
+        let path = self.path.join(format!("reference-{n}.wav"));
         shared::wav::write_mono_i16(&path, samples, SAMPLE_RATE_HZ)?;
         Ok(path)
     }

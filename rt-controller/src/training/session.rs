@@ -1,7 +1,15 @@
-//! [`Session`]: a started control loop on a [`Rig`] with the scorers for one reference, which
-//! plays episodes one at a time ([`Session::play`]), holds the finger at rest between them
+//! [`Session`]: a started control loop on a [`Rig`] with the scorers for its reference, or for
+//! each of several ([`Session::add_references`], a [`ScoredReference`] each), which plays
+//! episodes one at a time ([`Session::play`]), holds the finger at rest between them
 //! ([`Session::rest_one_period`]) and shuts the hand down ([`Session::shutdown`]); and
 //! [`reference_heard_on`], the reference as the rig's microphone hears it.
+//!
+//! # Several references
+//! A session given more references plays them in turn, one per episode: episode `e` (the
+//! loop's episode number) plays reference `e mod n`, the session's own first. Each is scored
+//! once, when added; between episodes the session trades what it holds (the scorers and the
+//! tracks the observation looks ahead into) for the next one's, so the switch moves buffers
+//! built ahead of time and allocates nothing.
 
 use anyhow::{Context, bail};
 use shared::config::Settings;
@@ -11,7 +19,9 @@ use shared::reference::ReferenceTap;
 use crate::audio::AudioSource;
 use crate::clock::{Clock, MonotonicClock};
 use crate::control::scoring::WeightsSource;
-use crate::control::{ControlLoop, EpisodeReport, Hooks, LoopConfig, ResetFailure};
+use crate::control::{
+    ControlLoop, EpisodeReport, Hooks, LoopConfig, ReferenceTracks, ResetFailure,
+};
 use crate::hand::Hand;
 use crate::ipc::publisher::Outbox;
 use crate::policy_slot::PolicySlot;
@@ -68,6 +78,41 @@ pub fn heard_offset_note(offset_db: f64) -> String {
     )
 }
 
+/// A reference scored ahead of time: what a [`Session`] needs to play an episode against it.
+pub struct ScoredReference {
+    /// The per-step tracks the extended observation looks ahead into, and the strokes.
+    pub tracks: ReferenceTracks,
+    /// The per-step amplitude scorer (eq. 1).
+    pub step_scorer: AmplitudeScorer,
+    /// The episode-end scorer (eq. 2-4, the match).
+    pub episode_scorer: ModeScorer,
+}
+
+impl ScoredReference {
+    /// Scores `reference` for episodes of `settings`, heard by an audio source at `audio_hz`.
+    pub fn new(
+        settings: &Settings,
+        reference: &ReferenceTap,
+        audio_hz: u32,
+    ) -> anyhow::Result<Self> {
+        let (step_scorer, episode_scorer) = tap_scorers(
+            &settings.reward,
+            &settings.success.criterion(),
+            reference,
+            audio_hz,
+            settings.control.steps_per_episode() as usize,
+        )
+        .context("scoring against the reference")?;
+        let tracks =
+            ReferenceTracks::from_reference(reference).with_strokes(episode_scorer.reference_aim());
+        Ok(Self {
+            tracks,
+            step_scorer,
+            episode_scorer,
+        })
+    }
+}
+
 /// The control loop of a command, on any rig.
 pub type RigLoop = ControlLoop<Box<dyn Hand>, Box<dyn AudioSource>, RigClock>;
 
@@ -90,6 +135,11 @@ pub struct Session {
     pub world: Option<SimEpisodes>,
     step_scorer: AmplitudeScorer,
     episode_scorer: ModeScorer,
+    /// Every reference the session plays in turn, the one in play as `None` (the session holds
+    /// its parts); empty for a session of one reference.
+    references: Vec<Option<ScoredReference>>,
+    /// Index in `references` of the reference in play.
+    playing: usize,
     criterion: SuccessCriterion,
     stop: StopFlag,
     reset_failures: u32,
@@ -117,18 +167,8 @@ impl Session {
         outbox: Outbox,
         stop: StopFlag,
     ) -> anyhow::Result<Self> {
-        let n_steps = config.n_steps as usize;
-        let criterion = settings.success.criterion();
-        let (step_scorer, episode_scorer) = tap_scorers(
-            &settings.reward,
-            &criterion,
-            reference,
-            rig.audio.sample_rate_hz(),
-            n_steps,
-        )
-        .context("scoring against the reference")?;
-        config.reference =
-            std::mem::take(&mut config.reference).with_strokes(episode_scorer.reference_aim());
+        let scored = ScoredReference::new(settings, reference, rig.audio.sample_rate_hz())?;
+        config.reference = scored.tracks;
         let audio_hz = rig.audio.sample_rate_hz();
         if audio_hz != settings.control.sample_rate_hz {
             bail!(
@@ -144,12 +184,63 @@ impl Session {
         Ok(Self {
             control,
             world: rig.world,
-            step_scorer,
-            episode_scorer,
-            criterion,
+            step_scorer: scored.step_scorer,
+            episode_scorer: scored.episode_scorer,
+            references: Vec::new(),
+            playing: 0,
+            criterion: settings.success.criterion(),
             stop,
             reset_failures: 0,
         })
+    }
+
+    /// Adds `references`, played in turn after the session's own from the next episode on (see
+    /// the module's section); each is scored now, for the episodes of `settings`.
+    pub fn add_references(
+        &mut self,
+        settings: &Settings,
+        references: &[ReferenceTap],
+    ) -> anyhow::Result<()> {
+        let audio_hz = self.control.audio().sample_rate_hz();
+        if self.references.is_empty() {
+            self.references.push(None);
+        }
+        for reference in references {
+            let scored = ScoredReference::new(settings, reference, audio_hz)?;
+            self.references.push(Some(scored));
+        }
+        Ok(())
+    }
+
+    /// How many references the session plays in turn (1 for a session of one).
+    pub fn reference_count(&self) -> usize {
+        self.references.len().max(1)
+    }
+
+    /// Index of the reference in play (0: the session's own).
+    pub fn reference_in_play(&self) -> usize {
+        self.playing
+    }
+
+    /// Puts reference `index` in play, trading the session's scorers and the loop's tracks for
+    /// its own (moves only); an index out of range, or tracks the loop refuses, change nothing.
+    fn play_reference(&mut self, index: usize) {
+        if index == self.playing {
+            return;
+        }
+        let Some(mut next) = self.references.get_mut(index).and_then(Option::take) else {
+            return;
+        };
+        let back_to = if self.control.swap_reference(&mut next.tracks) {
+            std::mem::swap(&mut self.step_scorer, &mut next.step_scorer);
+            std::mem::swap(&mut self.episode_scorer, &mut next.episode_scorer);
+            std::mem::replace(&mut self.playing, index)
+        } else {
+            index
+        };
+        if let Some(slot) = self.references.get_mut(back_to) {
+            *slot = Some(next);
+        }
     }
 
     /// The reference's strokes and where they are aimed, as the episode scorer measured them.
@@ -180,6 +271,8 @@ impl Session {
         if self.stop.is_stop_requested() {
             return Ok(Played::Stopped);
         }
+        let episode = self.control.episode_number() as usize;
+        self.play_reference(episode % self.reference_count());
         if let Some(world) = &self.world {
             world.begin_episode();
         }

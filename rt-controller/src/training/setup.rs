@@ -3,7 +3,7 @@
 //! ([`initial_policy`], in a slot of [`initial_layout`]), the publisher thread's configuration
 //! ([`publisher_config`]), the run's [`TrainingPlan`] ([`training_plan`]) and the real-time
 //! request ([`enter_realtime`]). [`check_playable`] refuses a reference the hand cannot play,
-//! before `train` or `tap` starts.
+//! before `train` or `tap` starts; [`check_references`] refuses a warm start across several.
 //!
 //! # The initial policy
 //! A policy file is played from the first episode. Its layout must be the settings' (the
@@ -14,7 +14,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use shared::config::Settings;
 use shared::features::SAMPLE_RATE_HZ;
 use shared::msg::WeightsOrigin;
@@ -77,6 +77,10 @@ pub struct TrainOptions {
     pub episodes: Option<u64>,
     /// The reference tap to imitate (WAV; none: [`BUNDLED_REFERENCE`]).
     pub reference: Option<PathBuf>,
+    /// More reference WAVs, played in turn after `reference`, one per episode, to train one
+    /// policy across them (`train --references`; see [`super::session`]). No warm start runs
+    /// with them: its script fits one reference ([`check_references`]).
+    pub further_references: Vec<PathBuf>,
     /// Seed of the simulated world and the action sampling.
     pub seed: u64,
     /// Run directory for the settings, the reference and the episode log (none:
@@ -88,12 +92,45 @@ pub struct TrainOptions {
     pub audio: AudioSpec,
     /// How fast a simulated rig runs.
     pub pace: Pace,
-    /// A policy file to start from, played from the first episode (no warm start).
+    /// A policy file to start from, played from the first episode (no warm start, unless
+    /// `warm_start.labelled_episodes` asks it for labelled episodes).
     pub policy: Option<PathBuf>,
     /// Wait for the learner between rollouts ([`LearnerPace::Lockstep`]).
     pub lockstep: bool,
     /// The rig's models from an earlier calibration on it, which the warm start starts from.
     pub rig_fit: Option<RigFit>,
+    /// References the run never trains on, played every few policy versions
+    /// ([`super::HeldOutCheck`]; `train --held-out-references`).
+    pub held_out: Option<HeldOutOptions>,
+}
+
+/// What a run's held-out check plays ([`super::HeldOutCheck`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HeldOutOptions {
+    /// The held-out reference WAVs, none of them a training reference.
+    pub references: Vec<PathBuf>,
+    /// Policy versions between two checks.
+    pub every_versions: u64,
+    /// Episodes per reference and check.
+    pub episodes: u64,
+}
+
+/// Refuses further references where the warm start would run: it fits its script, and clones
+/// it, for one reference. A run across references starts from a policy file (with
+/// `warm_start.labelled_episodes = 0`) or from the learner's first policy
+/// (`warm_start.enabled = false`).
+pub fn check_references(options: &TrainOptions) -> anyhow::Result<()> {
+    let warm = &options.settings.warm_start;
+    let warm_start_runs = warm.enabled && (options.policy.is_none() || warm.labelled_episodes > 0);
+    if !options.further_references.is_empty() && warm_start_runs {
+        bail!(
+            "a run across {} references has no warm start, which fits its script to one \
+             reference: start from a policy file (--policy, with warm_start.labelled_episodes = \
+             0) or set warm_start.enabled = false",
+            options.further_references.len() + 1
+        );
+    }
+    Ok(())
 }
 
 /// The policy layout of the controller's slot: the settings' observation and the learner's
@@ -151,8 +188,9 @@ pub fn publisher_config(settings: &Settings, episode_log: Option<PathBuf>) -> Pu
 }
 
 /// The run's plan: its budget, its pace with the learner and its warm start
-/// (`warm_start.enabled`, unless a policy file gives weights to start from; a reference the
-/// script cannot be fitted to is told to `observer` and skipped).
+/// (`warm_start.enabled`, unless a policy file gives weights to start from and no labelled
+/// episodes are asked of it; a reference the script cannot be fitted to is told to `observer`
+/// and skipped).
 pub fn training_plan(
     options: &TrainOptions,
     reference: &ReferenceTap,
@@ -160,7 +198,9 @@ pub fn training_plan(
     observer: &dyn TrainingObserver,
 ) -> anyhow::Result<TrainingPlan> {
     let settings = &options.settings;
-    let warm_start = if !settings.warm_start.enabled || options.policy.is_some() {
+    let policy_without_labels =
+        options.policy.is_some() && settings.warm_start.labelled_episodes == 0;
+    let warm_start = if !settings.warm_start.enabled || policy_without_labels {
         None
     } else {
         let criterion = settings.success.criterion();
@@ -204,6 +244,7 @@ pub fn training_plan(
         warm_start,
         starts_from_policy_file: options.policy.is_some(),
         learner_timeout_ns: LEARNER_TIMEOUT_NS,
+        held_out: None,
     })
 }
 
