@@ -191,6 +191,23 @@ mod tests {
     }
 
     #[test]
+    fn an_imported_policy_keeps_its_statistics_through_ppo_unless_told_otherwise() {
+        for freeze in [true, false] {
+            let settings = PpoSettings {
+                freeze_obs_stats_after_clone: freeze,
+                ..small(true)
+            };
+            let policy = export(&trained(&settings)).unwrap();
+            let mut sut = Trainer::new(&settings, 6);
+            import(&mut sut, &policy, 9, settings.learning_rate).unwrap();
+            sut.update(&rollout(4));
+            let after = export(&sut).unwrap();
+            let kept = after.obs_mean() == policy.obs_mean() && after.obs_var() == policy.obs_var();
+            assert_eq!(kept, freeze, "freeze_obs_stats_after_clone = {freeze}");
+        }
+    }
+
+    #[test]
     fn a_policy_of_another_hidden_size_or_activation_is_refused_naming_both_layouts() {
         let policy = export(&trained(&small(true))).unwrap();
         for other in [

@@ -172,7 +172,9 @@ impl Trainer {
     }
 
     /// Puts `actor` in place of the current actor, log-std and normaliser ([`crate::import`]) as
-    /// policy `version`; the critic stays, Adam starts afresh at `learning_rate`.
+    /// policy `version`; the critic stays, Adam starts afresh at `learning_rate`. Like a clone's,
+    /// the actor's statistics are kept as they are (`ppo.freeze_obs_stats_after_clone`): it was
+    /// trained under them.
     pub(crate) fn replace_actor(&mut self, actor: ImportedActor, version: u64, learning_rate: f64) {
         for (layer, (weight, bias)) in self.model.actor.layers.iter_mut().zip(actor.layers) {
             let dims = layer.weight.val().dims();
@@ -189,6 +191,9 @@ impl Trainer {
         self.model.log_std =
             Param::from_tensor(Tensor::<1>::full([1], actor.log_std, &self.device));
         self.normalizer = actor.normalizer;
+        if self.settings.freeze_obs_stats_after_clone {
+            self.normalizer.freeze();
+        }
         self.optimizer = adam(&self.settings);
         self.learning_rate = learning_rate;
         self.counters.policy_version = version;

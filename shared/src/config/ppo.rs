@@ -93,9 +93,9 @@ pub struct PpoSettings {
     /// Normalise observations by running mean and variance (updated from every rollout, exported
     /// with the actor; normalised values are clipped to `±policy::OBS_CLIP`).
     pub normalize_obs: bool,
-    /// Keep the observation statistics of a clone as they are for the PPO after it: the clone
-    /// was fitted under them, and statistics that moved would change what it plays without any
-    /// step of PPO.
+    /// Keep the observation statistics of a clone, or of a policy file the learner starts from,
+    /// as they are for the PPO after it: the actor was fitted under them, and statistics that
+    /// moved would change what it plays without any step of PPO.
     pub freeze_obs_stats_after_clone: bool,
     /// Steps the controller holds one draw of the exploration noise for (1: a fresh draw every
     /// step, CleanRL's; the episode's step count or more: one draw per episode, as gSDE's
