@@ -208,6 +208,24 @@ mod tests {
     }
 
     #[test]
+    fn a_clone_onto_an_imported_policy_fits_under_statistics_updated_from_its_demonstrations() {
+        let settings = small(true);
+        let policy = export(&trained(&settings)).unwrap();
+        let mut sut = Trainer::new(&settings, 6);
+        import(&mut sut, &policy, 9, settings.learning_rate).unwrap();
+        let demos = zero_policy_rollout(0.2, 5).episodes().to_vec();
+        sut.clone_demonstrations(&demos, &shared::config::WarmStartSettings::default());
+        let cloned = export(&sut).unwrap();
+        assert_ne!(cloned.obs_mean(), policy.obs_mean());
+        sut.update(&rollout(4));
+        assert_eq!(
+            export(&sut).unwrap().obs_mean(),
+            cloned.obs_mean(),
+            "then kept"
+        );
+    }
+
+    #[test]
     fn a_policy_of_another_hidden_size_or_activation_is_refused_naming_both_layouts() {
         let policy = export(&trained(&small(true))).unwrap();
         for other in [

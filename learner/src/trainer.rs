@@ -46,6 +46,9 @@ pub struct Trainer {
     rng: ChaCha8Rng,
     counters: Counters,
     learning_rate: f64,
+    /// An imported actor's statistics are frozen before the next PPO update (and a clone
+    /// before it updates them from its demonstrations, then freezes them itself).
+    freeze_stats_before_update: bool,
 }
 
 impl Trainer {
@@ -67,6 +70,7 @@ impl Trainer {
                 ..Counters::default()
             },
             learning_rate: settings.learning_rate,
+            freeze_stats_before_update: false,
         }
     }
 
@@ -81,12 +85,16 @@ impl Trainer {
             rng: parts.rng,
             counters: parts.counters,
             learning_rate: parts.learning_rate,
+            freeze_stats_before_update: false,
         }
     }
 
     /// Runs one PPO update on `rollout`: normaliser update, GAE, epochs × minibatches; the policy
     /// version then advances by one.
     pub fn update(&mut self, rollout: &Rollout) -> UpdateStats {
+        if std::mem::take(&mut self.freeze_stats_before_update) {
+            self.normalizer.freeze();
+        }
         self.normalizer
             .update(rollout.episodes().iter().flatten().map(|t| t.observation()));
         let batch = PpoBatch::prepare(
@@ -172,9 +180,11 @@ impl Trainer {
     }
 
     /// Puts `actor` in place of the current actor, log-std and normaliser ([`crate::import`]) as
-    /// policy `version`; the critic stays, Adam starts afresh at `learning_rate`. Like a clone's,
-    /// the actor's statistics are kept as they are (`ppo.freeze_obs_stats_after_clone`): it was
-    /// trained under them.
+    /// policy `version`; the critic stays, Adam starts afresh at `learning_rate`. PPO keeps the
+    /// actor's statistics as they are (`ppo.freeze_obs_stats_after_clone`): it was trained under
+    /// them, and statistics that moved with the first rollout would change what it plays. A
+    /// clone of demonstrations before that update still takes them into the statistics it is
+    /// fitted under, as any clone does.
     pub(crate) fn replace_actor(&mut self, actor: ImportedActor, version: u64, learning_rate: f64) {
         for (layer, (weight, bias)) in self.model.actor.layers.iter_mut().zip(actor.layers) {
             let dims = layer.weight.val().dims();
@@ -191,9 +201,7 @@ impl Trainer {
         self.model.log_std =
             Param::from_tensor(Tensor::<1>::full([1], actor.log_std, &self.device));
         self.normalizer = actor.normalizer;
-        if self.settings.freeze_obs_stats_after_clone {
-            self.normalizer.freeze();
-        }
+        self.freeze_stats_before_update = self.settings.freeze_obs_stats_after_clone;
         self.optimizer = adam(&self.settings);
         self.learning_rate = learning_rate;
         self.counters.policy_version = version;
