@@ -31,7 +31,7 @@ use crate::evaluation::FineTuneSummary;
 use crate::shutdown::StopFlag;
 use crate::training::launch::PreparedRun;
 use crate::training::run_dir::{RunDir, SETTINGS_FILE};
-use crate::training::setup::TrainOptions;
+use crate::training::setup::{LEARNER_TIMEOUT_NS, TrainOptions};
 use crate::training::{TrainSummary, TrainingObserver};
 use crate::warm_start::RigFit;
 
@@ -97,7 +97,7 @@ pub fn fine_tune(
         held_out: None,
     };
     let prefix = options.settings.ipc.service_prefix.clone();
-    let connected = PreparedRun::prepare(options, &load_reference)?.connect()?;
+    let mut connected = PreparedRun::prepare(options, &load_reference)?.connect()?;
     let learner_dir = run_dir.join("learner");
     let learner = Learner::spawn(
         &learner_binary(request.learner.as_deref())?,
@@ -121,8 +121,10 @@ pub fn fine_tune(
         request.episodes,
         run_dir.display()
     );
+    // The learner must hear the probes and the labelled episodes: they are not played again.
     let trained = connected
-        .start(stop)
+        .wait_for_learner(&stop, LEARNER_TIMEOUT_NS)
+        .and_then(|()| connected.start(stop))
         .and_then(|run| run.train(&FineTuneOutput));
     learner.stop()?;
     let summary: TrainSummary = trained?;

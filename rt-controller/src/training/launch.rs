@@ -24,7 +24,7 @@ use super::setup::{
 use super::{
     HeldOutCheck, Session, TrainSummary, TrainingObserver, TrainingPlan, reference_heard_on,
 };
-use crate::clock::{MonotonicClock, unix_time_s};
+use crate::clock::{Clock, MonotonicClock, unix_time_s};
 use crate::control::LoopConfig;
 use crate::ipc::publisher::{Outbox, TransitionPublisher};
 use crate::ipc::weights::WeightsSubscriber;
@@ -32,6 +32,9 @@ use crate::policy_slot::PolicySlot;
 use crate::rig::{Rig, RigClock};
 use crate::shutdown::StopFlag;
 use crate::warm_start::RIG_FIT_FILE;
+
+/// How often [`ConnectedRun::wait_for_learner`] looks for the learner's heartbeat (ns).
+const LEARNER_POLL_NS: u64 = 10_000_000;
 
 /// How a run loads a reference WAV for its settings' episode (the command's loader, which says
 /// what it changed).
@@ -244,6 +247,28 @@ impl ConnectedRun {
     /// The run directory.
     pub fn run_dir(&self) -> &Path {
         self.prepared.run_dir.path()
+    }
+
+    /// Waits until a learner's heartbeat arrives, so the learner subscribes before the first
+    /// episode is published and misses none (weights it sends meanwhile go to the first policy's
+    /// slot as any would); an error after `timeout_ns` of wall time; returns at once on `stop`.
+    pub fn wait_for_learner(&mut self, stop: &StopFlag, timeout_ns: u64) -> anyhow::Result<()> {
+        let give_up_ns = MonotonicClock::read_ns().saturating_add(timeout_ns);
+        loop {
+            let now_ns = MonotonicClock::read_ns();
+            self.weights.poll(now_ns, &mut self.prepared.policy);
+            if self.weights.learner_alive(now_ns) || stop.is_stop_requested() {
+                return Ok(());
+            }
+            if now_ns >= give_up_ns {
+                anyhow::bail!(
+                    "no learner answered under the prefix {} within {} s",
+                    self.prefix(),
+                    timeout_ns / 1_000_000_000
+                );
+            }
+            MonotonicClock.sleep_until_ns(now_ns.saturating_add(LEARNER_POLL_NS));
+        }
     }
 
     /// The held-out check, if the run has one.
