@@ -48,6 +48,7 @@ fn settings(n_steps: usize, minibatch_size: usize) -> PpoSettings {
         hidden: [128, 128],
         activation: Activation::Relu,
         orthogonal_init: true,
+        zero_initial_actor_output: false,
         log_std_init: 0.0,
         log_std_min: -20.0,
         log_std_anneal_to: 0.0,

@@ -124,6 +124,8 @@ enum Preset {
     FromScratch,
     /// The paper's Table I and its code's choices.
     Paper,
+    /// A policy of offsets from the script a rig fit plans for each reference.
+    PlanOffset,
 }
 
 impl Preset {
@@ -133,6 +135,7 @@ impl Preset {
             Self::Default => BasePreset::Default,
             Self::FromScratch => BasePreset::FromScratch,
             Self::Paper => BasePreset::Paper,
+            Self::PlanOffset => BasePreset::PlanOffset,
         }
     }
 }

@@ -11,7 +11,9 @@
 //! | `log_std` | `[1]` | `log_std_init` |
 //!
 //! Without orthogonal init every layer takes PyTorch's default, `U(-1/sqrt(fan_in), 1/sqrt(fan_in))`
-//! for weights and biases alike (what the paper's code used). burn's `Linear` keeps its weight as
+//! for weights and biases alike (what the paper's code used). With `zero_initial_actor_output`
+//! the actor's output layer starts at zero in either mode, so the first mean action is exactly 0
+//! (a `plan_offset` policy then plays its plan). burn's `Linear` keeps its weight as
 //! `[d_input, d_output]` and computes `y = x·W + b`.
 
 use std::sync::Mutex;
@@ -24,6 +26,9 @@ use shared::policy::Activation;
 
 /// `0.5 * ln(2π)`, the constant of the Gaussian log-density.
 const HALF_LN_2PI: f32 = 0.918_938_5;
+
+/// Orthogonal gain of the actor's output layer (CleanRL's): the initial mean action is near 0.
+const ACTOR_OUTPUT_GAIN: f64 = 0.01;
 
 /// burn seeds its CPU backends through one process-wide generator; initialisations hold this lock
 /// from seeding to the last draw so that concurrent ones (tests) cannot interleave their draws.
@@ -139,6 +144,8 @@ pub struct ActorCriticConfig {
     pub activation: Activation,
     /// CleanRL's orthogonal init instead of PyTorch's default.
     pub orthogonal_init: bool,
+    /// The actor's output layer starts at zero (the initial mean action is exactly 0).
+    pub zero_initial_actor_output: bool,
     /// Initial log standard deviation.
     pub log_std_init: f32,
     /// Floor of the log standard deviation.
@@ -155,6 +162,7 @@ impl ActorCriticConfig {
             hidden: settings.hidden,
             activation: settings.activation,
             orthogonal_init: settings.orthogonal_init,
+            zero_initial_actor_output: settings.zero_initial_actor_output,
             log_std_init: settings.log_std_init as f32,
             log_std_min: settings.log_std_min as f32,
             seed: settings.seed,
@@ -166,7 +174,12 @@ impl ActorCriticConfig {
         // A poisoned lock only means another initialisation panicked; the guard protects no data.
         let _guard = INIT_RNG.lock().unwrap_or_else(|e| e.into_inner());
         device.seed(self.seed);
-        let actor = self.mlp(0.01, device);
+        let actor_output_gain = if self.zero_initial_actor_output {
+            0.0
+        } else {
+            ACTOR_OUTPUT_GAIN
+        };
+        let actor = self.mlp(actor_output_gain, device);
         let critic = self.mlp(1.0, device);
         let log_std = Param::from_tensor(Tensor::<1>::full([1], self.log_std_init, device));
         ActorCritic {
@@ -199,7 +212,9 @@ impl ActorCriticConfig {
     }
 
     fn linear(&self, d_input: usize, d_output: usize, gain: f64, device: &Device) -> Linear {
-        let (weight_init, bias_init) = if self.orthogonal_init {
+        let (weight_init, bias_init) = if gain == 0.0 {
+            (Initializer::Zeros, Initializer::Zeros)
+        } else if self.orthogonal_init {
             (Initializer::Orthogonal { gain }, Initializer::Zeros)
         } else {
             let bound = 1.0 / (d_input as f64).sqrt();
@@ -232,6 +247,7 @@ mod tests {
             hidden: [128, 128],
             activation: Activation::Relu,
             orthogonal_init,
+            zero_initial_actor_output: false,
             log_std_init: -0.5,
             log_std_min: -20.0,
             seed: 7,
@@ -287,6 +303,30 @@ mod tests {
                 .iter()
                 .all(|b| *b == 0.0)
         );
+    }
+
+    #[test]
+    fn a_zero_initial_actor_output_starts_the_mean_action_at_exactly_zero_in_either_init() {
+        for orthogonal_init in [true, false] {
+            let sut = ActorCriticConfig {
+                zero_initial_actor_output: true,
+                ..config(orthogonal_init)
+            }
+            .init(&Device::flex());
+            let output = &sut.actor.layers[2];
+            assert!(weights(output).iter().all(|w| *w == 0.0));
+            let bias = output.bias.as_ref().unwrap().val();
+            assert!(
+                bias.into_data()
+                    .try_to_vec::<f32>()
+                    .unwrap()
+                    .iter()
+                    .all(|b| *b == 0.0)
+            );
+            // Only the actor's output starts at zero: the hidden layers and the critic keep their init.
+            assert!(weights(&sut.actor.layers[1]).iter().any(|w| *w != 0.0));
+            assert!(weights(&sut.critic.layers[2]).iter().any(|w| *w != 0.0));
+        }
     }
 
     #[test]

@@ -931,6 +931,55 @@ fn pad_relative_targets_are_measured_from_the_pad_the_loop_found() {
     assert_eq!(sut.pad_contact().estimate_rad(), Some(pad_rad));
 }
 
+#[test]
+fn plan_offset_actions_are_added_to_the_references_plan_and_demonstrations_label_the_difference() {
+    let mut fixture = deterministic();
+    fixture.settings.control.action_mode = shared::config::ActionMode::PlanOffset;
+    let plan = ScriptedTap::new(rt_controller::script::TapKind::Single, 5.0);
+    let mut config = fixture.config();
+    config.reference.plan = Some(plan);
+    let outbox = Outbox::detached(4 * 64);
+    let (mut sut, _world) =
+        fixture.started_with(fixture.constant_policy(0.05), outbox.clone(), config, |h| h);
+    let mut scorers = fixture.scorers();
+    run_episode(&mut sut, &mut scorers, None);
+    let (played, _) = published(&outbox);
+    let period_s = 1.0 / f64::from(fixture.settings.control.control_hz);
+    let before_stroke = (plan.starts_s[0] / period_s) as u32;
+    // At rest before the stroke the plan holds the rest angle, so the target is 0.05 rad above
+    // it; every step's action is the policy's own 0.05.
+    for t in played
+        .iter()
+        .filter(|t| (2..before_stroke).contains(&t.step))
+    {
+        assert!(
+            (t.commanded_rad - (plan.rest_rad as f32 + 0.05)).abs() < 1e-5,
+            "step {}: {} rad",
+            t.step,
+            t.commanded_rad
+        );
+    }
+    assert!(played.iter().all(|t| t.action == 0.05));
+    // Half-way up the ramp the target is the plan's there plus the offset.
+    let ramp_step = before_stroke + 3;
+    let ramp = played.iter().find(|t| t.step == ramp_step).unwrap();
+    let planned = plan.target_rad(f64::from(ramp_step) * period_s) as f32;
+    assert!(
+        (ramp.commanded_rad - (planned + 0.05)).abs() < 1e-5,
+        "{} rad against the plan's {planned} rad",
+        ramp.commanded_rad
+    );
+    // The plan itself, demonstrated: each action is its offset from the plan, 0.
+    sut.set_script(Some(ScriptedEpisode {
+        script: plan,
+        noise_rad: 0.0,
+        role: ScriptRole::Demonstration,
+    }));
+    run_episode(&mut sut, &mut scorers, None);
+    let (demonstrated, _) = published(&outbox);
+    assert!(demonstrated.iter().all(|t| t.action.abs() < 1e-6));
+}
+
 /// The published transitions and summary of one episode of a constant 0.8 rad target, with
 /// eq. 3 and 4 paid as `end_terms_at` says and the reference's attacks at `attacks_s`.
 fn end_terms_of(

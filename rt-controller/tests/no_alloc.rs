@@ -23,10 +23,11 @@ use rt_controller::ipc::weights::{WeightsPoll, WeightsSubscriber};
 use rt_controller::rig::{AudioSpec, HandSpec, Pace, Rig};
 use rt_controller::score::{AmplitudeScorer, ModeScorer};
 use rt_controller::shutdown::StopFlag;
-use rt_controller::training::{Played, Session};
+use rt_controller::training::{Played, ScoredReference, Session};
+use rt_controller::warm_start::RigFit;
 use shared::alloc_count::{CountingAllocator, allocations_in};
-use shared::config::Settings;
 use shared::config::sim::SimSettings;
+use shared::config::{ActionMode, Settings};
 use shared::msg::services;
 use shared::reference::ReferenceTap;
 use support::*;
@@ -178,6 +179,22 @@ fn whole_episodes_with_the_real_publisher_and_weights_subscriber_allocate_nothin
 #[test]
 fn a_session_across_two_references_switches_between_episodes_without_allocating() {
     let fixture = Fixture::new();
+    plays_two_references_in_turn_without_allocating(&fixture, None);
+    // A policy of offsets from each reference's plan: the plans switch with the references.
+    let mut settings = fixture.settings.clone();
+    settings.control.action_mode = ActionMode::PlanOffset;
+    let fit = RigFit {
+        level_slope_db_per_decade: 26.0,
+        level_at_1_rad_s_dbfs: -27.0,
+        travel_rad: 0.6,
+        lag_s: 0.04,
+    };
+    plays_two_references_in_turn_without_allocating(&Fixture::with_settings(settings), Some(&fit));
+}
+
+/// Plays `fixture`'s reference and the bundled double in turn, planned from `rig_fit`, and
+/// checks that no episode after the warm-up allocates, its switch included.
+fn plays_two_references_in_turn_without_allocating(fixture: &Fixture, rig_fit: Option<&RigFit>) {
     let settings = &fixture.settings;
     let control = &settings.control;
     let double =
@@ -187,17 +204,24 @@ fn a_session_across_two_references_switches_between_episodes_without_allocating(
         .0;
     let rig = Rig::build(&HandSpec::Sim, &AudioSpec::Sim, Pace::Fast, settings, 3).unwrap();
     let outbox = Outbox::detached(2 * 64);
+    let scored = ScoredReference::new(
+        settings,
+        &fixture.reference,
+        rig.audio.sample_rate_hz(),
+        rig_fit,
+    )
+    .unwrap();
     let mut sut = Session::start(
         rig,
         settings,
-        &fixture.reference,
+        scored,
         fixture.config(),
-        fixture.constant_policy(0.9),
+        fixture.constant_policy(0.0),
         outbox.clone(),
         StopFlag::new(),
     )
     .unwrap();
-    sut.add_references(settings, &[double]).unwrap();
+    sut.add_references(settings, &[double], rig_fit).unwrap();
     let mut play = || {
         let (played, allocations) = allocations_in(|| sut.play(None).unwrap());
         while outbox.queue().pop().is_some() {}

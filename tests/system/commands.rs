@@ -290,6 +290,69 @@ fn a_second_fine_tune_on_the_rig_starts_from_the_first_ones_rig_fit_and_probes_l
     );
 }
 
+/// Least success of the plan a measured rig fit gives the bundled single tap, played with no
+/// episode on it first, over [`GENERALIST_EPISODES`] episodes: the shipped generalist's bound.
+/// It matched 20 of 20 on the nominal rig when it was set.
+const PLAN_SUCCESS_MIN: f64 = GENERALIST_SUCCESS_MIN;
+
+#[test]
+fn a_plan_offset_tap_plays_the_plan_of_a_measured_rig_fit_and_its_fine_tune_plays_probes_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let policy = policy_file(dir.path());
+    // The rig's fit, measured by a calibration on it.
+    let calibration = dir.path().join("calibration");
+    fine_tune_on_the_bundled_single(&policy, &calibration, "1", &["--fine-tune-labelled", "0"]);
+    let fit = calibration.join("controller").join("rig-fit.toml");
+    let fit = fit.display().to_string();
+    let tap = |extra: &[&str]| {
+        let base = [
+            "tap",
+            "--preset",
+            "plan-offset",
+            "--reference",
+            REFERENCE,
+            "--episodes",
+            GENERALIST_EPISODES,
+            "--json",
+        ];
+        run(&base.iter().chain(extra).copied().collect::<Vec<_>>())
+    };
+    let unfit = tap(&[]);
+    assert!(!unfit.status.success());
+    assert!(stderr(&unfit).contains("--rig-fit"), "{}", stderr(&unfit));
+    // No policy file: the untrained policy of offsets, all 0, plays the plan.
+    let planned = tap(&["--rig-fit", &fit]);
+    assert!(planned.status.success(), "{}", stderr(&planned));
+    assert!(
+        stderr(&planned)
+            .lines()
+            .any(|l| l.starts_with("policy the untrained plan-offset policy (every offset 0): ")),
+        "{}",
+        stderr(&planned)
+    );
+    let value = summary_json(&planned);
+    let success = value["success_rate"].as_f64().unwrap();
+    assert!(
+        success >= PLAN_SUCCESS_MIN,
+        "the plan matched the bundled single tap in {success:.2} of its episodes: {value}"
+    );
+    // Its fine-tune fits the plan with probes alone: no learner, no episode of the policy.
+    let tuned = tap(&["--rig-fit", &fit, "--fine-tune", "4"]);
+    assert!(tuned.status.success(), "{}", stderr(&tuned));
+    let value = summary_json(&tuned);
+    let fine_tune = &value["fine_tune"];
+    let probes = fine_tune["plan"]["probes"].as_u64().unwrap();
+    assert!((1..=4).contains(&probes), "{value}");
+    assert_eq!(fine_tune["episodes"].as_u64(), Some(probes), "{value}");
+    assert_eq!(fine_tune["policy_episodes"], 0, "{value}");
+    assert_eq!(fine_tune["plan"]["starts_s"].as_array().unwrap().len(), 1);
+    assert!(
+        stderr(&tuned).contains("plan fine-tune: probe 1: "),
+        "{}",
+        stderr(&tuned)
+    );
+}
+
 #[test]
 fn train_across_references_with_a_held_out_check_plays_both_and_writes_the_checks_rows() {
     let dir = tempfile::tempdir().unwrap();

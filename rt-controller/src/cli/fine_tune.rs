@@ -153,6 +153,7 @@ pub fn fine_tune(
         policy_episodes: summary.policy_episodes,
         policy_version: tuned.weights_version,
         policy: path,
+        plan: None,
     };
     Ok((tuned, played))
 }

@@ -23,6 +23,9 @@ pub enum Preset {
     FromScratch,
     /// The paper's setup (`shared/config/paper.toml`).
     Paper,
+    /// A policy of offsets from the script a rig fit plans for each reference
+    /// (`shared/config/plan-offset.toml`): untrained, it plays the plan (needs `--rig-fit`).
+    PlanOffset,
 }
 
 impl Preset {
@@ -32,6 +35,7 @@ impl Preset {
             Self::Default => BasePreset::Default,
             Self::FromScratch => BasePreset::FromScratch,
             Self::Paper => BasePreset::Paper,
+            Self::PlanOffset => BasePreset::PlanOffset,
         }
     }
 }

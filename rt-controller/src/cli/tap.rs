@@ -2,7 +2,11 @@
 //! [`TapArgs`] are the options, [`run`] the command, [`TapReport`] what it reports.
 //!
 //! Without `--policy` it plays [`SHIPPED_GENERALIST`], one policy trained across generated
-//! references, so a reference never trained on can be played at once.
+//! references, so a reference never trained on can be played at once. In `plan_offset` mode
+//! (`--preset plan-offset`, which needs `--rig-fit`) it plays the untrained policy of offsets
+//! instead, all 0: the script the rig fit plans for the reference, with no episode on it first.
+//! There `--fine-tune N` plays up to N calibration probes that fit that plan to the reference on
+//! the rig ([`crate::evaluation::plan_fit`]), and the policy is judged on the fitted plan.
 //!
 //! Before the first episode on each rig one probe, the scripted tap at the velocity limit,
 //! finds the pad and measures how loud the rig can tap. Each of `--episodes` episodes then
@@ -28,16 +32,19 @@ use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use shared::policy::PolicyFile;
+use shared::config::ActionMode;
+use shared::policy::{PolicyFile, PolicyWeights};
+use shared::provenance::Provenance;
 
 use super::fine_tune::{FineTuneRequest, fine_tune};
 use super::options::{DeviceArgs, SettingsArgs, describe, load_reference, load_rig_fit};
 use crate::control::EpisodeReport;
 use crate::evaluation::{
-    EpisodeRow, Evaluation, EvaluationObserver, RigSession, TapReport, TapSummary,
+    EpisodeRow, Evaluation, EvaluationObserver, FineTuneSummary, FittedPlan, RigSession, TapReport,
+    TapSummary,
 };
 use crate::shutdown::{StopFlag, install_signal_handler};
-use crate::training::setup::check_playable;
+use crate::training::setup::{check_playable, initial_layout};
 
 /// The policy `tap` plays without `--policy`: one generalist trained across generated
 /// references for the default preset's nominal simulated rig (`scripts/train-generalist`).
@@ -45,6 +52,10 @@ pub const SHIPPED_GENERALIST: &[u8] = include_bytes!("../../../policies/generali
 
 /// How `tap` names [`SHIPPED_GENERALIST`].
 pub const SHIPPED_GENERALIST_NAME: &str = "the shipped generalist (policies/generalist.bin)";
+
+/// How `tap` names the policy it plays in `plan_offset` mode without `--policy`: the untrained
+/// policy of offsets, all 0, so the plan the rig fit gives the reference plays as it is.
+pub const UNTRAINED_PLAN_OFFSET_NAME: &str = "the untrained plan-offset policy (every offset 0)";
 
 /// The fine-tune's labelled episodes by default: in 20-episode fine-tunes of the shipped
 /// generalist on the four real references, seeds 1 to 3, four of them raised the mean success
@@ -56,7 +67,9 @@ pub const FINE_TUNE_LABELLED_EPISODES: u32 = 4;
 pub struct TapArgs {
     /// The trained policy (a policy file) [default: the shipped generalist,
     /// policies/generalist.bin, trained across generated references for the default preset's
-    /// nominal rig by scripts/train-generalist].
+    /// nominal rig by scripts/train-generalist; in `plan_offset` mode (`--preset plan-offset`),
+    /// the untrained policy of offsets, all 0, which plays the plan the rig fit gives the
+    /// reference].
     #[arg(long, value_name = "FILE")]
     pub policy: Option<PathBuf>,
     /// The reference tap to reproduce (WAV).
@@ -94,13 +107,16 @@ pub struct TapArgs {
     /// First fit the policy to the reference on this rig in N episodes, every one counted:
     /// the warm start's probes, the policy's labelled episodes (`--fine-tune-labelled`) and
     /// the script's demonstrations, which a learner process clones into the policy, then the
-    /// clone. The fine-tuned policy is the one judged.
+    /// clone. The fine-tuned policy is the one judged. A `plan_offset` policy's fine-tune
+    /// plays only probes, at most N, which fit its plan to the reference from the rig fit
+    /// (`--rig-fit`), and the policy is judged on that plan; no learner runs.
     #[arg(long, value_name = "N", conflicts_with = "after_episodes",
           value_parser = clap::value_parser!(u64).range(1..))]
     pub fine_tune: Option<u64>,
-    /// The fine-tune's warm start starts from this rig fit (RUN_DIR/rig-fit.toml of an earlier
-    /// calibration on the rig), so it needs fewer probes.
-    #[arg(long, value_name = "FILE", requires = "fine_tune")]
+    /// The rig's fit (RUN_DIR/rig-fit.toml of an earlier calibration on the rig): the
+    /// fine-tune's warm start starts from it, so it needs fewer probes, and a `plan_offset`
+    /// policy (`control.action_mode`) plays its actions as offsets from the script it plans.
+    #[arg(long, value_name = "FILE")]
     pub rig_fit: Option<PathBuf>,
     /// Episodes of the fine-tune the policy plays after the probes, each step labelled with the
     /// script's target there and cloned with the demonstrations (DAgger: the clone also learns
@@ -127,6 +143,7 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
     let stop = StopFlag::new();
     install_signal_handler(&stop).context("installing the Ctrl-C handler")?;
     let settings = args.settings.load()?;
+    let plan_offset = settings.control.action_mode == ActionMode::PlanOffset;
     let (file, name) = match &args.policy {
         Some(path) => {
             if !path.exists() {
@@ -136,6 +153,21 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
                 .with_context(|| format!("loading the policy {}", path.display()))?;
             (file, path.display().to_string())
         }
+        None if plan_offset => (
+            PolicyFile {
+                weights_version: 0,
+                weights: PolicyWeights::initial(initial_layout(&settings), settings.ppo.seed)?
+                    .with_zero_output(),
+                training_rig_seed: None,
+                provenance: Some(Provenance::of_this_build(
+                    "rt-controller",
+                    &settings.to_toml_string()?,
+                    settings.ppo.seed,
+                )),
+                trained_on: Some("nothing: every offset is 0".to_owned()),
+            },
+            UNTRAINED_PLAN_OFFSET_NAME.to_owned(),
+        ),
         None => (
             PolicyFile::from_bytes(SHIPPED_GENERALIST)
                 .context("reading the shipped generalist policy")?,
@@ -163,7 +195,53 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
     let reference = load_reference(&args.reference, &settings)?;
     check_playable(&reference, &settings, &args.devices.hand)
         .with_context(|| format!("the reference {}", args.reference.display()))?;
-    let (file, fine_tuned) = match args.fine_tune {
+    let rig_fit = load_rig_fit(args.rig_fit.as_deref())?;
+    let (file, fine_tuned, fitted_plan) = match args.fine_tune {
+        Some(episodes) if plan_offset => {
+            let fit = rig_fit.as_ref().context(
+                "a plan_offset policy's fine-tune fits its plan starting from the rig's fit: \
+                 give it with --rig-fit",
+            )?;
+            let evaluation = Evaluation {
+                settings: &settings,
+                hand: &args.devices.hand,
+                audio: &args.devices.audio,
+                pace: args.devices.pace,
+                reference: &reference,
+                policy: (&file.weights, file.weights_version),
+                episodes,
+                rig_fit: Some(fit),
+                fitted_plan: None,
+                stop: stop.clone(),
+            };
+            let output = EpisodeOutput {
+                args,
+                save_wav: None,
+            };
+            let fitted = evaluation.calibrate_plan(args.seed, episodes, fit, &output)?;
+            let plan = &fitted.plan;
+            let summary = FineTuneSummary {
+                episodes: fitted.probes,
+                policy_episodes: 0,
+                policy_version: file.weights_version,
+                policy: args
+                    .policy
+                    .clone()
+                    .unwrap_or_else(|| UNTRAINED_PLAN_OFFSET_NAME.into()),
+                plan: Some(FittedPlan {
+                    probes: fitted.probes,
+                    calibrated: fitted.calibrated,
+                    starts_s: plan.starts_s.iter().take(plan.strokes).copied().collect(),
+                    speeds_rad_s: plan
+                        .speeds_rad_s
+                        .iter()
+                        .take(plan.strokes)
+                        .copied()
+                        .collect(),
+                }),
+            };
+            (file, Some(summary), Some(fitted.plan))
+        }
         Some(episodes) => {
             let request = FineTuneRequest {
                 episodes,
@@ -172,15 +250,15 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
                 settings: &settings,
                 seed: args.seed,
                 devices: &args.devices,
-                rig_fit: load_rig_fit(args.rig_fit.as_deref())?,
+                rig_fit,
                 labelled_episodes: args.fine_tune_labelled,
                 run_dir: args.run_dir.clone(),
                 learner: args.learner.clone(),
             };
             let (tuned, played) = fine_tune(&request, stop.clone())?;
-            (tuned, Some(played))
+            (tuned, Some(played), None)
         }
-        None => (file, None),
+        None => (file, None, None),
     };
     let after_episodes = fine_tuned
         .as_ref()
@@ -197,6 +275,8 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
         reference: &reference,
         policy: (&file.weights, file.weights_version),
         episodes: args.episodes,
+        rig_fit: rig_fit.as_ref(),
+        fitted_plan,
         stop,
     };
     let output = EpisodeOutput {

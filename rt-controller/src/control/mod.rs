@@ -58,8 +58,8 @@ use crate::script::{OpenLoopPolicy, ScriptedTap};
 pub use episode::{EpisodeReport, Hooks, ResetFailure, ResetReport, ResetSpec, SwapReport};
 pub use settings::SettingsError;
 
-/// The reference's per-step targets the extended observation looks ahead into, and its
-/// strokes for the beat timing.
+/// The reference's per-step targets the extended observation looks ahead into, its strokes for
+/// the beat timing, and the plan a `plan_offset` policy's actions are offsets from.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ReferenceTracks {
     /// Reference mean amplitude of each step's window (dBFS), one per step.
@@ -70,6 +70,9 @@ pub struct ReferenceTracks {
     pub attacks_s: Vec<f32>,
     /// Each attack's stroke peak level (dBFS).
     pub attack_levels_dbfs: Vec<f32>,
+    /// The scripted tap planned for this reference from the rig fit, which a `plan_offset`
+    /// action is added to; `None` in the other action modes.
+    pub plan: Option<ScriptedTap>,
 }
 
 /// Everything the loop needs besides its devices, policy and outbox.
@@ -421,11 +424,11 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
     /// (with its exploration noise) in a scripted episode, else a sample of the policy; where
     /// the script labels, the policy's target with the script's clean action.
     fn decide(&mut self, step: u32, obs_len: usize) -> (f32, f32, f32) {
-        let origin_rad = self.action_origin_rad();
-        let scripted = self.script.map(|scripted| {
-            let t_s = f64::from(step) * f64::from(self.period_s);
-            (scripted, scripted.script.target_rad(t_s) as f32)
-        });
+        let t_s = f64::from(step) * f64::from(self.period_s);
+        let origin_rad = self.action_origin_rad(t_s);
+        let scripted = self
+            .script
+            .map(|scripted| (scripted, scripted.script.target_rad(t_s) as f32));
         if let Some((scripted, clean_rad)) = scripted
             && scripted.role != ScriptRole::Labels
         {
@@ -461,7 +464,9 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         // counts it, and the episode is flagged.
         let (action, log_prob) = sample.map_or((f32::NAN, 0.0), |s| (s.action, s.log_prob));
         let target_rad = match self.config.action_meaning {
-            ActionMeaning::Absolute | ActionMeaning::PadRelative => origin_rad + action,
+            ActionMeaning::Absolute | ActionMeaning::PadRelative | ActionMeaning::PlanOffset => {
+                origin_rad + action
+            }
             ActionMeaning::Delta => self.guard.last_target_rad() + action,
         };
         (action, log_prob, target_rad)
@@ -496,23 +501,41 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         }
     }
 
-    /// Where the action and the observed angles are measured from (rad): the pad's contact
-    /// angle in `pad_relative` mode (the upper joint limit before the first contact), else 0.
-    fn action_origin_rad(&self) -> f32 {
+    /// Where the action is measured from at `t_s` into the episode (rad): the pad's contact
+    /// angle in `pad_relative` mode (the upper joint limit before the first contact), the
+    /// reference's plan at `t_s` in `plan_offset` mode (the rest angle when there is none),
+    /// else 0.
+    fn action_origin_rad(&self, t_s: f64) -> f32 {
         match self.config.action_meaning {
-            ActionMeaning::PadRelative => self.contact.origin_rad(self.config.safety.angle_max_rad),
-            ActionMeaning::Absolute | ActionMeaning::Delta => 0.0,
+            ActionMeaning::PlanOffset => self
+                .config
+                .reference
+                .plan
+                .map_or(self.config.safety.rest_angle_rad, |plan| {
+                    plan.target_rad(t_s) as f32
+                }),
+            ActionMeaning::Absolute | ActionMeaning::Delta | ActionMeaning::PadRelative => {
+                self.angle_origin_rad()
+            }
         }
     }
 
-    /// The angle the observation holds now: measured or last commanded, from the action's
-    /// origin.
+    /// Where the observed angles are measured from (rad): the pad's contact angle in
+    /// `pad_relative` mode (the upper joint limit before the first contact), else 0.
+    fn angle_origin_rad(&self) -> f32 {
+        match self.config.action_meaning {
+            ActionMeaning::PadRelative => self.contact.origin_rad(self.config.safety.angle_max_rad),
+            ActionMeaning::Absolute | ActionMeaning::Delta | ActionMeaning::PlanOffset => 0.0,
+        }
+    }
+
+    /// The angle the observation holds now: measured or last commanded, from the angles' origin.
     fn observed_angle_rad(&self) -> f32 {
         let angle = match self.config.angle_source {
             AngleSource::Measured => self.state.angle_rad,
             AngleSource::Commanded => self.guard.last_target_rad(),
         };
-        angle - self.action_origin_rad()
+        angle - self.angle_origin_rad()
     }
 
     /// The pad's contact angle as the loop measured it.

@@ -10,7 +10,7 @@
 //! | `jitter_tolerance_samples` | `control.audio_jitter_tolerance_ms` at `control.sample_rate_hz` |
 //! | `observation` | `observation.mode`, `observation.lookahead_steps` |
 //! | `action_meaning` | `control.action_mode` |
-//! | `reference` | the reference tap's per-step level and onset envelope |
+//! | `reference` | the reference tap's per-step level and onset envelope (its strokes and plan are added by the session) |
 //! | `clip_margin_ns`, `tail_timeout_ns` | fixed: no margin (scoring uses the episode's windows), [`TAIL_TIMEOUT_NS`] |
 //!
 //! The run's identity (`run_id`), the sampling seed and whether actions are sampled or the
@@ -24,6 +24,7 @@ use thiserror::Error;
 use super::{LoopConfig, ReferenceTracks, ResetSpec};
 use crate::safety::{SafetyLimits, WatchdogLimits};
 use crate::score::aim::ReferenceAim;
+use crate::script::ScriptedTap;
 
 /// A still finger lies this close to the rest angle (rad): the sensor's noise and the position
 /// controller's deadband stay well inside it.
@@ -68,7 +69,14 @@ impl ReferenceTracks {
                 .collect(),
             attacks_s: Vec::new(),
             attack_levels_dbfs: Vec::new(),
+            plan: None,
         }
+    }
+
+    /// The tracks with `plan`, which a `plan_offset` action is added to.
+    #[must_use]
+    pub fn with_plan(self, plan: Option<ScriptedTap>) -> Self {
+        Self { plan, ..self }
     }
 
     /// The tracks with the reference's strokes as the scoring aims them: `aim`'s attack targets

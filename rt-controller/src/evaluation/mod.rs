@@ -10,6 +10,7 @@
 //! trained on.
 
 pub mod held_out;
+pub mod plan_fit;
 pub mod reach;
 pub mod summary;
 
@@ -24,13 +25,16 @@ use crate::control::{EpisodeReport, LoopConfig};
 use crate::ipc::publisher::Outbox;
 use crate::policy_slot::PolicySlot;
 use crate::rig::{AudioSpec, HandSpec, Pace, Rig};
+use crate::script::ScriptedTap;
 use crate::shutdown::StopFlag;
 use crate::training::session::heard_offset_note;
-use crate::training::{Played, Session, reference_heard_on};
+use crate::training::{Played, ScoredReference, Session, reference_heard_on};
+use crate::warm_start::RigFit;
 
 pub use held_out::{HeldOut, HeldOutRig};
+pub use plan_fit::PlanCalibration;
 pub use reach::Reach;
-pub use summary::{EpisodeRow, FineTuneSummary, TapReport, TapSummary};
+pub use summary::{EpisodeRow, FineTuneSummary, FittedPlan, TapReport, TapSummary};
 
 /// Where an evaluation says what it does: the `tap` command's output, a test.
 pub trait EvaluationObserver {
@@ -60,6 +64,11 @@ pub struct Evaluation<'a> {
     pub policy: (&'a PolicyWeights, u64),
     /// Episodes played on each rig.
     pub episodes: u64,
+    /// The rig fit a `plan_offset` policy's plan comes from (`None` in the other action modes).
+    pub rig_fit: Option<&'a RigFit>,
+    /// The plan a `plan_offset` policy plays on instead of the one `rig_fit` gives: the one
+    /// its fine-tune fitted ([`Evaluation::calibrate_plan`]).
+    pub fitted_plan: Option<ScriptedTap>,
     /// Ends the evaluation early.
     pub stop: StopFlag,
 }
@@ -104,10 +113,19 @@ impl Evaluation<'_> {
         let outbox = Outbox::detached(config.n_steps as usize + 2);
         let (weights, version) = self.policy;
         let policy = PolicySlot::new(weights.clone(), version, WeightsOrigin::Update);
+        let mut scored = ScoredReference::new(
+            &settings,
+            &reference,
+            rig.audio.sample_rate_hz(),
+            self.rig_fit,
+        )?;
+        if self.fitted_plan.is_some() && scored.tracks.plan.is_some() {
+            scored.tracks.plan = self.fitted_plan;
+        }
         let session = Session::start(
             rig,
             &settings,
-            &reference,
+            scored,
             config,
             policy,
             outbox.clone(),
@@ -263,6 +281,8 @@ mod tests {
             reference,
             policy: (weights, 1),
             episodes: 1,
+            rig_fit: None,
+            fitted_plan: None,
             stop: StopFlag::new(),
         }
     }
@@ -331,10 +351,12 @@ mod tests {
         )
         .unwrap();
         let outbox = Outbox::detached(config.n_steps as usize + 2);
+        let scored =
+            ScoredReference::new(&settings, &heard, rig.audio.sample_rate_hz(), None).unwrap();
         let session = Session::start(
             rig,
             &settings,
-            &heard,
+            scored,
             config,
             PolicySlot::new(weights.clone(), 1, WeightsOrigin::Update),
             outbox.clone(),

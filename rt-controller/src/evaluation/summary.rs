@@ -107,6 +107,22 @@ pub struct FineTuneSummary {
     pub policy_version: u64,
     /// Where the fine-tuned policy is.
     pub policy: std::path::PathBuf,
+    /// A `plan_offset` policy's fine-tune: the plan its probes fitted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plan: Option<FittedPlan>,
+}
+
+/// The plan a `plan_offset` policy's fine-tune fitted, in `tap --json`'s `fine_tune.plan`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FittedPlan {
+    /// Probes played.
+    pub probes: u64,
+    /// The last two probes matched the reference.
+    pub calibrated: bool,
+    /// Each stroke's start (s).
+    pub starts_s: Vec<f64>,
+    /// Each stroke's ramp speed (rad/s).
+    pub speeds_rad_s: Vec<f64>,
 }
 
 /// What `tap` reports: the training rig, and the held-out rigs when asked for.

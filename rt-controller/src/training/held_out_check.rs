@@ -30,6 +30,7 @@ use crate::evaluation::{Evaluation, EvaluationObserver, RigSession, TapSummary};
 use crate::policy_slot::PolicySlot;
 use crate::rig::{AudioSpec, HandSpec, Pace};
 use crate::shutdown::StopFlag;
+use crate::warm_start::RigFit;
 
 /// File of the held-out checks' rows, in the run directory.
 pub const HELD_OUT_FILE: &str = "held-out.csv";
@@ -55,6 +56,8 @@ pub struct HeldOutCheck {
     csv_path: PathBuf,
     /// Version of the policy last checked (none yet).
     last_checked: Option<u64>,
+    /// The rig fit a `plan_offset` policy's plans come from.
+    rig_fit: Option<RigFit>,
 }
 
 /// What one check measured.
@@ -123,7 +126,15 @@ impl HeldOutCheck {
             episodes,
             csv_path,
             last_checked: None,
+            rig_fit: None,
         })
+    }
+
+    /// The check, planning each reference's script from `rig_fit` (which a `plan_offset`
+    /// policy needs).
+    #[must_use]
+    pub fn with_rig_fit(self, rig_fit: Option<RigFit>) -> Self {
+        Self { rig_fit, ..self }
     }
 
     /// Policy versions between two checks.
@@ -172,6 +183,8 @@ impl HeldOutCheck {
                 reference,
                 policy: (slot.current(), slot.version()),
                 episodes: self.episodes,
+                rig_fit: self.rig_fit.as_ref(),
+                fitted_plan: None,
                 stop: stop.clone(),
             };
             let played = evaluation

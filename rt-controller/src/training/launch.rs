@@ -22,7 +22,8 @@ use super::setup::{
     publisher_config, training_plan,
 };
 use super::{
-    HeldOutCheck, Session, TrainSummary, TrainingObserver, TrainingPlan, reference_heard_on,
+    HeldOutCheck, ScoredReference, Session, TrainSummary, TrainingObserver, TrainingPlan,
+    reference_heard_on,
 };
 use crate::clock::{Clock, MonotonicClock, unix_time_s};
 use crate::control::LoopConfig;
@@ -209,7 +210,7 @@ fn held_out_check(
         (held_out.every_versions, held_out.episodes),
         run_dir.path(),
     )
-    .map(Some)
+    .map(|check| Some(check.with_rig_fit(options.rig_fit)))
 }
 
 /// A prepared run with its publisher thread, weights subscriber and loop configuration.
@@ -296,17 +297,27 @@ impl ConnectedRun {
             config,
             ..
         } = self;
-        let started = Session::start(
-            prepared.rig,
-            &prepared.options.settings,
+        let settings = &prepared.options.settings;
+        let rig_fit = prepared.options.rig_fit.as_ref();
+        let started = ScoredReference::new(
+            settings,
             &prepared.reference,
-            config,
-            prepared.policy,
-            publisher.outbox(),
-            stop,
+            prepared.rig.audio.sample_rate_hz(),
+            rig_fit,
         )
+        .and_then(|scored| {
+            Session::start(
+                prepared.rig,
+                settings,
+                scored,
+                config,
+                prepared.policy,
+                publisher.outbox(),
+                stop,
+            )
+        })
         .and_then(|mut session| {
-            session.add_references(&prepared.options.settings, &prepared.further_references)?;
+            session.add_references(settings, &prepared.further_references, rig_fit)?;
             Ok(session)
         });
         match started {

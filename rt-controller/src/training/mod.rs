@@ -52,7 +52,7 @@ use crate::script::ScriptedTap;
 pub use held_out_check::HeldOutCheck;
 pub use player::{EpisodePlayer, TrainSummary};
 use refresh::MatchWindow;
-pub use session::{Played, Session, reference_heard_on};
+pub use session::{Played, ScoredReference, Session, reference_heard_on};
 use warm_start::WarmStart;
 
 /// Start of the pad-finding probe's stroke (s).

@@ -12,7 +12,7 @@
 //! built ahead of time and allocates nothing.
 
 use anyhow::{Context, bail};
-use shared::config::Settings;
+use shared::config::{ActionMode, Settings};
 use shared::msg::SuccessCriterion;
 use shared::reference::ReferenceTap;
 
@@ -30,6 +30,7 @@ use crate::score::aim::ReferenceAim;
 use crate::score::{AmplitudeScorer, ModeScorer, tap_scorers};
 use crate::shutdown::StopFlag;
 use crate::sim::SimEpisodes;
+use crate::warm_start::{RigFit, plan};
 
 /// Resets that may fail in a row before the command gives up.
 pub const MAX_RESET_FAILURES: u32 = 3;
@@ -89,22 +90,42 @@ pub struct ScoredReference {
 }
 
 impl ScoredReference {
-    /// Scores `reference` for episodes of `settings`, heard by an audio source at `audio_hz`.
+    /// Scores `reference` for episodes of `settings`, heard by an audio source at `audio_hz`;
+    /// in `plan_offset` mode also plans its script from `rig_fit`, which that mode needs.
     pub fn new(
         settings: &Settings,
         reference: &ReferenceTap,
         audio_hz: u32,
+        rig_fit: Option<&RigFit>,
     ) -> anyhow::Result<Self> {
+        let criterion = settings.success.criterion();
         let (step_scorer, episode_scorer) = tap_scorers(
             &settings.reward,
-            &settings.success.criterion(),
+            &criterion,
             reference,
             audio_hz,
             settings.control.steps_per_episode() as usize,
         )
         .context("scoring against the reference")?;
-        let tracks =
-            ReferenceTracks::from_reference(reference).with_strokes(episode_scorer.reference_aim());
+        let aim = episode_scorer.reference_aim();
+        let plan = if settings.control.action_mode == ActionMode::PlanOffset {
+            let Some(fit) = rig_fit else {
+                bail!(
+                    "`control.action_mode` = \"plan_offset\" plays the policy's actions as \
+                     offsets from the script a rig fit plans for the reference: give the rig's \
+                     fit with --rig-fit (RUN_DIR/rig-fit.toml of a finished warm start on it)"
+                );
+            };
+            Some(
+                plan(reference, aim, &settings.control, criterion, fit)
+                    .context("planning the script the policy's actions are offsets from")?,
+            )
+        } else {
+            None
+        };
+        let tracks = ReferenceTracks::from_reference(reference)
+            .with_strokes(aim)
+            .with_plan(plan);
         Ok(Self {
             tracks,
             step_scorer,
@@ -156,18 +177,17 @@ impl std::fmt::Debug for Session {
 }
 
 impl Session {
-    /// Builds the scorers for `reference`, the loop on `rig` with `config` and `policy`, and
+    /// Builds the loop on `rig` with `config` and `policy` for the `scored` reference, and
     /// starts it (hand connected and active, microphone running).
     pub fn start(
         rig: Rig,
         settings: &Settings,
-        reference: &ReferenceTap,
+        scored: ScoredReference,
         mut config: LoopConfig,
         policy: PolicySlot,
         outbox: Outbox,
         stop: StopFlag,
     ) -> anyhow::Result<Self> {
-        let scored = ScoredReference::new(settings, reference, rig.audio.sample_rate_hz())?;
         config.reference = scored.tracks;
         let audio_hz = rig.audio.sample_rate_hz();
         if audio_hz != settings.control.sample_rate_hz {
@@ -195,18 +215,20 @@ impl Session {
     }
 
     /// Adds `references`, played in turn after the session's own from the next episode on (see
-    /// the module's section); each is scored now, for the episodes of `settings`.
+    /// the module's section); each is scored now, for the episodes of `settings` (planned from
+    /// `rig_fit` in `plan_offset` mode).
     pub fn add_references(
         &mut self,
         settings: &Settings,
         references: &[ReferenceTap],
+        rig_fit: Option<&RigFit>,
     ) -> anyhow::Result<()> {
         let audio_hz = self.control.audio().sample_rate_hz();
         if self.references.is_empty() {
             self.references.push(None);
         }
         for reference in references {
-            let scored = ScoredReference::new(settings, reference, audio_hz)?;
+            let scored = ScoredReference::new(settings, reference, audio_hz, rig_fit)?;
             self.references.push(Some(scored));
         }
         Ok(())

@@ -6,6 +6,8 @@
 //!   [`crate::score::attack`] and aiming it with [`crate::score::aim`].
 //! - [`rig_fit`]: [`RigFit`], the rig's loudness and lead models a finished calibration
 //!   measured, which later warm starts on the same rig start from.
+//! - [`plan`](mod@plan): [`plan()`], the script a rig fit puts at a reference's beats before any
+//!   probe, which a `plan_offset` policy's actions are offsets from.
 //!
 //! The `train` command plays the probes and then the demonstrations through the control loop
 //! ([`crate::control::ControlLoop::set_script`]), so the learner gets them as ordinary
@@ -13,7 +15,9 @@
 //! (demonstrations: cloned into the actor).
 
 pub mod calibrator;
+pub mod plan;
 pub mod rig_fit;
 
 pub use calibrator::{CalibrationError, Calibrator, ProbeOutcome};
+pub use plan::plan;
 pub use rig_fit::{RIG_FIT_FILE, RigFit, RigFitError};

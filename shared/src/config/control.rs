@@ -42,6 +42,12 @@ pub enum ActionMode {
     /// pad too. The default.
     #[default]
     PadRelative,
+    /// The action is an offset (rad) from the scripted tap the warm start plans for the
+    /// reference from a measured rig fit, with no probe: the target is the plan's at the step's
+    /// time plus the action, so a policy whose actions are all 0 plays the plan, and learning
+    /// only corrects it (residual RL). The observation's angles are absolute. Needs a rig fit
+    /// (`--rig-fit`).
+    PlanOffset,
 }
 
 /// `[control]`: the fixed-rate loop, the episode, the joint limits, the reset and the watchdog.

@@ -202,6 +202,22 @@ impl Settings {
         }
     }
 
+    /// A policy of offsets from the plan a rig fit gives each reference (residual RL): the
+    /// default preset with `control.action_mode = "plan_offset"`, the warm start off and PPO's
+    /// settings for a policy that starts as the plan itself ([`ppo::PpoSettings::plan_offset`]).
+    pub fn plan_offset() -> Self {
+        let mut settings = Self {
+            ppo: ppo::PpoSettings::plan_offset(),
+            warm_start: WarmStartSettings {
+                enabled: false,
+                ..WarmStartSettings::default()
+            },
+            ..Self::default()
+        };
+        settings.control.action_mode = ActionMode::PlanOffset;
+        settings
+    }
+
     /// Parses TOML text over its base preset (its `base` key, else the default preset) and
     /// validates it.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
@@ -258,8 +274,9 @@ impl Settings {
         self.generator.validate()?;
         if self.warm_start.enabled && self.control.action_mode == ActionMode::Delta {
             return Err(ConfigError::Inconsistent(
-                "`warm_start.enabled` = true needs `control.action_mode` = \"absolute\" or \
-                 \"pad_relative\" (got \"delta\"): the demonstrations are joint targets"
+                "`warm_start.enabled` = true needs `control.action_mode` = \"absolute\", \
+                 \"pad_relative\" or \"plan_offset\" (got \"delta\"): the demonstrations are \
+                 joint targets"
                     .to_owned(),
             ));
         }
@@ -276,6 +293,7 @@ mod tests {
     const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
     const FROM_SCRATCH_TOML: &str = include_str!("../../config/from-scratch.toml");
     const PAPER_TOML: &str = include_str!("../../config/paper.toml");
+    const PLAN_OFFSET_TOML: &str = include_str!("../../config/plan-offset.toml");
 
     fn parse_error(text: &str) -> String {
         match Settings::from_toml_str(text) {
@@ -317,10 +335,16 @@ mod tests {
     }
 
     #[test]
-    fn both_presets_validate() {
-        assert_eq!(Settings::default().validate(), Ok(()));
-        assert_eq!(Settings::from_scratch().validate(), Ok(()));
-        assert_eq!(Settings::paper().validate(), Ok(()));
+    fn plan_offset_toml_file_parses_to_exactly_the_plan_offset_settings() {
+        let sut = Settings::from_toml_str(PLAN_OFFSET_TOML).unwrap();
+        assert_eq!(sut, Settings::plan_offset());
+    }
+
+    #[test]
+    fn every_preset_validates() {
+        for preset in Preset::ALL {
+            assert_eq!(preset.settings().validate(), Ok(()), "{preset}");
+        }
     }
 
     #[test]
@@ -349,6 +373,7 @@ mod tests {
         assert_eq!(keys(DEFAULT_TOML), full);
         assert_eq!(keys(FROM_SCRATCH_TOML), full);
         assert_eq!(keys(PAPER_TOML), full);
+        assert_eq!(keys(PLAN_OFFSET_TOML), full);
     }
 
     #[test]
@@ -357,6 +382,7 @@ mod tests {
             (DEFAULT_TOML, Preset::Default),
             (FROM_SCRATCH_TOML, Preset::FromScratch),
             (PAPER_TOML, Preset::Paper),
+            (PLAN_OFFSET_TOML, Preset::PlanOffset),
         ] {
             let table: toml::Table = toml::from_str(text).unwrap();
             assert_eq!(
@@ -488,6 +514,7 @@ mod tests {
             Settings::default(),
             Settings::from_scratch(),
             Settings::paper(),
+            Settings::plan_offset(),
         ] {
             let text = sut.to_toml_string().unwrap();
             assert_eq!(Settings::from_toml_str(&text).unwrap(), sut);

@@ -52,6 +52,10 @@ pub struct PpoSettings {
     /// Orthogonal initialisation (gain sqrt(2) hidden, 0.01 actor output, 1 critic output, zero biases)
     /// instead of PyTorch's default uniform init.
     pub orthogonal_init: bool,
+    /// The actor's output layer starts at zero, so the initial mean action is exactly 0: a
+    /// policy of offsets from a plan (`control.action_mode = "plan_offset"`) then starts by
+    /// playing the plan itself.
+    pub zero_initial_actor_output: bool,
     /// Initial value of the state-independent log standard deviation of the action (log rad).
     pub log_std_init: f64,
     /// Floor of the log standard deviation (log rad): the policy never explores less than
@@ -120,6 +124,7 @@ impl Default for PpoSettings {
             hidden: [128, 128],
             activation: Activation::Tanh,
             orthogonal_init: true,
+            zero_initial_actor_output: false,
             log_std_init: -1.9,
             log_std_min: -6.0,
             log_std_anneal_to: -4.0,
@@ -168,6 +173,19 @@ impl PpoSettings {
         })
     }
 
+    /// PPO on a policy of offsets from a plan (the `plan-offset` preset): the default's, with
+    /// the actor's output starting at zero so the first policy plays the plan itself, and an
+    /// exploration of exp(-4.6) = 10 mrad held for the episode, about 2 ms of a stroke's
+    /// timing at 5 rad/s: a correction of the plan, not a new stroke.
+    pub fn plan_offset() -> Self {
+        Self {
+            zero_initial_actor_output: true,
+            log_std_init: -4.6,
+            log_std_anneal_transitions: 0,
+            ..Self::default()
+        }
+    }
+
     /// The paper's Table I and what its public code did where the table is silent.
     pub fn paper() -> Self {
         Self {
@@ -179,6 +197,7 @@ impl PpoSettings {
             hidden: [128, 128],
             activation: Activation::Relu,
             orthogonal_init: false,
+            zero_initial_actor_output: false,
             log_std_init: 0.0,
             log_std_min: -20.0,
             log_std_anneal_to: 0.0,

@@ -1,7 +1,7 @@
 //! The built-in settings trees ([`Preset`]) and how a settings file is layered over one.
 //!
 //! A file's keys win; every key it leaves out, at any depth, takes the value of its base preset.
-//! The base is named by a top-level `base = "default" | "from-scratch" | "paper"` key in the file
+//! The base is named by a top-level `base = "default" | "from-scratch" | "paper" | "plan-offset"` key in the file
 //! (each preset file names itself, so a copy of one keeps its base), or by the caller (the
 //! command line's `--preset` beside `--config`), or is the default preset when neither names one.
 //! A file and a caller that name different presets are refused ([`ConfigError::BaseConflict`]).
@@ -28,11 +28,19 @@ pub enum Preset {
     FromScratch,
     /// The paper's setup (`shared/config/paper.toml`, [`Settings::paper`]).
     Paper,
+    /// A policy of offsets from the plan a rig fit gives each reference
+    /// (`shared/config/plan-offset.toml`, [`Settings::plan_offset`]).
+    PlanOffset,
 }
 
 impl Preset {
     /// Every preset, in the order the documentation lists them.
-    pub const ALL: [Self; 3] = [Self::Default, Self::FromScratch, Self::Paper];
+    pub const ALL: [Self; 4] = [
+        Self::Default,
+        Self::FromScratch,
+        Self::Paper,
+        Self::PlanOffset,
+    ];
 
     /// The name a file's `base` key and the command line's `--preset` give it.
     pub fn name(self) -> &'static str {
@@ -40,6 +48,7 @@ impl Preset {
             Self::Default => "default",
             Self::FromScratch => "from-scratch",
             Self::Paper => "paper",
+            Self::PlanOffset => "plan-offset",
         }
     }
 
@@ -54,6 +63,7 @@ impl Preset {
             Self::Default => Settings::default(),
             Self::FromScratch => Settings::from_scratch(),
             Self::Paper => Settings::paper(),
+            Self::PlanOffset => Settings::plan_offset(),
         }
     }
 }

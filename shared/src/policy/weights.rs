@@ -84,6 +84,19 @@ impl PolicyWeights {
         Self::new(layout, params)
     }
 
+    /// These weights with the output layer zeroed, so every mean action is exactly 0: the
+    /// untrained policy of offsets from a plan, which plays the plan itself.
+    #[must_use]
+    pub fn with_zero_output(mut self) -> Self {
+        for block in [ParamBlock::L3Weight, ParamBlock::L3Bias] {
+            let range = self.layout.range(block);
+            if let Some(values) = self.params.get_mut(range) {
+                values.fill(0.0);
+            }
+        }
+        self
+    }
+
     /// The layout the parameters follow.
     pub fn layout(&self) -> &PolicyLayout {
         &self.layout
@@ -189,6 +202,20 @@ mod tests {
     use crate::policy::Activation;
 
     const PAPER: PolicyLayout = PolicyLayout::new(6, Activation::Relu);
+
+    #[test]
+    fn weights_with_a_zero_output_act_0_on_any_observation() {
+        let layout = PolicyLayout::new(6, Activation::Tanh);
+        let sut = PolicyWeights::initial(layout, 3)
+            .unwrap()
+            .with_zero_output();
+        let mut scratch = crate::policy::PolicyScratch::new(&layout);
+        for obs in [[0.0f32; 6], [1.0, -2.0, 3.0, 0.5, -0.5, 9.0]] {
+            let sample = sut.act_with_noise(&obs, &mut scratch, 0.0).unwrap();
+            assert_eq!(sample.action, 0.0);
+        }
+        assert!(sut.block(ParamBlock::L2Weight).iter().any(|w| *w != 0.0));
+    }
 
     #[test]
     fn new_accepts_a_vector_of_the_right_length() {

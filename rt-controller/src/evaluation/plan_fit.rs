@@ -1,0 +1,96 @@
+//! The fine-tune of a `plan_offset` policy (`tap --fine-tune N` with `control.action_mode =
+//! "plan_offset"`): [`Evaluation::calibrate_plan`] fits the plan the policy's actions are
+//! offsets from to the reference on the rig, and the policy is then judged on that plan.
+//!
+//! The plan starts as the script the rig fit puts at the reference's beats
+//! ([`crate::warm_start::plan()`]). The warm start's calibration probes ([`Calibrator`]) then
+//! move each stroke's start and speed after every probe until two in a row match the
+//! reference, or the episodes run out. No learner takes part: the policy's weights stay as they
+//! are, and what the probes learned of this rig and reference lives in the plan.
+
+use anyhow::Context;
+
+use super::{Evaluation, EvaluationObserver, play_one};
+use crate::control::{ScriptRole, ScriptedEpisode};
+use crate::script::ScriptedTap;
+use crate::warm_start::{Calibrator, RigFit};
+
+/// The plan the probes fitted, and how far they got.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanCalibration {
+    /// The fitted plan.
+    pub plan: ScriptedTap,
+    /// Probes played.
+    pub probes: u64,
+    /// The last two probes matched the reference.
+    pub calibrated: bool,
+}
+
+impl Evaluation<'_> {
+    /// Plays at most `episodes` calibration probes on the training rig of `seed`, starting
+    /// from the plan `fit` gives, telling `observer` about each; returns the plan they fitted.
+    pub fn calibrate_plan(
+        &self,
+        seed: u64,
+        episodes: u64,
+        fit: &RigFit,
+        observer: &dyn EvaluationObserver,
+    ) -> anyhow::Result<PlanCalibration> {
+        let mut rig = self.session_on(seed, false, 0)?;
+        let criterion = self.settings.success.criterion();
+        let mut calibrator = Calibrator::new(
+            self.reference,
+            rig.session.reference_aim(),
+            &self.settings.control,
+            criterion,
+        )
+        .context("fitting the plan to the reference")?
+        .starting_from(fit);
+        let mut probes = 0;
+        let played = (|| {
+            while probes < episodes && !calibrator.is_done() {
+                rig.session.control.set_script(Some(ScriptedEpisode {
+                    script: *calibrator.script(),
+                    noise_rad: 0.0,
+                    role: ScriptRole::Probe,
+                }));
+                let played = play_one(&mut rig);
+                rig.session.control.set_script(None);
+                let Some(report) = played? else {
+                    break;
+                };
+                probes += 1;
+                let pad_rad = rig
+                    .session
+                    .control
+                    .pad_contact()
+                    .estimate_rad()
+                    .map(f64::from);
+                let outcome = calibrator
+                    .observe(
+                        rig.session.control.clip().episode_samples(),
+                        &report.summary,
+                        pad_rad,
+                    )
+                    .context("fitting the plan to the reference")?;
+                observer.note(&format!(
+                    "plan fine-tune: probe {probes}: {} strokes heard, attack error {:+.1} ms, \
+                     level error {:+.1} dB{}",
+                    outcome.paired,
+                    outcome.worst_attack_error_ms,
+                    outcome.worst_level_error_db,
+                    if outcome.success { ", matches" } else { "" }
+                ));
+            }
+            anyhow::Ok(())
+        })();
+        let shutdown = rig.session.shutdown();
+        played?;
+        shutdown?;
+        Ok(PlanCalibration {
+            plan: *calibrator.script(),
+            probes,
+            calibrated: calibrator.is_done(),
+        })
+    }
+}
