@@ -258,6 +258,11 @@ mod tests {
         layer.weight.val().into_data().try_to_vec::<f32>().unwrap()
     }
 
+    fn biases(layer: &Linear) -> Vec<f32> {
+        let bias = layer.bias.as_ref().unwrap().val();
+        bias.into_data().try_to_vec::<f32>().unwrap()
+    }
+
     #[test]
     fn model_has_two_hidden_layers_of_128_and_one_output_per_network() {
         let sut = config(true).init(&Device::flex());
@@ -295,14 +300,7 @@ mod tests {
         let norm = |l: &Linear| weights(l).iter().map(|x| x * x).sum::<f32>().sqrt();
         assert!((norm(&sut.actor.layers[2]) - 0.01).abs() < 1e-4);
         assert!((norm(&sut.critic.layers[2]) - 1.0).abs() < 1e-4);
-        let bias = sut.actor.layers[0].bias.as_ref().unwrap().val();
-        assert!(
-            bias.into_data()
-                .try_to_vec::<f32>()
-                .unwrap()
-                .iter()
-                .all(|b| *b == 0.0)
-        );
+        assert!(biases(&sut.actor.layers[0]).iter().all(|b| *b == 0.0));
     }
 
     #[test]
@@ -315,14 +313,7 @@ mod tests {
             .init(&Device::flex());
             let output = &sut.actor.layers[2];
             assert!(weights(output).iter().all(|w| *w == 0.0));
-            let bias = output.bias.as_ref().unwrap().val();
-            assert!(
-                bias.into_data()
-                    .try_to_vec::<f32>()
-                    .unwrap()
-                    .iter()
-                    .all(|b| *b == 0.0)
-            );
+            assert!(biases(output).iter().all(|b| *b == 0.0));
             // Only the actor's output starts at zero: the hidden layers and the critic keep their init.
             assert!(weights(&sut.actor.layers[1]).iter().any(|w| *w != 0.0));
             assert!(weights(&sut.critic.layers[2]).iter().any(|w| *w != 0.0));

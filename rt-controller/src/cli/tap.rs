@@ -32,9 +32,10 @@ use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use shared::config::ActionMode;
+use shared::config::{ActionMode, Settings};
 use shared::policy::{PolicyFile, PolicyWeights};
 use shared::provenance::Provenance;
+use shared::reference::ReferenceTap;
 
 use super::fine_tune::{FineTuneRequest, fine_tune};
 use super::options::{DeviceArgs, SettingsArgs, describe, load_reference, load_rig_fit};
@@ -45,6 +46,7 @@ use crate::evaluation::{
 };
 use crate::shutdown::{StopFlag, install_signal_handler};
 use crate::training::setup::{check_playable, initial_layout};
+use crate::warm_start::RigFit;
 
 /// The policy `tap` plays without `--policy`: one generalist trained across generated
 /// references for the default preset's nominal simulated rig (`scripts/train-generalist`).
@@ -203,16 +205,8 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
                  give it with --rig-fit",
             )?;
             let evaluation = Evaluation {
-                settings: &settings,
-                hand: &args.devices.hand,
-                audio: &args.devices.audio,
-                pace: args.devices.pace,
-                reference: &reference,
-                policy: (&file.weights, file.weights_version),
                 episodes,
-                rig_fit: Some(fit),
-                fitted_plan: None,
-                stop: stop.clone(),
+                ..evaluation(args, &settings, &reference, &file, Some(fit), stop.clone())
             };
             let output = EpisodeOutput {
                 args,
@@ -268,16 +262,8 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
             .with_context(|| format!("creating the WAV directory {}", dir.display()))?;
     }
     let evaluation = Evaluation {
-        settings: &settings,
-        hand: &args.devices.hand,
-        audio: &args.devices.audio,
-        pace: args.devices.pace,
-        reference: &reference,
-        policy: (&file.weights, file.weights_version),
-        episodes: args.episodes,
-        rig_fit: rig_fit.as_ref(),
         fitted_plan,
-        stop,
+        ..evaluation(args, &settings, &reference, &file, rig_fit.as_ref(), stop)
     };
     let output = EpisodeOutput {
         args,
@@ -308,6 +294,30 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
     }
     print_report(args, episodes.len(), &report)?;
     Ok(report)
+}
+
+/// The evaluation of `file` on `reference` the command line asks for: `--episodes` on each rig,
+/// with the plan `rig_fit` gives a `plan_offset` policy.
+fn evaluation<'a>(
+    args: &'a TapArgs,
+    settings: &'a Settings,
+    reference: &'a ReferenceTap,
+    file: &'a PolicyFile,
+    rig_fit: Option<&'a RigFit>,
+    stop: StopFlag,
+) -> Evaluation<'a> {
+    Evaluation {
+        settings,
+        hand: &args.devices.hand,
+        audio: &args.devices.audio,
+        pace: args.devices.pace,
+        reference,
+        policy: (&file.weights, file.weights_version),
+        episodes: args.episodes,
+        rig_fit,
+        fitted_plan: None,
+        stop,
+    }
 }
 
 /// Where `tap` shows its episodes: each one's line (stderr with `--json`, else stdout), its
