@@ -13,6 +13,7 @@ use anyhow::Context;
 use super::{Evaluation, EvaluationObserver, play_one};
 use crate::control::{ScriptRole, ScriptedEpisode};
 use crate::script::ScriptedTap;
+use crate::training::warm_start::describe_probe;
 use crate::warm_start::{Calibrator, RigFit};
 
 /// The plan the probes fitted, and how far they got.
@@ -74,12 +75,8 @@ impl Evaluation<'_> {
                     )
                     .context("fitting the plan to the reference")?;
                 observer.note(&format!(
-                    "plan fine-tune: probe {probes}: {} strokes heard, attack error {:+.1} ms, \
-                     level error {:+.1} dB{}",
-                    outcome.paired,
-                    outcome.worst_attack_error_ms,
-                    outcome.worst_level_error_db,
-                    if outcome.success { ", matches" } else { "" }
+                    "plan fine-tune: {}",
+                    describe_probe(probes, &outcome)
                 ));
             }
             anyhow::Ok(())

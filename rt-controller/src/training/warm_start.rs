@@ -69,7 +69,10 @@ pub fn calibrate(
                 pad_rad,
             )
             .context("calibrating the scripted tap")?;
-        observer.note(&describe_probe(probes, &probe));
+        observer.note(&format!(
+            "warm start: {}",
+            describe_probe(u64::from(probes), &probe)
+        ));
         if let Some(short_db) = probe.short_at_full_speed_db {
             observer.note(&format!(
                 "warm start: {}",
@@ -192,10 +195,10 @@ pub fn play_scripted(
     played
 }
 
-/// One probe in a line.
-fn describe_probe(probe: u32, outcome: &ProbeOutcome) -> String {
+/// One probe in a line: `probe N: ...`.
+pub fn describe_probe(probe: u64, outcome: &ProbeOutcome) -> String {
     format!(
-        "warm start: probe {probe}: {} strokes heard, attack error {:+.1} ms, level error \
+        "probe {probe}: {} strokes heard, attack error {:+.1} ms, level error \
          {:+.1} dB{}{}",
         outcome.paired,
         outcome.worst_attack_error_ms,
