@@ -6,6 +6,7 @@ use std::process::{Command, Output};
 
 use integration_tests::{controller_binary, learner_binary, train_one_episode, unique_prefix};
 use rt_controller::training::setup::initial_layout;
+use rt_controller::warm_start::RigFit;
 use shared::config::Settings;
 use shared::policy::{PolicyFile, PolicyWeights};
 use shared::provenance::Provenance;
@@ -296,7 +297,7 @@ fn a_second_fine_tune_on_the_rig_starts_from_the_first_ones_rig_fit_and_probes_l
 const PLAN_SUCCESS_MIN: f64 = GENERALIST_SUCCESS_MIN;
 
 #[test]
-fn a_plan_offset_tap_plays_the_plan_of_a_measured_rig_fit_and_its_fine_tune_plays_probes_alone() {
+fn a_plan_offset_tap_plays_the_plan_of_a_rig_fit_follows_a_moved_rig_and_fine_tunes_by_probes() {
     let dir = tempfile::tempdir().unwrap();
     let policy = policy_file(dir.path());
     // The rig's fit, measured by a calibration on it.
@@ -304,7 +305,7 @@ fn a_plan_offset_tap_plays_the_plan_of_a_measured_rig_fit_and_its_fine_tune_play
     fine_tune_on_the_bundled_single(&policy, &calibration, "1", &["--fine-tune-labelled", "0"]);
     let fit = calibration.join("controller").join("rig-fit.toml");
     let fit = fit.display().to_string();
-    let tap = |extra: &[&str]| {
+    let tap_episodes = |episodes: &str, extra: &[&str]| {
         let base = [
             "tap",
             "--preset",
@@ -312,11 +313,12 @@ fn a_plan_offset_tap_plays_the_plan_of_a_measured_rig_fit_and_its_fine_tune_play
             "--reference",
             REFERENCE,
             "--episodes",
-            GENERALIST_EPISODES,
+            episodes,
             "--json",
         ];
-        run(&base.iter().chain(extra).copied().collect::<Vec<_>>())
+        run(&[&base[..], extra].concat())
     };
+    let tap = |extra: &[&str]| tap_episodes(GENERALIST_EPISODES, extra);
     let unfit = tap(&[]);
     assert!(!unfit.status.success());
     assert!(stderr(&unfit).contains("--rig-fit"), "{}", stderr(&unfit));
@@ -335,6 +337,48 @@ fn a_plan_offset_tap_plays_the_plan_of_a_measured_rig_fit_and_its_fine_tune_play
     assert!(
         success >= PLAN_SUCCESS_MIN,
         "the plan matched the bundled single tap in {success:.2} of its episodes: {value}"
+    );
+    // A rig that moved since its fit: its strokes sound 15 ms later than the fit says. The plan
+    // as fitted misses every time; following the rig, it matches again after the first miss.
+    let mut moved = RigFit::load(Path::new(&fit)).unwrap();
+    moved.lag_s -= 0.015;
+    let moved_path = dir.path().join("moved-rig-fit.toml");
+    moved.save(&moved_path).unwrap();
+    let moved_arg = moved_path.display().to_string();
+    let rows = dir.path().join("moved.jsonl");
+    let rows_arg = rows.display().to_string();
+    let successes = |extra: &[&str]| {
+        let output = tap_episodes(
+            "8",
+            &[&["--rig-fit", &moved_arg, "--jsonl", &rows_arg][..], extra].concat(),
+        );
+        assert!(output.status.success(), "{}", stderr(&output));
+        std::fs::read_to_string(&rows)
+            .unwrap()
+            .lines()
+            .map(|line| {
+                let row: serde_json::Value = serde_json::from_str(line).unwrap();
+                row["success"].as_bool().unwrap()
+            })
+            .collect::<Vec<_>>()
+    };
+    let fixed = successes(&[]);
+    assert_eq!(fixed, [false; 8], "the moved rig matched its old plan");
+    let tracked = successes(&["--track-plan"]);
+    assert!(
+        !tracked[0],
+        "the first episode plays the plan as given: {tracked:?}"
+    );
+    assert!(
+        tracked[3..].iter().all(|&s| s),
+        "the plan did not follow the moved rig: {tracked:?}"
+    );
+    let untracked = run(&["tap", "--reference", REFERENCE, "--track-plan"]);
+    assert!(!untracked.status.success());
+    assert!(
+        stderr(&untracked).contains("--preset plan-offset"),
+        "{}",
+        stderr(&untracked)
     );
     // Its fine-tune fits the plan with probes alone: no learner, no episode of the policy.
     let tuned = tap(&["--rig-fit", &fit, "--fine-tune", "4"]);

@@ -120,6 +120,13 @@ pub struct TapArgs {
     /// policy (`control.action_mode`) plays its actions as offsets from the script it plans.
     #[arg(long, value_name = "FILE")]
     pub rig_fit: Option<PathBuf>,
+    /// A `plan_offset` policy's plan follows the rig through the judged episodes: after each
+    /// one that missed the reference, the strokes it missed with move as after a calibration
+    /// probe, from the rig's lag and loudness that episode's sound measured again. The first
+    /// episode plays the plan as given, and no weight changes. A rig drifts from episode to
+    /// episode, and a plan fitted once falls behind it.
+    #[arg(long)]
+    pub track_plan: bool,
     /// Episodes of the fine-tune the policy plays after the probes, each step labelled with the
     /// script's target there and cloned with the demonstrations (DAgger: the clone also learns
     /// the states the policy reaches on this reference); 0: the demonstrations alone.
@@ -146,6 +153,13 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
     install_signal_handler(&stop).context("installing the Ctrl-C handler")?;
     let settings = args.settings.load()?;
     let plan_offset = settings.control.action_mode == ActionMode::PlanOffset;
+    if args.track_plan && !plan_offset {
+        bail!(
+            "--track-plan moves the plan a `plan_offset` policy's actions are offsets from, and \
+             these settings are in another `control.action_mode`: give --preset plan-offset, or \
+             a config with `control.action_mode = \"plan_offset\"`"
+        );
+    }
     let (file, name) = match &args.policy {
         Some(path) => {
             if !path.exists() {
@@ -316,6 +330,7 @@ fn evaluation<'a>(
         episodes: args.episodes,
         rig_fit,
         fitted_plan: None,
+        track_plan: args.track_plan,
         stop,
     }
 }

@@ -587,6 +587,12 @@ impl<H: Hand, A: AudioSource, C: Clock> ControlLoop<H, A, C> {
         self.script = script;
     }
 
+    /// Replaces the plan of the reference in play, which a `plan_offset` action is added to,
+    /// with `plan` (a copy, nothing allocated). Call between episodes.
+    pub fn set_plan(&mut self, plan: ScriptedTap) {
+        self.config.reference.plan = Some(plan);
+    }
+
     /// Trades the reference tracks the observation looks ahead into for `tracks`, which then
     /// hold the ones it had: a move, nothing allocated. Refused, returning false, unless both
     /// tracks hold one value per step. Call between episodes.

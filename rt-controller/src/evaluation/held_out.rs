@@ -148,7 +148,8 @@ impl Evaluation<'_> {
             "held-out rig {seed}: playing {} episodes",
             self.episodes
         ));
-        let played = play(rig, self.episodes, observer)?;
+        let mut tracker = self.plan_tracker(rig)?;
+        let played = play(rig, self.episodes, observer, tracker.as_mut())?;
         Ok(RigOutcome::Played(reach.full_speed_peak_error_db, played))
     }
 }

@@ -11,6 +11,7 @@
 
 pub mod held_out;
 pub mod plan_fit;
+pub mod plan_tracking;
 pub mod reach;
 pub mod summary;
 
@@ -33,6 +34,7 @@ use crate::warm_start::RigFit;
 
 pub use held_out::{HeldOut, HeldOutRig};
 pub use plan_fit::PlanCalibration;
+pub use plan_tracking::PlanTracker;
 pub use reach::Reach;
 pub use summary::{EpisodeRow, FineTuneSummary, FittedPlan, TapReport, TapSummary};
 
@@ -69,6 +71,9 @@ pub struct Evaluation<'a> {
     /// The plan a `plan_offset` policy plays on instead of the one `rig_fit` gives: the one
     /// its fine-tune fitted ([`Evaluation::calibrate_plan`]).
     pub fitted_plan: Option<ScriptedTap>,
+    /// A `plan_offset` policy's plan follows the rig: after each judged episode it is fitted
+    /// again from the episode's sound ([`PlanTracker`]).
+    pub track_plan: bool,
     /// Ends the evaluation early.
     pub stop: StopFlag,
 }
@@ -167,13 +172,27 @@ impl Evaluation<'_> {
                 ));
             }
         }
-        let played = play(&mut rig, self.episodes, observer);
+        let played = self
+            .plan_tracker(&rig)
+            .and_then(|mut tracker| play(&mut rig, self.episodes, observer, tracker.as_mut()));
         let shutdown = rig.session.shutdown();
         let played = played?;
         shutdown?;
         let criterion = self.settings.success.criterion();
         rows.extend(played.iter().map(|e| EpisodeRow::of(e, seed, &criterion)));
         Ok(played)
+    }
+
+    /// The tracker of the plan `rig` plays, when the plan is to follow the rig and there is one.
+    pub fn plan_tracker(&self, rig: &RigSession) -> anyhow::Result<Option<PlanTracker>> {
+        match self.rig_fit {
+            Some(fit)
+                if self.track_plan && rig.session.control.config().reference.plan.is_some() =>
+            {
+                PlanTracker::new(self, rig, fit).map(Some)
+            }
+            _ => Ok(None),
+        }
     }
 }
 
@@ -184,12 +203,13 @@ fn say_heard_offset(rig: &RigSession, observer: &dyn EvaluationObserver) {
     }
 }
 
-/// Plays up to `episodes` episodes on `rig`, telling `observer` about each; stops early on a
-/// stop or when `observer` ends them.
+/// Plays up to `episodes` episodes on `rig`, telling `observer` about each, and `tracker` when
+/// the plan follows the rig; stops early on a stop or when `observer` ends them.
 pub fn play(
     rig: &mut RigSession,
     episodes: u64,
     observer: &dyn EvaluationObserver,
+    mut tracker: Option<&mut PlanTracker>,
 ) -> anyhow::Result<Vec<EpisodeSummary>> {
     let mut played = Vec::new();
     while (played.len() as u64) < episodes {
@@ -200,6 +220,9 @@ pub fn play(
             break;
         };
         observer.episode(rig, &report)?;
+        if let Some(tracker) = tracker.as_deref_mut() {
+            tracker.follow(rig, &report)?;
+        }
         played.push(report.summary);
     }
     Ok(played)
@@ -283,6 +306,7 @@ mod tests {
             episodes: 1,
             rig_fit: None,
             fitted_plan: None,
+            track_plan: false,
             stop: StopFlag::new(),
         }
     }

@@ -185,6 +185,7 @@ impl HeldOutCheck {
                 episodes: self.episodes,
                 rig_fit: self.rig_fit.as_ref(),
                 fitted_plan: None,
+                track_plan: false,
                 stop: stop.clone(),
             };
             let played = evaluation
