@@ -1,9 +1,9 @@
 //! The hand-written open-loop baseline: [`ScriptedTap`] moves the finger at a chosen speed
 //! towards the pad at fixed times, then back, through any [`OpenLoopPolicy`] consumer.
 //!
-//! A stroke starting at `t_k` ramps the target from rest at `speed_rad_s` up to `reach_rad`
-//! (beyond any pad angle), holds it for `dwell_s`, then steps back to rest; the joint's own
-//! controller sets the return speed. Being open loop, it can miss the pad when the
+//! A stroke starting at `t_k` ramps the target from rest (or from its `ramp_from_rad`, nearer
+//! the pad, for a short one) at `speed_rad_s` up to `reach_rad` (beyond any pad angle), holds it
+//! for `dwell_s`, then steps back to rest; the joint's own controller sets the return speed. Being open loop, it can miss the pad when the
 //! randomised world is at its slow, far extreme (τ_p near 60 ms with the pad near 0.95 rad),
 //! and it presses (muting the ring) until the return; a learner has to do better. The finger tracks the
 //! ramp with a lag of about `speed·τ_p`, so it meets the pad at roughly `speed`. Times are
@@ -52,6 +52,10 @@ pub struct ScriptedTap {
     pub starts_s: [f64; MAX_STROKES],
     /// Ramp speed of each stroke's target towards the pad (rad/s); only the first `strokes`.
     pub speeds_rad_s: [f64; MAX_STROKES],
+    /// Where each stroke's ramp starts (rad): the rest angle for a stroke from rest, nearer the
+    /// pad for a short one, whose target first steps there (at the safety guard's velocity
+    /// limit); only the first `strokes`.
+    pub ramp_from_rad: [f64; MAX_STROKES],
     /// Number of strokes (1 to [`MAX_STROKES`]).
     pub strokes: usize,
     /// Rest angle (rad).
@@ -85,6 +89,7 @@ impl ScriptedTap {
         Self {
             starts_s,
             speeds_rad_s: [speed_rad_s.max(Self::MIN_SPEED_RAD_S); MAX_STROKES],
+            ramp_from_rad: [SAFE_ANGLE_MIN_RAD; MAX_STROKES],
             strokes: match kind {
                 TapKind::Single => 1,
                 TapKind::Double => 2,
@@ -115,11 +120,13 @@ impl ScriptedTap {
         start_s: f64,
         speed_rad_s: impl Into<f64>,
     ) -> Self {
+        let rest_rad = rest_rad.into();
         Self {
             starts_s: [start_s; MAX_STROKES],
             speeds_rad_s: [speed_rad_s.into().max(Self::MIN_SPEED_RAD_S); MAX_STROKES],
+            ramp_from_rad: [rest_rad; MAX_STROKES],
             strokes: 1,
-            rest_rad: rest_rad.into(),
+            rest_rad,
             reach_rad: reach_rad.into(),
             dwell_s: Self::DEFAULT_DWELL_S,
         }
@@ -132,16 +139,18 @@ impl OpenLoopPolicy for ScriptedTap {
             .starts_s
             .iter()
             .zip(&self.speeds_rad_s)
+            .zip(&self.ramp_from_rad)
             .take(self.strokes)
-            .rfind(|&(&start, _)| start <= t_s);
-        let Some((&start, &speed)) = current else {
+            .rfind(|&((&start, _), _)| start <= t_s);
+        let Some(((&start, &speed), &from)) = current else {
             return self.rest_rad;
         };
         let speed = speed.max(Self::MIN_SPEED_RAD_S);
-        let go_s = (self.reach_rad - self.rest_rad).max(0.0) / speed;
+        let from = from.min(self.reach_rad).max(self.rest_rad);
+        let go_s = (self.reach_rad - from).max(0.0) / speed;
         let t = t_s - start;
         if t < go_s {
-            self.rest_rad + speed * t
+            from + speed * t
         } else if t < go_s + self.dwell_s {
             self.reach_rad
         } else {
@@ -187,6 +196,21 @@ mod tests {
         assert!(
             (sut.target_rad(ScriptedTap::FIRST_START_S + 0.05) - (sut.rest_rad + 0.2)).abs() < 1e-9
         );
+    }
+
+    #[test]
+    fn a_stroke_ramps_from_where_its_ramp_starts() {
+        let mut sut = ScriptedTap::new(TapKind::Double, 4.0);
+        sut.ramp_from_rad[1] = 0.5;
+        let second = sut.starts_s[1];
+        assert!((sut.target_rad(second) - 0.5).abs() < 1e-9);
+        assert!((sut.target_rad(second + 0.05) - 0.7).abs() < 1e-9);
+        let first = ScriptedTap::FIRST_START_S;
+        assert!((sut.target_rad(first + 0.05) - (sut.rest_rad + 0.2)).abs() < 1e-9);
+        // It holds at the reach for the dwell once there, and returns to rest.
+        let there_s = second + (sut.reach_rad - 0.5) / 4.0;
+        assert_eq!(sut.target_rad(there_s + sut.dwell_s / 2.0), sut.reach_rad);
+        assert_eq!(sut.target_rad(there_s + sut.dwell_s * 1.5), sut.rest_rad);
     }
 
     #[test]

@@ -10,7 +10,11 @@
 //!   ramp speed plus a lag, `lead = d / v + lag`, with `d` the pad's contact angle as the loop
 //!   measured it (where the finger stopped, `PadContact`) less the rest angle, and `lag` the
 //!   latest probe's lead less its travel time. Before the first probe, `d` is taken as the whole
-//!   joint range and the lag as zero.
+//!   joint range and the lag as zero. A quiet beat's slow ramp from rest can need a lead longer
+//!   than the time there is: from the episode's start for the first beat, from the previous
+//!   beat's aimed attack for a later one. Such a stroke starts then, and its ramp starts nearer
+//!   the pad (`ScriptedTap::ramp_from_rad`), so that `d` less the ramp's head start, at `v`,
+//!   plus the lag, still meets its attack; its lag is measured over the ramp it played.
 //!
 //! After each probe the strokes are paired with the beats heard (in order when the counts
 //! agree, else each reference beat with the nearest unused one) and each paired stroke is set
@@ -188,6 +192,7 @@ impl Calibrator {
             script: ScriptedTap {
                 starts_s: [0.0; MAX_STROKES],
                 speeds_rad_s: [max_speed_rad_s; MAX_STROKES],
+                ramp_from_rad: [control.rest_angle_rad; MAX_STROKES],
                 strokes: strokes.len(),
                 rest_rad: control.rest_angle_rad,
                 reach_rad: control.angle_max_rad,
@@ -373,8 +378,9 @@ impl Calibrator {
             if let Some(model) = self.levels.get_mut(k) {
                 model.add(speed, h.peak_dbfs);
             }
+            let ramp_rad = self.ramp_rad(played.ramp_from_rad.get(k).copied());
             if let Some(lag) = self.lag_s.get_mut(k) {
-                *lag = h.attack_s - start - self.travel_rad / speed;
+                *lag = h.attack_s - start - ramp_rad / speed;
             }
             if !success || self.probes < self.slope_probes {
                 let window = landing.get(k).copied().flatten();
@@ -440,9 +446,12 @@ impl Calibrator {
     }
 
     /// Starts stroke `k` so that, by the lead model at its speed, its attack meets the
-    /// reference's aimed attack moved by `shift_s`.
+    /// reference's aimed attack moved by `shift_s`. A stroke whose lead from rest would have it
+    /// start before the episode, or before the previous stroke's aimed attack, ramps from
+    /// nearer the pad instead, starting then: a quiet stroke's slow ramp from rest is too long
+    /// for an early beat, or for two beats close together.
     fn aim_stroke(&mut self, k: usize, shift_s: f64) {
-        let (Some(reference), Some(offset), Some(lag), Some(&speed)) = (
+        let (Some(reference), Some(offset), Some(&lag), Some(&speed)) = (
             self.reference.get(k),
             self.frame_offsets_s.get(k),
             self.lag_s.get(k),
@@ -450,10 +459,32 @@ impl Calibrator {
         ) else {
             return;
         };
-        let lead_s = self.travel_rad / speed.max(MIN_SPEED_RAD_S) + lag;
-        if let Some(start) = self.script.starts_s.get_mut(k) {
-            *start = (reference.attack_s + offset + shift_s - lead_s).max(0.0);
+        let speed = speed.max(MIN_SPEED_RAD_S);
+        let aimed_s = reference.attack_s + offset + shift_s;
+        let earliest_s = k
+            .checked_sub(1)
+            .and_then(|previous| self.aimed_attack_s(previous))
+            .unwrap_or(0.0);
+        let ramp_rad = (speed * (aimed_s - earliest_s - lag)).clamp(0.0, self.travel_rad);
+        if let (Some(start), Some(from)) = (
+            self.script.starts_s.get_mut(k),
+            self.script.ramp_from_rad.get_mut(k),
+        ) {
+            *from = self.script.rest_rad + (self.travel_rad - ramp_rad);
+            *start = (aimed_s - ramp_rad / speed - lag).max(0.0);
         }
+    }
+
+    /// Where stroke `k`'s attack is aimed (s), if there is a stroke `k`.
+    fn aimed_attack_s(&self, k: usize) -> Option<f64> {
+        Some(self.reference.get(k)?.attack_s + self.frame_offsets_s.get(k)?)
+    }
+
+    /// The travel of a ramp from `from_rad` to the pad (rad): all of it from rest, or with no
+    /// start given.
+    fn ramp_rad(&self, from_rad: Option<f64>) -> f64 {
+        let above_rest_rad = from_rad.map_or(0.0, |from| (from - self.script.rest_rad).max(0.0));
+        (self.travel_rad - above_rest_rad).max(0.0)
     }
 
     /// Keeps each stroke's start after the previous one's.
@@ -505,6 +536,8 @@ mod tests {
 
     use super::*;
     use crate::score::SoundtapScorer;
+    use crate::sim::generated::GeneratedBeat;
+    use crate::sim::reference::{synthesize_beats, to_float};
     use shared::config::RewardSettings;
 
     /// One second of low noise with a decaying 600 Hz tap of `amplitude` at `at_s`.
@@ -539,6 +572,17 @@ mod tests {
             &ControlSettings::default(),
             SuccessCriterion::SOUNDTAP,
         )
+    }
+
+    /// Beats at `onsets_s`, each at `level_db`.
+    fn generated_beats<const N: usize>(onsets_s: [f64; N], level_db: f64) -> [GeneratedBeat; N] {
+        onsets_s.map(|onset_s| GeneratedBeat { onset_s, level_db })
+    }
+
+    /// The reference the generator synthesizes for `beats`, as loaded.
+    fn generated_reference(beats: &[GeneratedBeat]) -> ReferenceTap {
+        let samples = to_float(&synthesize_beats(beats, 3));
+        ReferenceTap::from_samples(&samples, 50, 1.0).unwrap()
     }
 
     fn calibrator(reference_at_s: f64) -> Calibrator {
@@ -578,14 +622,8 @@ mod tests {
 
     #[test]
     fn a_generated_triple_gets_one_stroke_per_beat_each_led_to_its_attack() {
-        use crate::sim::generated::GeneratedBeat;
-        use crate::sim::reference::{synthesize_beats, to_float};
-        let beats = [0.2, 0.45, 0.7].map(|onset_s| GeneratedBeat {
-            onset_s,
-            level_db: -3.0,
-        });
-        let samples = to_float(&synthesize_beats(&beats, 3));
-        let reference = ReferenceTap::from_samples(&samples, 50, 1.0).unwrap();
+        let beats = generated_beats([0.2, 0.45, 0.7], -3.0);
+        let reference = generated_reference(&beats);
         let sut = calibrator_for(&reference).unwrap();
         let script = sut.script();
         assert_eq!(script.strokes, 3);
@@ -726,6 +764,71 @@ mod tests {
         }
         assert!(sut.is_done());
         assert_eq!(*sut.script(), first);
+    }
+
+    #[test]
+    fn a_slow_stroke_too_long_for_its_beat_ramps_from_nearer_the_pad_after_the_last_attack() {
+        // Quiet beats: a fit's slow ramp from rest (0.5 rad at 2 rad/s, 0.26 s of lead) starts
+        // too late for the first, 0.15 s in, and the second comes 0.2 s after it.
+        let beats = generated_beats([0.15, 0.35, 0.8], -12.0);
+        let reference = generated_reference(&beats);
+        let unfitted = calibrator_for(&reference).unwrap();
+        // A fit by which the first beat's level takes 2 rad/s.
+        let fit = RigFit {
+            level_at_1_rad_s_dbfs: unfitted.reference[0].peak_dbfs
+                - TEST_FIT.level_slope_db_per_decade * 2f64.log10(),
+            ..TEST_FIT
+        };
+        let mut sut = unfitted.starting_from(&fit);
+        let speeds = sut.script().speeds_rad_s;
+        assert!(
+            speeds[..3].iter().all(|&v| (1.5..2.5).contains(&v)),
+            "{speeds:?}"
+        );
+        let aimed = sut.aimed_attacks_s();
+        let rest = sut.script().rest_rad;
+        let pad = rest + fit.travel_rad;
+        let check = |sut: &Calibrator, lags_s: [f64; 3]| {
+            let script = sut.script();
+            let aimed = sut.aimed_attacks_s();
+            // Each stroke's ramp from where it starts to the pad, plus the lag, leads it to
+            // its attack.
+            for k in 0..3 {
+                let ramp_s = (pad - script.ramp_from_rad[k]) / script.speeds_rad_s[k];
+                let heard_s = script.starts_s[k] + ramp_s + lags_s[k];
+                assert!((heard_s - aimed[k]).abs() < 1e-9, "stroke {k}: {script:?}");
+            }
+            script.ramp_from_rad
+        };
+        let from = check(&sut, [fit.lag_s; 3]);
+        assert!(sut.script().starts_s[0].abs() < 1e-9);
+        assert!(from[0] > rest && from[1] > rest, "{from:?}");
+        assert!((sut.script().starts_s[1] - aimed[0]).abs() < 1e-9);
+        // The third has time to ramp from rest.
+        assert_eq!(from[2], rest);
+        // A probe measures each stroke's lag over the ramp it played: one heard 10 ms later
+        // than aimed is led 10 ms earlier.
+        let late = synthesize_beats(
+            &beats.map(|b| GeneratedBeat {
+                onset_s: b.onset_s + 0.01,
+                ..b
+            }),
+            3,
+        );
+        let summary = EpisodeSummary {
+            reference_beat_count: 3,
+            beat_count: 3,
+            ..summary(0.0, false)
+        };
+        sut.observe(&to_float(&late), &summary, None).unwrap();
+        let lags = sut.lag_s;
+        assert!(
+            lags[..3]
+                .iter()
+                .all(|&lag| (lag - fit.lag_s - 0.01).abs() < 0.003),
+            "{lags:?}"
+        );
+        check(&sut, [lags[0], lags[1], lags[2]]);
     }
 
     #[test]

@@ -3,7 +3,8 @@
 //!
 //! It is the script a warm start from the fit would play first ([`Calibrator::starting_from`]):
 //! each stroke's speed is the one the fit's loudness model puts at the beat's level, and its
-//! start the one the fit's lead model puts at the beat's aimed attack. Every number in it comes
+//! start (and, for a stroke too slow to ramp from rest in the time there is, where its ramp
+//! starts) the one the fit's lead model puts at the beat's aimed attack. Every number in it comes
 //! from the reference and from the fit, which the rig's own probes measured.
 
 use shared::config::ControlSettings;
