@@ -243,14 +243,13 @@ impl Calibrator {
         self
     }
 
-    /// This calibrator, playing `script` next (one a calibration fitted before, with as many
-    /// strokes as the reference has beats) instead of the one it planned; a script of another
-    /// stroke count is ignored.
-    pub fn playing(mut self, script: ScriptedTap) -> Self {
+    /// Plays `script` next (one a calibration fitted before, with as many strokes as the
+    /// reference has beats) instead of the one it set; a script of another stroke count is
+    /// ignored.
+    pub fn play_next(&mut self, script: ScriptedTap) {
         if script.strokes == self.script.strokes {
             self.script = script;
         }
-        self
     }
 
     /// How far below the reference's level the quietest beat falls at the velocity limit by
@@ -834,15 +833,15 @@ mod tests {
     #[test]
     fn a_calibration_plays_a_script_fitted_before_with_its_stroke_count_only() {
         let fitted = *calibrator(0.25).starting_from(&TEST_FIT).script();
-        let sut = calibrator(0.3).starting_from(&TEST_FIT).playing(fitted);
-        assert_eq!(*sut.script(), fitted);
-        let planned = *calibrator(0.3).starting_from(&TEST_FIT).script();
-        let double = ScriptedTap {
+        let mut sut = calibrator(0.3).starting_from(&TEST_FIT);
+        let planned = *sut.script();
+        sut.play_next(ScriptedTap {
             strokes: 2,
             ..fitted
-        };
-        let sut = calibrator(0.3).starting_from(&TEST_FIT).playing(double);
+        });
         assert_eq!(*sut.script(), planned);
+        sut.play_next(fitted);
+        assert_eq!(*sut.script(), fitted);
     }
 
     #[test]

@@ -30,7 +30,7 @@ pub fn plan(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use shared::config::Settings;
 
     use super::*;
@@ -38,7 +38,8 @@ mod tests {
     use crate::script::TapKind;
     use crate::sim::reference::{synthesize, to_float};
 
-    fn fit() -> RigFit {
+    /// A rig fit of the nominal rig's order.
+    pub(crate) fn fit() -> RigFit {
         RigFit {
             level_slope_db_per_decade: 26.0,
             level_at_1_rad_s_dbfs: -27.0,
@@ -47,24 +48,33 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_plan_puts_each_stroke_at_its_beat_by_the_fits_lead_and_loudness() {
+    /// The bundled-style tap of `kind` as the default settings load it, and its aim.
+    pub(crate) fn bundled(kind: TapKind) -> (ReferenceTap, ReferenceAim) {
         let settings = Settings::default();
         let control = &settings.control;
-        let samples = to_float(&synthesize(TapKind::Double, 1));
+        let samples = to_float(&synthesize(kind, 1));
         let reference =
             ReferenceTap::from_samples(&samples, control.control_hz, control.episode_duration_s)
                 .unwrap();
-        let criterion = settings.success.criterion();
         let (_, scorer) = tap_scorers(
             &settings.reward,
-            &criterion,
+            &settings.success.criterion(),
             &reference,
             control.sample_rate_hz,
             control.steps_per_episode() as usize,
         )
         .unwrap();
-        let aim = scorer.reference_aim();
+        let aim = scorer.reference_aim().clone();
+        (reference, aim)
+    }
+
+    #[test]
+    fn the_plan_puts_each_stroke_at_its_beat_by_the_fits_lead_and_loudness() {
+        let settings = Settings::default();
+        let control = &settings.control;
+        let criterion = settings.success.criterion();
+        let (reference, aim) = bundled(TapKind::Double);
+        let aim = &aim;
         let fit = fit();
         let sut = plan(&reference, aim, control, criterion, &fit).unwrap();
         assert_eq!(sut.strokes, 2);
