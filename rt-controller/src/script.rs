@@ -3,9 +3,10 @@
 //!
 //! A stroke starting at `t_k` ramps the target from rest (or from its `ramp_from_rad`, nearer
 //! the pad, for a short one) at `speed_rad_s` up to `reach_rad` (beyond any pad angle), holds it
-//! for `dwell_s`, then steps back to rest; the joint's own controller sets the return speed. Being open loop, it can miss the pad when the
-//! randomised world is at its slow, far extreme (τ_p near 60 ms with the pad near 0.95 rad),
-//! and it presses (muting the ring) until the return; a learner has to do better. The finger tracks the
+//! for `dwell_s`, then steps back to rest; the joint's own controller sets the return speed.
+//! Being open loop, it can miss the pad when the randomised world is at its slow, far extreme
+//! (τ_p near 60 ms with the pad near 0.95 rad), and it presses (muting the ring) until the
+//! return; a learner has to do better. The finger tracks the
 //! ramp with a lag of about `speed·τ_p`, so it meets the pad at roughly `speed`. Times are
 //! chosen so the first tap sounds near 0.25 s and a double's second one about 0.35 s later,
 //! like the human references.

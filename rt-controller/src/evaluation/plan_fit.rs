@@ -10,11 +10,11 @@
 
 use anyhow::Context;
 
-use super::{Evaluation, EvaluationObserver, play_one};
+use super::{Evaluation, EvaluationObserver, RigSession, play_one};
 use crate::control::{ScriptRole, ScriptedEpisode};
 use crate::script::ScriptedTap;
 use crate::training::warm_start::describe_probe;
-use crate::warm_start::{Calibrator, RigFit};
+use crate::warm_start::{CalibrationError, Calibrator, RigFit};
 
 /// The plan the probes fitted, and how far they got.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -28,6 +28,22 @@ pub struct PlanCalibration {
 }
 
 impl Evaluation<'_> {
+    /// A calibration of the plan `fit` gives the reference as `rig` hears it, judged by the
+    /// settings' success criterion.
+    pub fn plan_calibrator(
+        &self,
+        rig: &RigSession,
+        fit: &RigFit,
+    ) -> Result<Calibrator, CalibrationError> {
+        Ok(Calibrator::new(
+            self.reference,
+            rig.session.reference_aim(),
+            &self.settings.control,
+            self.settings.success.criterion(),
+        )?
+        .starting_from(fit))
+    }
+
     /// Plays at most `episodes` calibration probes on the training rig of `seed`, starting
     /// from the plan `fit` gives, telling `observer` about each; returns the plan they fitted.
     pub fn calibrate_plan(
@@ -38,15 +54,9 @@ impl Evaluation<'_> {
         observer: &dyn EvaluationObserver,
     ) -> anyhow::Result<PlanCalibration> {
         let mut rig = self.session_on(seed, false, 0)?;
-        let criterion = self.settings.success.criterion();
-        let mut calibrator = Calibrator::new(
-            self.reference,
-            rig.session.reference_aim(),
-            &self.settings.control,
-            criterion,
-        )
-        .context("fitting the plan to the reference")?
-        .starting_from(fit);
+        let mut calibrator = self
+            .plan_calibrator(&rig, fit)
+            .context("fitting the plan to the reference")?;
         let mut probes = 0;
         let played = (|| {
             while probes < episodes && !calibrator.is_done() {

@@ -46,14 +46,9 @@ impl PlanTracker {
     /// A tracker of the plan `rig` plays, planned from `fit` (or the evaluation's fitted plan).
     pub fn new(evaluation: &Evaluation, rig: &RigSession, fit: &RigFit) -> anyhow::Result<Self> {
         let criterion = evaluation.settings.success.criterion();
-        let mut calibrator = Calibrator::new(
-            evaluation.reference,
-            rig.session.reference_aim(),
-            &evaluation.settings.control,
-            criterion,
-        )
-        .context("following the rig with the plan")?
-        .starting_from(fit);
+        let mut calibrator = evaluation
+            .plan_calibrator(rig, fit)
+            .context("following the rig with the plan")?;
         if let Some(plan) = evaluation.fitted_plan {
             calibrator.play_next(plan);
         }
