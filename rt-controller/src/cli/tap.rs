@@ -212,7 +212,7 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
     check_playable(&reference, &settings, &args.devices.hand)
         .with_context(|| format!("the reference {}", args.reference.display()))?;
     let rig_fit = load_rig_fit(args.rig_fit.as_deref())?;
-    let (file, fine_tuned, fitted_plan) = match args.fine_tune {
+    let (file, fine_tuned, fitted_calibration) = match args.fine_tune {
         Some(episodes) if plan_offset => {
             let fit = rig_fit.as_ref().context(
                 "a plan_offset policy's fine-tune fits its plan starting from the rig's fit: \
@@ -227,7 +227,7 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
                 save_wav: None,
             };
             let fitted = evaluation.calibrate_plan(args.seed, episodes, fit, &output)?;
-            let plan = &fitted.plan;
+            let plan = &fitted.state.script;
             let summary = FineTuneSummary {
                 episodes: fitted.probes,
                 policy_episodes: 0,
@@ -248,7 +248,7 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
                         .collect(),
                 }),
             };
-            (file, Some(summary), Some(fitted.plan))
+            (file, Some(summary), Some(fitted.state))
         }
         Some(episodes) => {
             let request = FineTuneRequest {
@@ -276,7 +276,7 @@ pub fn run(args: &TapArgs) -> anyhow::Result<TapReport> {
             .with_context(|| format!("creating the WAV directory {}", dir.display()))?;
     }
     let evaluation = Evaluation {
-        fitted_plan,
+        fitted_calibration,
         ..evaluation(args, &settings, &reference, &file, rig_fit.as_ref(), stop)
     };
     let output = EpisodeOutput {
@@ -329,7 +329,7 @@ fn evaluation<'a>(
         policy: (&file.weights, file.weights_version),
         episodes: args.episodes,
         rig_fit,
-        fitted_plan: None,
+        fitted_calibration: None,
         track_plan: args.track_plan,
         stop,
     }

@@ -26,11 +26,10 @@ use crate::control::{EpisodeReport, LoopConfig};
 use crate::ipc::publisher::Outbox;
 use crate::policy_slot::PolicySlot;
 use crate::rig::{AudioSpec, HandSpec, Pace, Rig};
-use crate::script::ScriptedTap;
 use crate::shutdown::StopFlag;
 use crate::training::session::heard_offset_note;
 use crate::training::{Played, ScoredReference, Session, reference_heard_on};
-use crate::warm_start::RigFit;
+use crate::warm_start::{CalibrationState, RigFit};
 
 pub use held_out::{HeldOut, HeldOutRig};
 pub use plan_fit::PlanCalibration;
@@ -68,9 +67,10 @@ pub struct Evaluation<'a> {
     pub episodes: u64,
     /// The rig fit a `plan_offset` policy's plan comes from (`None` in the other action modes).
     pub rig_fit: Option<&'a RigFit>,
-    /// The plan a `plan_offset` policy plays on instead of the one `rig_fit` gives: the one
-    /// its fine-tune fitted ([`Evaluation::calibrate_plan`]).
-    pub fitted_plan: Option<ScriptedTap>,
+    /// The calibration a `plan_offset` policy's fine-tune ended on
+    /// ([`Evaluation::calibrate_plan`]): the policy plays on its plan instead of the one
+    /// `rig_fit` gives, and `track_plan` goes on from it.
+    pub fitted_calibration: Option<CalibrationState>,
     /// A `plan_offset` policy's plan follows the rig: after each judged episode it is fitted
     /// again from the episode's sound ([`PlanTracker`]).
     pub track_plan: bool,
@@ -124,8 +124,10 @@ impl Evaluation<'_> {
             rig.audio.sample_rate_hz(),
             self.rig_fit,
         )?;
-        if self.fitted_plan.is_some() && scored.tracks.plan.is_some() {
-            scored.tracks.plan = self.fitted_plan;
+        if let Some(fitted) = self.fitted_calibration
+            && scored.tracks.plan.is_some()
+        {
+            scored.tracks.plan = Some(fitted.script);
         }
         let session = Session::start(
             rig,
@@ -305,7 +307,7 @@ mod tests {
             policy: (weights, 1),
             episodes: 1,
             rig_fit: None,
-            fitted_plan: None,
+            fitted_calibration: None,
             track_plan: false,
             stop: StopFlag::new(),
         }

@@ -12,15 +12,15 @@ use anyhow::Context;
 
 use super::{Evaluation, EvaluationObserver, RigSession, play_one};
 use crate::control::{ScriptRole, ScriptedEpisode};
-use crate::script::ScriptedTap;
 use crate::training::warm_start::describe_probe;
-use crate::warm_start::{CalibrationError, Calibrator, RigFit};
+use crate::warm_start::{CalibrationError, CalibrationState, Calibrator, RigFit};
 
 /// The plan the probes fitted, and how far they got.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanCalibration {
-    /// The fitted plan.
-    pub plan: ScriptedTap,
+    /// The calibration they ended on: the fitted plan (its `script`), and the lags and aims
+    /// that `--track-plan` goes on from.
+    pub state: CalibrationState,
     /// Probes played.
     pub probes: u64,
     /// The last two probes matched the reference.
@@ -95,7 +95,7 @@ impl Evaluation<'_> {
         played?;
         shutdown?;
         Ok(PlanCalibration {
-            plan: *calibrator.script(),
+            state: calibrator.state(),
             probes,
             calibrated: calibrator.is_done(),
         })

@@ -4,9 +4,14 @@
 //! A rig drifts from episode to episode (a pad that settles, a motor that warms), and a plan
 //! fitted once, by the rig fit or by a fine-tune's probes, falls behind it (`policies/README.md`
 //! has the figures). The tracker goes on with the warm start's calibration
-//! ([`Calibrator::observe`]) through the judged episodes: each one's sound measures the rig's lag
-//! and loudness again, and after an episode that missed the reference, the strokes it missed
-//! with are moved as after a probe. An episode that matched leaves the plan as it is.
+//! ([`Calibrator::observe`], [`Calibrator::following`]) through the judged episodes: each one's
+//! sound measures the rig's lag and loudness again. After an episode that missed the reference,
+//! the strokes it missed with are moved as after a probe. After one that matched, each stroke's
+//! lag is the mean of those heard since, or moves by [`FOLLOW_LAG_GAIN`] of the error once that
+//! mean would weigh the episode less, and the stroke is aimed again: a plan that matched near
+//! the edge of the success bound moves to its middle before the drift takes it over. A
+//! fine-tune's calibration ([`Evaluation::fitted_calibration`]) is gone on from, lags and aims
+//! with its plan.
 //!
 //! One episode can mislead it: a click the recorder made, or a beat it lost, would move the
 //! strokes for a rig that did not change. A drift moves a plan that matched by a few
@@ -31,6 +36,11 @@ use crate::warm_start::{Calibrator, RigFit};
 /// drift of the rig but a fault of one episode.
 pub const DRIFT_MISS_FACTOR: f32 = 2.0;
 
+/// The least share of a matched episode's lag error the plan's strokes move by
+/// ([`Calibrator::following`]): half, so one episode's noise moves a stroke by half of it, and a
+/// lasting error is mostly gone after three episodes.
+pub const FOLLOW_LAG_GAIN: f64 = 0.5;
+
 /// The calibration that follows the rig through a `plan_offset` policy's judged episodes.
 #[derive(Debug)]
 pub struct PlanTracker {
@@ -48,9 +58,10 @@ impl PlanTracker {
         let criterion = evaluation.settings.success.criterion();
         let mut calibrator = evaluation
             .plan_calibrator(rig, fit)
-            .context("following the rig with the plan")?;
-        if let Some(plan) = evaluation.fitted_plan {
-            calibrator.play_next(plan);
+            .context("following the rig with the plan")?
+            .following(FOLLOW_LAG_GAIN);
+        if let Some(fitted) = evaluation.fitted_calibration {
+            calibrator.resume(fitted);
         }
         Ok(Self {
             calibrator,

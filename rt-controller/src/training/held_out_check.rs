@@ -184,7 +184,7 @@ impl HeldOutCheck {
                 policy: (slot.current(), slot.version()),
                 episodes: self.episodes,
                 rig_fit: self.rig_fit.as_ref(),
-                fitted_plan: None,
+                fitted_calibration: None,
                 track_plan: false,
                 stop: stop.clone(),
             };

@@ -150,6 +150,19 @@ impl LevelModel {
     }
 }
 
+/// What a calibration has learned of one reference on one rig, to go on with later
+/// ([`Calibrator::state`], [`Calibrator::resume`]): its script, each stroke's lag and where
+/// each stroke's attack is aimed from the reference's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibrationState {
+    /// The script to play next.
+    pub script: ScriptedTap,
+    /// Each stroke's lag, from the end of its ramp's travel to its attack (s).
+    pub lag_s: [f64; MAX_STROKES],
+    /// Each stroke's aimed attack, from the reference's attack (s).
+    pub frame_offsets_s: [f64; MAX_STROKES],
+}
+
 /// The scripted tap being fitted to one reference, and what fitting it needs.
 #[derive(Debug)]
 pub struct Calibrator {
@@ -166,6 +179,11 @@ pub struct Calibrator {
     features: ClipFeatures,
     criterion: SuccessCriterion,
     successes_in_a_row: u32,
+    /// While following the rig ([`Calibrator::following`]): the least share of a matched
+    /// episode's lag error a stroke's lag moves by, after which the stroke is aimed again.
+    follow_gain: Option<f64>,
+    /// Each stroke's lags heard since it was last set from one episode alone.
+    lags_heard: [u32; MAX_STROKES],
 }
 
 impl Calibrator {
@@ -210,6 +228,8 @@ impl Calibrator {
             features: ClipFeatures::with_capacity(max_len),
             criterion,
             successes_in_a_row: 0,
+            follow_gain: None,
+            lags_heard: [0; MAX_STROKES],
         };
         for k in 0..sut.reference.len() {
             sut.aim_stroke(k, 0.0);
@@ -241,6 +261,40 @@ impl Calibrator {
         }
         self.keep_strokes_in_order();
         self
+    }
+
+    /// This calibrator, following a rig whose plan already matches: after an episode that
+    /// matched, each stroke's lag becomes the mean of the lags heard since the stroke was last
+    /// set from one episode alone, or moves by `gain` (0 to 1) of the error once that mean
+    /// would weigh the episode less, and its speed is set from the loudness model again. A plan
+    /// that matched near the edge of the success bound is so moved to its middle, without
+    /// chasing one episode's noise, and a plan played from elsewhere (a fine-tune's) takes the
+    /// lag its first episode shows. After a miss a stroke is set from that episode alone, as
+    /// after a probe.
+    pub fn following(mut self, gain: f64) -> Self {
+        self.follow_gain = Some(gain.clamp(0.0, 1.0));
+        self
+    }
+
+    /// What this calibration has learned so far.
+    pub fn state(&self) -> CalibrationState {
+        CalibrationState {
+            script: self.script,
+            lag_s: self.lag_s,
+            frame_offsets_s: self.frame_offsets_s,
+        }
+    }
+
+    /// Goes on from `state`, what a calibration of the same reference learned before (a
+    /// fine-tune's probes): its script plays next, and its lags and aims replace these, each
+    /// lag counted as heard once. A state of another stroke count is ignored.
+    pub fn resume(&mut self, state: CalibrationState) {
+        if state.script.strokes == self.script.strokes {
+            self.script = state.script;
+            self.lag_s = state.lag_s;
+            self.frame_offsets_s = state.frame_offsets_s;
+            self.lags_heard = [1; MAX_STROKES];
+        }
     }
 
     /// Plays `script` next (one a calibration fitted before, with as many strokes as the
@@ -378,12 +432,20 @@ impl Calibrator {
                 model.add(speed, h.peak_dbfs);
             }
             let ramp_rad = self.ramp_rad(played.ramp_from_rad.get(k).copied());
+            let heard_lag_s = h.attack_s - start - ramp_rad / speed;
+            let gain = self.lag_gain(k, success);
             if let Some(lag) = self.lag_s.get_mut(k) {
-                *lag = h.attack_s - start - ramp_rad / speed;
+                *lag = if gain >= 1.0 {
+                    heard_lag_s
+                } else {
+                    *lag + gain * (heard_lag_s - *lag)
+                };
             }
             if !success || self.probes < self.slope_probes {
                 let window = landing.get(k).copied().flatten();
                 self.set_stroke(k, reference, h, window);
+            } else if self.follow_gain.is_some() {
+                self.refine_stroke(k, reference);
             }
         }
         outcome.alpha = self
@@ -439,6 +501,38 @@ impl Calibrator {
                 .unwrap_or(self.max_speed_rad_s)
         };
         if let Some(v) = self.script.speeds_rad_s.get_mut(k) {
+            *v = speed.clamp(MIN_SPEED_RAD_S, self.max_speed_rad_s);
+        }
+        self.aim_stroke(k, 0.0);
+    }
+
+    /// The share of stroke `k`'s lag error an episode that `success`fully matched, or not,
+    /// moves its lag by: all of it, but while following after a match, where the lags heard
+    /// since the stroke was last set from one episode are averaged, down to the follow gain.
+    fn lag_gain(&mut self, k: usize, success: bool) -> f64 {
+        let Some(heard) = self.lags_heard.get_mut(k) else {
+            return 1.0;
+        };
+        match self.follow_gain {
+            Some(least) if success => {
+                *heard += 1;
+                (1.0 / f64::from(*heard)).max(least)
+            }
+            _ => {
+                *heard = 1;
+                1.0
+            }
+        }
+    }
+
+    /// Sets stroke `k`, which matched, again from the models: the speed the loudness model
+    /// puts at the reference's level, the start the lead model puts at its aimed attack.
+    fn refine_stroke(&mut self, k: usize, reference: &StrokeSound) {
+        let speed = self
+            .levels
+            .get(k)
+            .and_then(|model| model.speed_for(reference.peak_dbfs));
+        if let (Some(speed), Some(v)) = (speed, self.script.speeds_rad_s.get_mut(k)) {
             *v = speed.clamp(MIN_SPEED_RAD_S, self.max_speed_rad_s);
         }
         self.aim_stroke(k, 0.0);
@@ -763,6 +857,79 @@ mod tests {
         }
         assert!(sut.is_done());
         assert_eq!(*sut.script(), first);
+    }
+
+    #[test]
+    fn a_following_calibration_moves_a_matched_stroke_by_its_share_of_the_lag_error() {
+        let mut sut = calibrator(0.3).starting_from(&TEST_FIT).following(0.5);
+        let aimed = sut.aimed_attacks_s()[0];
+        let heard_lag_s = |sut: &Calibrator, late_s: f64| {
+            let script = sut.script();
+            aimed + late_s - script.starts_s[0] - TEST_FIT.travel_rad / script.speeds_rad_s[0]
+        };
+        let check_lead = |sut: &Calibrator| {
+            let script = sut.script();
+            let lead_s = TEST_FIT.travel_rad / script.speeds_rad_s[0] + sut.lag_s[0];
+            assert!(
+                (script.starts_s[0] - (aimed - lead_s)).abs() < 1e-9,
+                "{script:?}"
+            );
+        };
+        // The first match, 4 ms late, sets the lag it shows, and the stroke is led by it.
+        let first_lag_s = heard_lag_s(&sut, 0.004);
+        sut.observe(&tap_clip(aimed + 0.004, 0.5), &summary(0.0, true), None)
+            .unwrap();
+        assert!(
+            (sut.lag_s[0] - first_lag_s).abs() < 0.001,
+            "{:?}",
+            sut.lag_s
+        );
+        check_lead(&sut);
+        // The next two, 4 ms late again: the lag moves by half of each error.
+        for _ in 0..2 {
+            let before_s = sut.lag_s[0];
+            let heard_s = heard_lag_s(&sut, 0.004);
+            sut.observe(&tap_clip(aimed + 0.004, 0.5), &summary(0.0, true), None)
+                .unwrap();
+            let expected_s = before_s + 0.5 * (heard_s - before_s);
+            assert!((sut.lag_s[0] - expected_s).abs() < 0.001, "{:?}", sut.lag_s);
+            check_lead(&sut);
+        }
+        // The same episode leaves a calibration that is not following alone.
+        let mut probing = calibrator(0.3).starting_from(&TEST_FIT);
+        let planned = *probing.script();
+        probing
+            .observe(&tap_clip(aimed + 0.004, 0.5), &summary(0.0, true), None)
+            .unwrap();
+        assert_eq!(*probing.script(), planned);
+    }
+
+    #[test]
+    fn a_calibration_resumes_what_another_learned_of_the_same_stroke_count_only() {
+        let mut fine_tune = calibrator(0.3).starting_from(&TEST_FIT);
+        // A probe heard 10 ms late moves its lag, its aim and its stroke.
+        let late_s = fine_tune.aimed_attacks_s()[0] + 0.01;
+        fine_tune
+            .observe(&tap_clip(late_s, 0.5), &summary(0.0, false), None)
+            .unwrap();
+        let learned = fine_tune.state();
+        let mut sut = calibrator(0.3).starting_from(&TEST_FIT).following(0.5);
+        assert_ne!(sut.state(), learned);
+        sut.resume(learned);
+        assert_eq!(sut.state(), learned);
+        // Its lag counts as heard once: a match heard 4 ms after where that lag aims it moves
+        // the lag by half of that, the mean of the two.
+        let aimed_s = sut.aimed_attacks_s()[0];
+        sut.observe(&tap_clip(aimed_s + 0.004, 0.5), &summary(0.0, true), None)
+            .unwrap();
+        let moved_s = sut.lag_s[0] - learned.lag_s[0];
+        assert!((moved_s - 0.002).abs() < 0.001, "{moved_s}");
+        // A calibration of a double tap does not take a single's.
+        let double = generated_reference(&generated_beats([0.2, 0.6], -6.0));
+        let mut other = calibrator_for(&double).unwrap();
+        let own = other.state();
+        other.resume(learned);
+        assert_eq!(other.state(), own);
     }
 
     #[test]

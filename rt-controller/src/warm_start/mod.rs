@@ -18,6 +18,6 @@ pub mod calibrator;
 pub mod plan;
 pub mod rig_fit;
 
-pub use calibrator::{CalibrationError, Calibrator, ProbeOutcome};
+pub use calibrator::{CalibrationError, CalibrationState, Calibrator, ProbeOutcome};
 pub use plan::plan;
 pub use rig_fit::{RIG_FIT_FILE, RigFit, RigFitError};
