@@ -408,6 +408,7 @@ impl Calibrator {
                 if !success && let Some(v) = self.script.speeds_rad_s.get_mut(k) {
                     *v =
                         (speed * UNHEARD_SPEED_FACTOR).clamp(MIN_SPEED_RAD_S, self.max_speed_rad_s);
+                    self.aim_stroke(k, 0.0);
                 }
                 continue;
             };
@@ -1074,7 +1075,7 @@ mod tests {
     }
 
     #[test]
-    fn an_unheard_stroke_is_sped_up() {
+    fn an_unheard_stroke_is_sped_up_and_aimed_again() {
         let mut sut = calibrator(0.3);
         sut.observe(&tap_clip(0.301, 0.5), &summary(0.0, false), Some(0.6))
             .unwrap();
@@ -1085,7 +1086,15 @@ mod tests {
             ..summary(-60.0, false)
         };
         sut.observe(&silence, &quiet, None).unwrap();
-        assert!((sut.script().speeds_rad_s[0] - (before * 1.4).min(8.0)).abs() < 1e-9);
+        let script = sut.script();
+        assert!((script.speeds_rad_s[0] - (before * 1.4).min(8.0)).abs() < 1e-9);
+        // And aimed again: the faster stroke starts later, by the lead at its new speed.
+        let lead_s = sut.travel_rad / script.speeds_rad_s[0] + sut.lag_s[0];
+        let aimed = sut.aimed_attacks_s()[0];
+        assert!(
+            (script.starts_s[0] - (aimed - lead_s).max(0.0)).abs() < 1e-9,
+            "{script:?}"
+        );
     }
 
     #[test]
