@@ -405,10 +405,8 @@ impl Calibrator {
                 continue;
             };
             let Some(h) = heard_stroke else {
-                if !success && let Some(v) = self.script.speeds_rad_s.get_mut(k) {
-                    *v =
-                        (speed * UNHEARD_SPEED_FACTOR).clamp(MIN_SPEED_RAD_S, self.max_speed_rad_s);
-                    self.aim_stroke(k, 0.0);
+                if !success {
+                    self.set_speed_and_aim(k, speed * UNHEARD_SPEED_FACTOR);
                 }
                 continue;
             };
@@ -496,13 +494,24 @@ impl Calibrator {
         let speed = if self.probes < self.slope_probes {
             self.max_speed_rad_s * SLOPE_SPEED_RATIO
         } else {
-            self.levels
-                .get(k)
-                .and_then(|model| model.speed_for(reference.peak_dbfs))
+            self.speed_at_level(k, reference)
                 .unwrap_or(self.max_speed_rad_s)
         };
+        self.set_speed_and_aim(k, speed);
+    }
+
+    /// The speed stroke `k`'s loudness model puts at `reference`'s level, once it is fitted.
+    fn speed_at_level(&self, k: usize, reference: &StrokeSound) -> Option<f64> {
+        self.levels
+            .get(k)
+            .and_then(|model| model.speed_for(reference.peak_dbfs))
+    }
+
+    /// Sets stroke `k`'s speed to `speed_rad_s`, within the speeds a stroke may have, and aims
+    /// it again at that speed.
+    fn set_speed_and_aim(&mut self, k: usize, speed_rad_s: f64) {
         if let Some(v) = self.script.speeds_rad_s.get_mut(k) {
-            *v = speed.clamp(MIN_SPEED_RAD_S, self.max_speed_rad_s);
+            *v = speed_rad_s.clamp(MIN_SPEED_RAD_S, self.max_speed_rad_s);
         }
         self.aim_stroke(k, 0.0);
     }
@@ -529,14 +538,10 @@ impl Calibrator {
     /// Sets stroke `k`, which matched, again from the models: the speed the loudness model
     /// puts at the reference's level, the start the lead model puts at its aimed attack.
     fn refine_stroke(&mut self, k: usize, reference: &StrokeSound) {
-        let speed = self
-            .levels
-            .get(k)
-            .and_then(|model| model.speed_for(reference.peak_dbfs));
-        if let (Some(speed), Some(v)) = (speed, self.script.speeds_rad_s.get_mut(k)) {
-            *v = speed.clamp(MIN_SPEED_RAD_S, self.max_speed_rad_s);
+        match self.speed_at_level(k, reference) {
+            Some(speed) => self.set_speed_and_aim(k, speed),
+            None => self.aim_stroke(k, 0.0),
         }
-        self.aim_stroke(k, 0.0);
     }
 
     /// Starts stroke `k` so that, by the lead model at its speed, its attack meets the
